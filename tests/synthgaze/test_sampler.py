@@ -1,0 +1,339 @@
+"""The sampler: ray tests with known answers, purity, what is shared by a scene / an identity /
+a split, and the validity of every sampled person and target (checked independently)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+
+import numpy as np
+import pytest
+import trimesh
+
+from synthgaze import sampler as S
+from synthgaze.camera import Intrinsics, project, world_to_camera
+from synthgaze.config import FURNITURE_KINDS, OBJECT_KINDS, load_scene_spec, parse_scene_spec, scene_names
+from synthgaze.frame import COCO17, Frame
+from synthgaze.mannequin import PARTS, mannequin_for
+from synthgaze.seeding import SPLITS, Slot, identity_pool, split_schedule
+
+K = Intrinsics.kinect(640, 360)
+SEED = 11
+
+
+def _slot(index: int, split: str = "train", scene_id: int = 0, frame_id: int = 0) -> Slot:
+    return Slot(index, split, index, scene_id // 3, scene_id, frame_id)
+
+
+@pytest.fixture(scope="module")
+def frames() -> list[tuple[str, Frame]]:
+    """A dozen frames of every built-in family, 1-3 persons, all splits."""
+    out = []
+    for fam_i, name in enumerate(scene_names()):
+        spec = load_scene_spec(name)
+        for j, slot in enumerate(split_schedule(60, frames_per_scene=5)[fam_i::5][:12]):
+            out.append((name, S.sample_frame(spec, slot, SEED, j % 2, (1, 3), K)))
+    return out
+
+
+# --------------------------------------------------------------------------- ray casting
+
+
+def _brute_blocked(tri: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
+    """Segment a-b against triangles by plane intersection and barycentric coordinates."""
+    d = b - a
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    den = n @ d
+    ok = np.abs(den) > 1e-12
+    t = np.einsum("ij,ij->i", n[ok], tri[ok, 0] - a) / den[ok]
+    inside = np.all(trimesh.triangles.points_to_barycentric(tri[ok], a + t[:, None] * d) >= 0, axis=1)
+    return bool(np.any(inside & (t > 1e-6) & (t < 1 - 1e-6)))
+
+
+def test_occluders_known_box() -> None:
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))  # centred at the origin
+    occ = S.OccluderSet([S._occluder("box", box.vertices, box.faces)])
+    starts = np.array(
+        [[-3.0, 0.2, 0.1], [-3.0, 0.2, 0.1], [-3.0, 0.7, 0.0], [0.0, 0.0, 3.0], [-3.0, 0.0, 0.0]]
+    )
+    ends = np.array([[3.0, 0.2, 0.1], [-0.6, 0.2, 0.1], [3.0, 0.7, 0.0], [0.0, 0.0, 0.5], [-0.5, 0.0, 0.0]])
+    assert occ.blocked(starts, ends).tolist() == [True, False, False, False, False]
+    # the last segment ends on the box's face: the end tolerance keeps it visible; without it, it hits
+    assert occ.blocked(starts[4:], ends[4:], eps_end=0.0).tolist() == [False]
+    assert occ.blocked(starts[4:], ends[4:] + [0.01, 0, 0]).tolist() == [True]
+    assert occ.blocked(starts[:1], ends[:1], skip=frozenset({"box"})).tolist() == [False]
+    assert occ.blocked(starts[:2], ends[:2], skip=[frozenset({"box"}), frozenset()]).tolist() == [
+        False,
+        False,
+    ]
+    with pytest.raises(ValueError, match="skip must be"):
+        occ.blocked(starts, ends, skip=[frozenset()])
+    with pytest.raises(ValueError, match=r"\(R, 3\)"):
+        occ.blocked(starts, ends[:2])
+
+
+def test_occluders_agree_with_a_brute_force_test() -> None:
+    rng = np.random.default_rng(0)
+    meshes = [
+        trimesh.creation.icosphere(1, radius=rng.uniform(0.2, 0.6)).apply_translation(rng.uniform(-1, 1, 3))
+        for _ in range(4)
+    ]
+    occ = S.OccluderSet(S._occluders([f"m{i}" for i in range(4)], [(m.vertices, m.faces) for m in meshes]))
+    tri = np.concatenate([m.triangles for m in meshes])
+    a, b = rng.uniform(-2.5, 2.5, (300, 3)), rng.uniform(-2.5, 2.5, (300, 3))
+    got = occ.blocked(a, b, eps_start=0.0, eps_end=0.0)
+    want = np.array([_brute_blocked(tri, x, y) for x, y in zip(a, b)])
+    assert 30 < want.sum() < 270  # a meaningful mix
+    assert (got == want).mean() > 0.99  # (rays grazing an edge may differ)
+
+
+# --------------------------------------------------------------------------- purity & sharing
+
+
+def _frame_arrays(f: Frame) -> list[np.ndarray]:
+    arrs = [f.camera.world_from_cam]
+    for o in f.objects:
+        arrs += [np.asarray(o.mesh.vertices), np.asarray(o.mesh.faces), np.asarray(o.mesh.visual.face_colors)]
+    for p in f.persons:
+        arrs += [p.joints, p.eye, p.gaze, p.target, p.head_points, p.face_points]
+    for lt in f.lights:
+        arrs += [lt.position, lt.direction, np.array(lt.color), np.array([lt.intensity])]
+    return arrs
+
+
+def test_same_arguments_give_an_identical_frame() -> None:
+    spec = load_scene_spec("office")
+    a = S.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 0, (1, 3), K)
+    S.scene_layout.cache_clear()  # rebuilt from scratch: still identical
+    b = S.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 0, (1, 3), K)
+    assert json.dumps(a.factors, sort_keys=True) == json.dumps(b.factors, sort_keys=True)
+    assert [o.name for o in a.objects] == [o.name for o in b.objects]
+    assert [p.factors for p in a.persons] == [p.factors for p in b.persons]
+    for x, y in zip(_frame_arrays(a), _frame_arrays(b), strict=True):
+        assert np.array_equal(x, y)
+    c = S.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 1, (1, 3), K)  # another attempt
+    assert c.factors["attempt"] == 1 and a.factors["attempt"] == 0
+    assert not np.array_equal(a.persons[0].joints, c.persons[0].joints)
+
+
+def test_layout_is_shared_within_a_scene_and_differs_across_scenes() -> None:
+    spec = load_scene_spec("living_room")
+    f1 = S.sample_frame(spec, _slot(0, scene_id=6, frame_id=0), SEED, 0, (1, 2), K)
+    f2 = S.sample_frame(spec, _slot(40, scene_id=6, frame_id=7), SEED, 0, (1, 2), K)
+    other = S.sample_frame(spec, _slot(41, scene_id=9, frame_id=0), SEED, 0, (1, 2), K)
+    assert np.array_equal(f1.camera.world_from_cam, f2.camera.world_from_cam)
+    static1 = [o for o in f1.objects if o.category != "person" and "_p" not in o.name]
+    static2 = [o for o in f2.objects if o.category != "person" and "_p" not in o.name]
+    assert [o.name for o in static1] == [o.name for o in static2]
+    assert all(np.array_equal(a.mesh.vertices, b.mesh.vertices) for a, b in zip(static1, static2))
+    for k in ("room_width", "room_depth", "camera_height", "camera_tilt_deg", "furniture", "wall_color"):
+        assert f1.factors[k] == f2.factors[k]
+    assert not np.array_equal(f1.persons[0].joints, f2.persons[0].joints)  # per-frame draws differ
+    assert not np.array_equal(f1.camera.world_from_cam, other.camera.world_from_cam)
+    assert f1.factors["room_width"] != other.factors["room_width"]
+
+
+def test_identities_are_disjoint_across_splits(frames: list[tuple[str, Frame]]) -> None:
+    seen: dict[str, set[int]] = {s: set() for s in SPLITS}
+    for _, f in frames:
+        for p in f.persons:
+            assert p.person_id % 3 == SPLITS.index(f.split)  # identity_pool's numbering
+            seen[f.split].add(p.person_id)
+    assert all(seen[s] for s in SPLITS)
+    assert not (seen["train"] & seen["valid"]) and not (seen["train"] & seen["test"])
+    # the same identity looks the same in every frame: its body factors come from its own rng
+    bodies: dict[int, dict] = {}
+    for _, f in frames:
+        for p in f.persons:
+            assert bodies.setdefault(p.person_id, p.factors["body"]) == p.factors["body"]
+
+
+# --------------------------------------------------------------------------- validity
+
+
+def _occluders_of(frame: Frame) -> S.OccluderSet:
+    """Fresh occluders built from the frame's own meshes (not the sampler's cached proxies)."""
+    return S.OccluderSet([S._occluder(o.name, o.mesh.vertices, o.mesh.faces) for o in frame.objects])
+
+
+def _in_image(uv: np.ndarray, margin: float) -> bool:
+    return bool(
+        np.all(np.isfinite(uv))
+        and np.all((uv >= margin) & (uv <= [K.width - 1 - margin, K.height - 1 - margin]))
+    )
+
+
+def test_every_target_is_valid(frames: list[tuple[str, Frame]]) -> None:
+    for name, f in frames:
+        occ = _occluders_of(f)
+        objs = {o.name: o for o in f.objects}
+        cam = f.camera.world_from_cam[:3, 3]
+        for p, person in enumerate(f.persons):
+            where = f"{name} frame {f.index} person {p} ({person.activity})"
+            obj = objs[person.target_object]
+            assert obj.target_candidate and obj.category != "person", where
+            # the target lies on its object's surface
+            tri = np.asarray(obj.mesh.triangles)
+            closest = trimesh.triangles.closest_point(tri, np.tile(person.target, (len(tri), 1)))
+            assert np.min(np.linalg.norm(closest - person.target, axis=1)) < 1e-6, where
+            # inside the image, in front of the camera
+            c = world_to_camera(person.target, f.camera.world_from_cam)
+            assert c[2] > 0.1 and _in_image(project(c, K), S.IMAGE_MARGIN_PX - 1e-6), where
+            # visible from the camera (nothing in between, persons included)
+            assert not occ.blocked(cam[None], person.target[None], eps_end=0.002)[0], where
+            # seen by the person: nothing but their own head (and the acting hand) on the way
+            skip = {
+                f"person{p}/head",
+                f"person{p}/hand_left",
+                f"person{p}/hand_right",
+                f"person{p}/forearm_left",
+                f"person{p}/forearm_right",
+            }
+            assert not occ.blocked(person.eye[None], person.target[None], frozenset(skip), eps_end=0.03)[0], (
+                where
+            )
+            # the gaze label is the unit vector from the eye to the target
+            dist = np.linalg.norm(person.target - person.eye)
+            assert np.allclose(person.gaze, (person.target - person.eye) / dist, atol=1e-12), where
+            near = person.factors["target_kind"] == "held" or person.activity == "touching"
+            assert dist >= (S.MIN_HELD_DISTANCE if near else S.MIN_TARGET_DISTANCE), where
+
+
+def test_every_person_is_valid(frames: list[tuple[str, Frame]]) -> None:
+    for name, f in frames:
+        W, D, Hc = f.factors["room_width"], f.factors["room_depth"], f.factors["room_height"]
+        roots = []
+        for p, person in enumerate(f.persons):
+            where = f"{name} frame {f.index} person {p}"
+            c = world_to_camera(np.vstack([person.eye[None], person.head_points]), f.camera.world_from_cam)
+            assert c[0, 2] >= S.MIN_EYE_DEPTH and np.all(c[:, 2] > 0), where
+            assert _in_image(project(c, K), S.IMAGE_MARGIN_PX - 1e-6), where
+            assert person.joints.shape == (17, 3) and len(COCO17) == 17
+            xy = np.array(person.factors["position"])
+            assert 0.0 < xy[0] < W and 0.0 < xy[1] < D, where
+            assert np.all(person.joints[:, 2] > 0.0) and np.all(person.joints[:, 2] < Hc), where
+            roots.append(xy)
+            parts = [o for o in f.objects if o.person_index == p]
+            assert [o.part for o in parts] == [n for n, _ in PARTS], where
+            assert all(o.category == "person" and o.name == f"person{p}/{o.part}" for o in parts)
+            head = next(o for o in parts if o.part == "head")
+            lo, hi = head.mesh.bounds
+            assert np.all(person.eye >= lo - 1e-9) and np.all(person.eye <= hi + 1e-9)
+            assert np.allclose(np.min(person.head_points, 0), lo, atol=0.02)
+        for i in range(len(roots)):
+            for j in range(i):
+                assert np.linalg.norm(roots[i] - roots[j]) >= 2 * S.PERSON_RADIUS, f"{name} frame {f.index}"
+
+
+def test_frame_contents(frames: list[tuple[str, Frame]]) -> None:
+    activities, kinds = set(), set()
+    for name, f in frames:
+        assert f.scene_family == name
+        ids = [o.instance_id for o in f.objects]
+        assert min(ids) > 0 and len(set(ids)) == len(ids)
+        assert len({o.name for o in f.objects}) == len(f.objects)
+        cats = {o.category for o in f.objects}
+        assert {"structure", "furniture", "person"} <= cats
+        assert {"floor", "wall_back", "wall_left", "wall_right"} <= {o.name for o in f.objects}
+        assert f.lights[0].kind == "directional" and f.lights[0].direction[2] < 0
+        assert 1 <= sum(lt.kind == "point" for lt in f.lights) <= 3
+        R = f.camera.world_from_cam[:3, :3]
+        assert np.allclose(R.T @ R, np.eye(3))
+        spec = load_scene_spec(name)
+        assert spec.camera.height[0] - 1e-9 <= f.camera.world_from_cam[2, 3] <= spec.camera.height[1] + 1e-9
+        assert (
+            spec.camera.tilt_deg[0] - 1e-9 <= f.factors["camera_tilt_deg"] <= spec.camera.tilt_deg[1] + 1e-9
+        )
+        forward = R[:, 2]  # the optical axis looks down by the recorded tilt
+        assert np.degrees(np.arcsin(-forward[2])) == pytest.approx(f.factors["camera_tilt_deg"], abs=1e-3)
+        assert 0 < f.factors["n_faces"] < 30000
+        json.dumps(f.factors)
+        assert "attempt" in f.factors and f.factors["n_persons"] == len(f.persons)
+        for p in f.persons:
+            json.dumps(p.factors)
+            activities.add(p.activity)
+            kinds.add(p.factors["target_kind"])
+    assert len(activities) >= 4 and {"object", "structure"} <= kinds | {"structure"}
+
+
+def test_target_distances_are_varied(frames: list[tuple[str, Frame]]) -> None:
+    d = np.array([p.factors["target_distance"] for _, f in frames for p in f.persons])
+    assert d.min() < 1.0 and d.max() > 3.0
+    assert 1.2 < d.mean() < 3.2  # GFIE: about 2 m on average
+
+
+@pytest.mark.parametrize("name", scene_names())
+def test_every_builtin_spec_samples_at_a_small_size(name: str) -> None:
+    small = Intrinsics.kinect(160, 90)
+    spec = load_scene_spec(name)
+    for i, slot in enumerate(split_schedule(12, frames_per_scene=4)[:6]):
+        f = S.sample_frame(spec, slot, SEED, 0, (1, 2), small)
+        assert 1 <= len(f.persons) <= 2 and f.camera.intrinsics == small
+
+
+def test_every_kind_has_a_builder_with_a_sensible_size() -> None:
+    rng = np.random.default_rng(0)
+    for kind in FURNITURE_KINDS + OBJECT_KINDS:
+        prop = S._BUILDERS[kind](rng, (0.5, 0.5, 0.5))
+        v, f, c = prop.mesh.arrays()
+        assert len(f) > 0 and c.shape == (len(f), 4)
+        w, d, h = prop.size
+        assert 0.0 < w < 3.0 and 0.0 < d < 1.5 and 0.0 < h < 2.5, kind
+        lo, hi = v.min(0), v.max(0)
+        assert np.all(hi - lo < np.array([w, d, h]) + 0.25), kind  # the size bounds the mesh
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_bad_arguments() -> None:
+    spec = load_scene_spec("office")
+    with pytest.raises(ValueError, match="persons must be"):
+        S.sample_frame(spec, _slot(0), SEED, 0, (0, 2), K)
+    with pytest.raises(ValueError, match="pool"):
+        S.sample_frame(
+            dataclasses.replace(spec, persons=dataclasses.replace(spec.persons, pool_size=(2, 1, 1))),
+            _slot(0),
+            SEED,
+            0,
+            (3, 3),
+            K,
+        )
+    with pytest.raises(ValueError, match="attempt"):
+        S.sample_frame(spec, _slot(0), SEED, -1, (1, 1), K)
+
+
+def test_impossible_scene_raises_sampling_error() -> None:
+    """A camera on the floor looking steeply down at a tiny room: no head fits in the image."""
+    doc = {
+        "name": "impossible",
+        "room": {
+            "width": 2.5,
+            "depth": 3.0,
+            "height": 2.2,
+            "wall_colors": [[0.8, 0.8, 0.8]],
+            "floor_colors": [[0.5, 0.5, 0.5]],
+        },
+        "camera": {"height": 0.3, "tilt_deg": 60, "distance": 0.8, "yaw_deg": 0, "wall_gap": 0.1},
+        "persons": {"area_width": 0.2, "area_depth": 0.2},
+        "furniture": [{"kind": "cabinet", "count": 1, "where": ["back"]}],
+    }
+    spec = parse_scene_spec(doc, "impossible.yaml")
+    with pytest.raises(S.SamplingError, match=r"no valid placement.*most frequent rejections"):
+        S.sample_frame(spec, _slot(0), SEED, 0, (1, 1), K)
+
+
+def test_sampling_is_fast() -> None:
+    """The generator's budget: 5000 frames in 5 minutes on 2 cores, rendering included;
+    sampling gets a few ms of it. A loose bound (CPU time, shared machines)."""
+    spec = load_scene_spec("office")
+    slots = [_slot(i, scene_id=12, frame_id=i) for i in range(12)]
+    S.scene_layout(spec, SEED, 12, K)  # built once per scene and identity, then cached
+    for pid in identity_pool("train", spec.pool_size("train")):
+        mannequin_for(SEED, pid)
+    t0 = time.process_time()
+    for s in slots:
+        S.sample_frame(spec, s, SEED, 0, (1, 3), K)
+    mean = (time.process_time() - t0) / len(slots)
+    assert mean < 0.08
