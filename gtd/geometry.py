@@ -1,0 +1,225 @@
+"""Geometry of the gaze-target pipeline: depth unprojection, field-of-view maps, pose normalisation.
+
+Conventions: OpenCV camera frame (x right, y down, z forward), metres, planar depth
+(see :mod:`synthgaze.camera`). Tensor functions are batch-first and check their input
+shapes on entry.
+
+- :func:`unproject_depth` and :func:`fov_maps` reproduce GFIE's field-of-view maps
+  (Hu et al., CVPR 2023): a depth map resized to ``h x w`` is unprojected with its pixel
+  grid scaled back to full resolution, ``u = x * W / w`` and ``v = y * H / h`` (no half-pixel
+  offset), ``T = normalize(P - eye)``, ``V = ReLU(T . g)`` and ``V ** alpha`` (alpha = 3).
+- :func:`normalize_pose` is the pose normalisation of the upper-body pose gaze module of
+  the paper: key points relative to the neck (midpoint of the shoulders), scaled by the
+  neck-hip distance, with documented fall-backs for incomplete skeletons.
+"""
+
+from __future__ import annotations
+
+from typing import overload
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+# COCO-17 indices used by the pose normalisation.
+LEFT_SHOULDER, RIGHT_SHOULDER, LEFT_HIP, RIGHT_HIP = 5, 6, 11, 12
+POSE_JOINTS = {"upper": 13, "full": 17}
+
+# Fall-back scales of :func:`normalize_pose`, as multiples that approximate the neck-hip
+# distance from average adult proportions (2D, frontal view): the shoulder keypoints are
+# about 0.7 neck-hip distances apart, and the box around the hips-up keypoints is about
+# 1.5 neck-hip distances on its longer side.
+SHOULDER_WIDTH_PER_TORSO = 0.7
+EXTENT_PER_TORSO = 1.5
+# A neck-hip distance (or shoulder width) shorter than this fraction of the longer side of
+# the box around the valid joints is treated as degenerate.
+MIN_SCALE_FRACTION = 0.1
+
+
+def _check_batch(name: str, t: Tensor, shape: tuple[int | None, ...]) -> None:
+    """Raise a ValueError unless ``t`` is a tensor of ``shape`` (None = any size)."""
+    if not isinstance(t, Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(t).__name__}")
+    ok = t.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, t.shape, strict=True))
+    if not ok:
+        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {tuple(t.shape)}")
+
+
+def unproject_depth(depth: Tensor, intrinsics: Tensor, full_size: Tensor) -> Tensor:
+    """Unproject a (possibly resized) depth map into camera-frame points, GFIE's way.
+
+    The ``h x w`` depth grid covers a full-resolution ``W x H`` image; grid cell ``(y, x)``
+    is unprojected at the full-resolution pixel ``u = x * W / w``, ``v = y * H / h`` (no +0.5,
+    as GFIE), so at ``h, w = H, W`` pixel ``[r, c]`` is sampled at ``(c, r)``, the convention
+    of :func:`synthgaze.camera.depth_to_points`.
+
+    Args:
+        depth: (B, 1, h, w) float, planar depth in metres (0 = invalid; kept as is).
+        intrinsics: (B, 4) ``[fx, fy, cx, cy]`` in pixels of the full-resolution image.
+        full_size: (B, 2) ``[W, H]`` of the full-resolution image, pixels (int or float).
+
+    Returns:
+        (B, 3, h, w) points ``(X, Y, Z)`` in metres, dtype and device of ``depth``; a pixel of
+        depth 0 gives the camera origin.
+    """
+    _check_batch("depth", depth, (None, 1, None, None))
+    b, _, h, w = depth.shape
+    _check_batch("intrinsics", intrinsics, (b, 4))
+    _check_batch("full_size", full_size, (b, 2))
+    k = intrinsics.to(dtype=depth.dtype, device=depth.device)
+    size = full_size.to(dtype=depth.dtype, device=depth.device)
+    fx, fy, cx, cy = (k[:, i].view(b, 1, 1) for i in range(4))
+    xs = torch.arange(w, dtype=depth.dtype, device=depth.device).view(1, 1, w)
+    ys = torch.arange(h, dtype=depth.dtype, device=depth.device).view(1, h, 1)
+    u = xs * (size[:, 0].view(b, 1, 1) / w)  # (B, 1, w)
+    v = ys * (size[:, 1].view(b, 1, 1) / h)  # (B, h, 1)
+    z = depth[:, 0]  # (B, h, w)
+    x = (u - cx) / fx * z
+    y = (v - cy) / fy * z
+    return torch.stack([x, y, z], dim=1)
+
+
+def fov_maps(
+    depth: Tensor,
+    eye: Tensor,
+    gaze: Tensor,
+    intrinsics: Tensor,
+    full_size: Tensor,
+    alpha: float = 3.0,
+) -> Tensor:
+    """GFIE's field-of-view maps of a gaze direction over a depth map.
+
+    ``P`` = :func:`unproject_depth`, ``T = normalize(P - eye)``, ``V = ReLU(T . normalize(g))``;
+    returns ``[V, V ** alpha]``. Pixels of depth 0 are not masked (as GFIE): they unproject to
+    the camera origin and get the value of the direction from the eye to the camera.
+    Differentiable with respect to ``gaze`` (and ``eye``, ``depth``), so an end-to-end model
+    trains its gaze module through these maps.
+
+    Args:
+        depth: (B, 1, h, w) float, metres (see :func:`unproject_depth`).
+        eye: (B, 3) eye position, metres, camera frame.
+        gaze: (B, 3) gaze direction, any non-zero length (normalised here).
+        intrinsics: (B, 4) ``[fx, fy, cx, cy]`` of the full-resolution image.
+        full_size: (B, 2) ``[W, H]`` of the full-resolution image.
+        alpha: exponent of the sharpened map, >= 1 (GFIE and the paper use 3).
+
+    Returns:
+        (B, 2, h, w) ``[V, V ** alpha]``, values in [0, 1], dtype of ``depth``.
+    """
+    _check_batch("depth", depth, (None, 1, None, None))
+    b = depth.shape[0]
+    _check_batch("eye", eye, (b, 3))
+    _check_batch("gaze", gaze, (b, 3))
+    if not alpha >= 1.0:
+        raise ValueError(f"alpha must be >= 1 (its gradient at V = 0 is undefined below 1), got {alpha}")
+    points = unproject_depth(depth, intrinsics, full_size)  # (B, 3, h, w)
+    e = eye.to(dtype=depth.dtype, device=depth.device).view(b, 3, 1, 1)
+    t = F.normalize(points - e, dim=1)  # (B, 3, h, w); zero where P == eye
+    g = F.normalize(gaze.to(dtype=depth.dtype, device=depth.device), dim=1).view(b, 3, 1, 1)
+    v = torch.relu((t * g).sum(dim=1, keepdim=True))  # (B, 1, h, w)
+    return torch.cat([v, v.pow(alpha)], dim=1)
+
+
+def _pose_numpy(kp: np.ndarray, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`normalize_pose` on a float64 (N, 17, 3) array -> (N, J, 2) float32, (N, J) bool."""
+    uv = kp[:, :, :2]
+    conf = kp[:, :, 2]
+    valid_all = np.isfinite(uv).all(axis=-1) & (np.nan_to_num(conf, nan=0.0) > 0.0)  # (N, 17)
+    uv = np.where(valid_all[..., None], uv, 0.0)
+    sel_uv, sel_valid = uv[:, :n_joints], valid_all[:, :n_joints]  # (N, J, 2), (N, J)
+    n_valid = sel_valid.sum(axis=1)  # (N,)
+
+    def mid(i: int, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """Midpoint of joints i and j, or the one valid of them; (N, 2) and (N,) has-any."""
+        vi, vj = valid_all[:, i, None], valid_all[:, j, None]
+        count = vi.astype(np.float64) + vj
+        total = uv[:, i] * vi + uv[:, j] * vj
+        return total / np.maximum(count, 1.0), count[:, 0] > 0
+
+    neck, has_neck = mid(LEFT_SHOULDER, RIGHT_SHOULDER)
+    hip, has_hip = mid(LEFT_HIP, RIGHT_HIP)
+    centroid = (sel_uv * sel_valid[..., None]).sum(axis=1) / np.maximum(n_valid, 1)[:, None]
+    anchor = np.where(has_neck[:, None], neck, centroid)  # (N, 2)
+
+    big = np.finfo(np.float64).max
+    lo = np.where(sel_valid[..., None], sel_uv, big).min(axis=1)
+    hi = np.where(sel_valid[..., None], sel_uv, -big).max(axis=1)
+    any_valid = (n_valid > 0)[:, None]
+    extent = (np.where(any_valid, hi, 0.0) - np.where(any_valid, lo, 0.0)).max(axis=1)  # (N,) box side
+    floor = MIN_SCALE_FRACTION * extent
+
+    torso = np.linalg.norm(hip - neck, axis=1)
+    shoulder = np.linalg.norm(uv[:, LEFT_SHOULDER] - uv[:, RIGHT_SHOULDER], axis=1)
+    both_shoulders = valid_all[:, LEFT_SHOULDER] & valid_all[:, RIGHT_SHOULDER]
+    use_torso = has_neck & has_hip & (torso >= floor) & (torso > 0)
+    use_shoulder = ~use_torso & both_shoulders & (shoulder >= floor) & (shoulder > 0)
+    use_extent = ~use_torso & ~use_shoulder & (extent > 0)
+    scale = np.ones_like(torso)  # valid joints all coincide: their coordinates are 0 whatever the scale
+    scale = np.where(use_extent, extent / EXTENT_PER_TORSO, scale)
+    scale = np.where(use_shoulder, shoulder / SHOULDER_WIDTH_PER_TORSO, scale)
+    scale = np.where(use_torso, torso, scale)
+
+    out = (sel_uv - anchor[:, None]) / scale[:, None, None]
+    out = np.where(sel_valid[..., None], out, 0.0).astype(np.float32)
+    return out, sel_valid
+
+
+@overload
+def normalize_pose(keypoints: Tensor, joints: str = ...) -> tuple[Tensor, Tensor]: ...
+
+
+@overload
+def normalize_pose(keypoints: np.ndarray, joints: str = ...) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def normalize_pose(
+    keypoints: np.ndarray | Tensor, joints: str = "upper"
+) -> tuple[np.ndarray, np.ndarray] | tuple[Tensor, Tensor]:
+    """Normalise 2D key points on the neck and the neck-hip distance (the paper's pose input).
+
+    A joint is valid when its ``u`` and ``v`` are finite and its confidence is > 0 (NaN
+    confidence = missing). With ``neck`` the midpoint of the shoulders and ``hip`` the
+    midpoint of the hips, a valid joint ``p`` becomes ``(p - anchor) / scale``; a missing one
+    becomes ``(0, 0)`` with ``valid = False``. The exact rule, per skeleton:
+
+    - ``anchor``: the neck; with one shoulder missing, the visible shoulder; with both
+      missing, the centroid of the valid selected joints.
+    - ``box``: the longer side of the axis-aligned box around the valid selected joints.
+    - ``scale``, the first that applies: (1) ``|neck - hip|`` when at least one shoulder and
+      one hip are visible (a missing one replaced by its visible partner, as for the anchor)
+      and that distance is at least ``MIN_SCALE_FRACTION * box``; (2) the shoulder width
+      divided by ``SHOULDER_WIDTH_PER_TORSO`` when both shoulders are visible, with the same
+      test; (3) ``box / EXTENT_PER_TORSO`` when the box is not empty; (4) 1 (all valid
+      joints coincide, so their normalised coordinates are 0 anyway).
+    - No valid joint: all zeros, all invalid.
+
+    Every rule is invariant to a translation and a uniform scaling of the input, and the
+    output is always finite. The fall-back constants approximate the neck-hip distance so
+    that normalised coordinates keep a similar magnitude when a fall-back is used.
+
+    Args:
+        keypoints: (..., 17, 3) ``[u, v, conf]`` in pixels, COCO-17 order (numpy or torch;
+            any float dtype). Missing joints: NaN coordinates or ``conf <= 0``.
+        joints: ``"upper"`` for the 13 upper-body joints (the first 13 of COCO-17, hips
+            upward, as the paper) or ``"full"`` for all 17.
+
+    Returns:
+        ``(normalised, valid)``: (..., J, 2) float32 and (..., J) bool, J = 13 or 17, of the
+        input's type (a torch input gives tensors on its device; not differentiable, key
+        points are data).
+    """
+    if joints not in POSE_JOINTS:
+        raise ValueError(f"joints must be one of {sorted(POSE_JOINTS)}, got {joints!r}")
+    n_joints = POSE_JOINTS[joints]
+    is_torch = isinstance(keypoints, Tensor)
+    arr = keypoints.detach().cpu().numpy() if is_torch else np.asarray(keypoints)
+    if arr.ndim < 2 or arr.shape[-2:] != (17, 3):
+        raise ValueError(f"keypoints must have shape (..., 17, 3) [u, v, conf] (COCO-17), got {arr.shape}")
+    lead = arr.shape[:-2]
+    out, valid = _pose_numpy(arr.reshape(-1, 17, 3).astype(np.float64), n_joints)
+    out, valid = out.reshape(*lead, n_joints, 2), valid.reshape(*lead, n_joints)
+    if is_torch:
+        return torch.from_numpy(out).to(keypoints.device), torch.from_numpy(valid).to(keypoints.device)
+    return out, valid

@@ -1,0 +1,256 @@
+"""GFIE's evaluation metrics (Hu et al., CVPR 2023), as the paper reports them; pure numpy.
+
+Per sample, with the predicted ``h x w`` heatmap (64 x 64 in GFIE), the full-resolution
+``W x H`` of the depth map and the ground truth of the annotation row:
+
+- 2D distance: first row-major maximum of the heatmap at ``(col / w, row / h)`` (no half-cell
+  offset), Euclidean distance to ``(gaze_u / W, gaze_v / H)`` (:func:`dist_2d`).
+- AUC: a one-pixel ground-truth map at ``(min(int(u W), W - 1), min(int(v H), H - 1))``, the
+  heatmap resized to ``W x H`` with PIL's NEAREST filter, sklearn's ROC AUC of the two
+  flattened maps (:func:`auc_naive` does exactly that; :func:`auc` gets the same number
+  about a thousand times faster).
+- 3D distance ``|P - gaze_XYZ|`` and angle error ``degrees(arccos(T . g_gt))`` with ``P`` and
+  ``T`` the target and direction retrieved by :func:`gtd.retrieval.retrieve_target`
+  (:func:`dist_3d`, :func:`angle_error_deg`, :func:`sample_metrics`).
+
+Each is averaged over samples (:func:`summarize`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+METRIC_KEYS = ("dist_3d", "angle_deg", "auc", "dist_2d")
+
+
+def _check_heatmap(heatmap: np.ndarray) -> np.ndarray:
+    hm = np.asarray(heatmap)
+    if hm.ndim != 2 or hm.size == 0:
+        raise ValueError(f"heatmap must be a non-empty (h, w) array, got shape {hm.shape}")
+    if not np.issubdtype(hm.dtype, np.floating) and not np.issubdtype(hm.dtype, np.integer):
+        raise ValueError(f"heatmap must be a real-valued array, got dtype {hm.dtype}")
+    if not np.all(np.isfinite(hm)):
+        raise ValueError("heatmap contains NaN or inf values; the GFIE metrics are undefined for them")
+    return hm
+
+
+def _check_uv(target_uv: np.ndarray) -> np.ndarray:
+    uv = np.asarray(target_uv, dtype=np.float64).reshape(-1)
+    if uv.size != 2 or not np.all(np.isfinite(uv)):
+        raise ValueError(f"target_uv must be 2 finite numbers (u / W, v / H), got {uv.tolist()}")
+    return uv
+
+
+def argmax_cell(heatmap: np.ndarray) -> tuple[int, int]:
+    """``(row, col)`` of the first maximum of an (h, w) heatmap in row-major order (GFIE's argmax)."""
+    hm = _check_heatmap(heatmap)
+    row, col = np.unravel_index(int(np.argmax(hm)), hm.shape)
+    return int(row), int(col)
+
+
+def argmax_2d(heatmap: np.ndarray) -> np.ndarray:
+    """GFIE's 2D prediction: the first row-major maximum of the heatmap, normalised.
+
+    heatmap: (h, w) float. Returns (2,) float64 ``(col / w, row / h)`` in [0, 1), no half-cell
+    offset (as GFIE).
+    """
+    row, col = argmax_cell(heatmap)
+    h, w = np.shape(heatmap)
+    return np.array([col / w, row / h], dtype=np.float64)
+
+
+def dist_2d(heatmap: np.ndarray, target_uv: np.ndarray) -> float:
+    """GFIE's 2D distance: ``|argmax_2d(heatmap) - target_uv|`` in normalised image units.
+
+    heatmap: (h, w) float; target_uv: (2,) ground truth ``(gaze_u / W, gaze_v / H)`` in [0, 1].
+    """
+    return float(np.linalg.norm(argmax_2d(heatmap) - _check_uv(target_uv)))
+
+
+def pil_nearest_index(n_src: int, n_dst: int) -> np.ndarray:
+    """Source index of each destination pixel when PIL resizes ``n_src`` -> ``n_dst`` with NEAREST.
+
+    Pillow's ``Image.resize(..., resample=NEAREST)`` over the whole image scales with step
+    ``a = n_src / n_dst`` and tabulates the source position incrementally in double precision,
+    ``x_0 = a / 2``, ``x_{i+1} = x_i + a``, source index ``int(x_i)`` (libImaging's
+    nearest-neighbour scaling). The accumulated sum is not always ``floor((i + 0.5) * a)``:
+    for some sizes the two differ by one pixel, so this reproduces the accumulation
+    (``np.cumsum`` adds sequentially, as the C loop does). Checked against Pillow for
+    hundreds of size pairs in the tests. Returns (n_dst,) int64 in ``[0, n_src)``.
+    """
+    if n_src < 1 or n_dst < 1:
+        raise ValueError(f"sizes must be >= 1, got n_src={n_src}, n_dst={n_dst}")
+    if n_src == n_dst:  # PIL copies the image
+        return np.arange(n_dst, dtype=np.int64)
+    step = n_src / n_dst
+    increments = np.full(n_dst, step)
+    increments[0] = step * 0.5
+    # The last position is n_src - step / 2, far inside the image: the clip never acts.
+    return np.minimum(np.cumsum(increments).astype(np.int64), n_src - 1)
+
+
+def _check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
+    try:
+        big_h, big_w = (int(s) for s in image_size)
+    except (TypeError, ValueError):
+        raise ValueError(f"image_size must be (H, W), got {image_size!r}") from None
+    if big_h < 1 or big_w < 1 or big_h * big_w < 2:
+        raise ValueError(f"image_size (H, W) must hold at least 2 pixels, got {image_size!r}")
+    return big_h, big_w
+
+
+def _gt_pixel(target_uv: np.ndarray, big_h: int, big_w: int) -> tuple[int, int]:
+    """GFIE's ground-truth pixel ``(x, y) = (min(int(u W), W - 1), min(int(v H), H - 1))``."""
+    u, v = _check_uv(target_uv)
+    x, y = min(int(u * big_w), big_w - 1), min(int(v * big_h), big_h - 1)
+    if x < 0 or y < 0:
+        raise ValueError(
+            f"target_uv {[float(u), float(v)]} lies left of or above the image (normalised u, v must be >= 0)"
+        )
+    return x, y
+
+
+def auc(heatmap: np.ndarray, target_uv: np.ndarray, image_size: tuple[int, int]) -> float:
+    """GFIE's per-sample AUC, exactly :func:`auc_naive`'s number, without building the W x H maps.
+
+    The protocol: the heatmap (as float32, PIL's mode ``"F"``) resized to ``W x H`` with PIL
+    NEAREST, a one-pixel positive at ``(min(int(u W), W - 1), min(int(v H), H - 1))``,
+    ``roc_auc_score`` over all ``W H`` pixels. With a single positive of score ``s`` and
+    ``N = W H - 1`` negatives, the ROC AUC (ties given half credit, as sklearn's trapezoidal
+    curve does) is
+    ``(#{neg < s} + #{neg == s} / 2) / N``. Every full-resolution pixel copies one heatmap cell
+    (:func:`pil_nearest_index` along each axis), so those counts are sums over cells of
+    ``rows_covered * cols_covered``: exact integers, one division.
+
+    Args:
+        heatmap: (h, w) float32 or float64 (cast to float32 like PIL's ``"F"`` mode).
+        target_uv: (2,) ground truth ``(gaze_u / W, gaze_v / H)``, normalised, >= 0 (u = 1 is
+            the last column).
+        image_size: ``(H, W)`` of the full-resolution image (the depth map's shape).
+
+    Returns:
+        AUC in [0, 1]; 0.5 for a constant heatmap.
+    """
+    hm = _check_heatmap(heatmap).astype(np.float32)
+    big_h, big_w = _check_image_size(image_size)
+    x, y = _gt_pixel(target_uv, big_h, big_w)
+    h, w = hm.shape
+    rows, cols = pil_nearest_index(h, big_h), pil_nearest_index(w, big_w)
+    weight = np.outer(np.bincount(rows, minlength=h), np.bincount(cols, minlength=w))  # (h, w) int64
+    score = hm[rows[y], cols[x]]
+    below = int(weight[hm < score].sum())
+    ties = int(weight[hm == score].sum()) - 1  # the positive itself is not a negative
+    return (below + 0.5 * ties) / (big_h * big_w - 1)
+
+
+def auc_naive(heatmap: np.ndarray, target_uv: np.ndarray, image_size: tuple[int, int]) -> float:
+    """GFIE's per-sample AUC computed literally: PIL NEAREST upsampling and sklearn's ROC AUC.
+
+    Slow (a ROC over ``W H`` pixels, about 2 M at 1920 x 1080); the reference that :func:`auc`
+    is tested and benchmarked against. Arguments as :func:`auc`. Needs scikit-learn.
+    """
+    from PIL import Image
+    from sklearn.metrics import roc_auc_score
+
+    hm = _check_heatmap(heatmap).astype(np.float32)
+    big_h, big_w = _check_image_size(image_size)
+    x, y = _gt_pixel(target_uv, big_h, big_w)
+    pred = np.asarray(Image.fromarray(hm).resize((big_w, big_h), resample=Image.NEAREST))
+    gt = np.zeros((big_h, big_w), dtype=np.float64)
+    gt[y, x] = 1.0
+    return float(roc_auc_score(gt.flatten(), pred.flatten()))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """Rows of ``v`` (..., 3) scaled to unit length; zero rows stay zero."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
+
+
+def angle_error_deg(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """Angle between gaze directions in degrees: ``degrees(arccos(clip(p . g, -1, 1)))``.
+
+    pred, gt: (..., 3) broadcastable, any lengths (normalised here). A zero vector (GFIE's
+    retrieved direction at an invalid depth pixel) stays zero and so gives 90 degrees, as
+    GFIE's ``arccos(T . g)`` does. Returns (...) float64 in [0, 180].
+    """
+    p = np.asarray(pred, dtype=np.float64)
+    g = np.asarray(gt, dtype=np.float64)
+    if p.shape[-1:] != (3,) or g.shape[-1:] != (3,):
+        raise ValueError(f"angle_error_deg expects (..., 3) vectors, got {p.shape} and {g.shape}")
+    cos = np.sum(_unit(p) * _unit(g), axis=-1)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def dist_3d(pred_xyz: np.ndarray, gt_xyz: np.ndarray) -> np.ndarray:
+    """Euclidean distance between 3D points. pred_xyz, gt_xyz: (..., 3) metres -> (...) float64 metres."""
+    p = np.asarray(pred_xyz, dtype=np.float64)
+    g = np.asarray(gt_xyz, dtype=np.float64)
+    if p.shape[-1:] != (3,) or g.shape[-1:] != (3,):
+        raise ValueError(f"dist_3d expects (..., 3) points, got {p.shape} and {g.shape}")
+    return np.linalg.norm(p - g, axis=-1)
+
+
+def sample_metrics(
+    heatmap: np.ndarray,
+    depth: np.ndarray,
+    intrinsics: np.ndarray,
+    eye_xyz: np.ndarray,
+    gaze_pred: np.ndarray,
+    gaze_xyz: np.ndarray,
+    gaze_uv: np.ndarray,
+    with_auc: bool = True,
+) -> dict[str, Any]:
+    """All GFIE metrics of one sample, one row for :func:`summarize`.
+
+    Args:
+        heatmap: (h, w) predicted heatmap. depth: (H, W) full-resolution depth, metres (NaN
+            invalid). intrinsics: (4,) ``[fx, fy, cx, cy]``. eye_xyz: (3,) ground-truth eye,
+            metres. gaze_pred: (3,) predicted direction. gaze_xyz: (3,) ground-truth target,
+            metres. gaze_uv: (2,) ground-truth target ``(gaze_u / W, gaze_v / H)``.
+        with_auc: compute the AUC (the cheapest metric with :func:`auc`, but skippable).
+
+    Returns:
+        ``dist_3d`` (m), ``angle_deg``, ``dist_2d`` (floats), ``auc`` (float, only with
+        ``with_auc``), and ``point`` (3,) / ``direction`` (3,) from the retrieval.
+    """
+    from gtd.retrieval import retrieve_target  # gtd.retrieval imports this module
+
+    ret = retrieve_target(heatmap, depth, intrinsics, eye_xyz, gaze_pred)
+    eye = np.asarray(eye_xyz, dtype=np.float64)
+    target = np.asarray(gaze_xyz, dtype=np.float64)
+    row: dict[str, Any] = {
+        "dist_3d": float(dist_3d(ret["point"], target)),
+        "angle_deg": float(angle_error_deg(ret["direction"], target - eye)),
+        "dist_2d": dist_2d(heatmap, gaze_uv),
+        "point": ret["point"],
+        "direction": ret["direction"],
+    }
+    if with_auc:
+        row["auc"] = auc(heatmap, gaze_uv, np.shape(depth))
+    return row
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """Mean of each GFIE metric over samples, as the published tables report them.
+
+    rows: one dict per sample with float entries among ``dist_3d`` (m), ``angle_deg``, ``auc``,
+    ``dist_2d`` (other keys are ignored). A metric must be in every row or in none.
+    Returns ``{metric: mean, ..., "n": number of samples}`` for the metrics present.
+    """
+    if not rows:
+        raise ValueError("summarize needs at least one row of metrics")
+    out: dict[str, float] = {}
+    for key in METRIC_KEYS:
+        have = sum(key in r for r in rows)
+        if have == 0:
+            continue
+        if have != len(rows):
+            raise ValueError(
+                f"metric {key!r} is in {have} of {len(rows)} rows; give it for every sample or none"
+            )
+        out[key] = float(np.mean([float(r[key]) for r in rows]))
+    out["n"] = len(rows)
+    return out
