@@ -1,0 +1,265 @@
+"""The full 3D gaze-target pipeline: gaze module -> field-of-view maps -> heatmap.
+
+``GazeTargetPipeline(gaze_module, heatmap_module)`` runs (paper, Fig. 2 a-c; GFIE):
+
+1. the gaze module (:class:`~gtd.models.gaze.PoseDepthGaze` or
+   :class:`~gtd.models.gaze.HeadCropGaze`) predicts a unit gaze vector ``g``;
+2. :func:`gtd.geometry.fov_maps` turns the depth map, the eye position and ``g`` into
+   ``[V, V^alpha]`` (differentiable in ``g``, so the heatmap loss also trains the gaze
+   module end to end);
+3. :class:`~gtd.models.heatmap.HeatmapEncoderDecoder` predicts the 2D heatmap from the
+   scene image, the head mask and the FoV maps.
+
+The 3D target retrieval (Fig. 2 d) is evaluation-only and lives in ``gtd.retrieval``; the
+losses live with the training loop. For multi-stage training, load a trained standalone
+gaze module into the pipeline with ``pipeline.gaze.load_state_dict(gaze_model.state_dict())``
+(same preset family, e.g. ``gaze_posedepth_r50`` into ``gtd_posedepth_r50``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from torch import Tensor, nn
+
+from gtd.geometry import fov_maps
+from gtd.models.gaze import (
+    HEADCROP_CPU,
+    HEADCROP_R50,
+    POSEDEPTH_CPU,
+    POSEDEPTH_R50,
+    HeadCropGaze,
+    HeadCropGazeConfig,
+    PoseDepthGaze,
+    PoseDepthGazeConfig,
+)
+from gtd.models.heatmap import HeatmapEncoderDecoder, HeatmapEncoderDecoderConfig
+from gtd.models.registry import InputSpec, get_input, make_config, register_arch, register_model
+
+__all__ = ["GazeTargetPipeline", "GazeTargetPipelineConfig"]
+
+_GAZE_CONFIGS: dict[str, type] = {"PoseDepthGaze": PoseDepthGazeConfig, "HeadCropGaze": HeadCropGazeConfig}
+_GAZE_CLASSES: dict[str, type[nn.Module]] = {"PoseDepthGaze": PoseDepthGaze, "HeadCropGaze": HeadCropGaze}
+# Batch keys the pipeline itself reads, besides those of its gaze module.
+_PIPELINE_INPUTS = ("image", "head_mask", "depth", "eye_xyz", "intrinsics", "full_size")
+
+
+@dataclass(frozen=True)
+class GazeTargetPipelineConfig:
+    """Config of :class:`GazeTargetPipeline`.
+
+    gaze: the gaze module's config (:class:`PoseDepthGazeConfig` or
+        :class:`HeadCropGazeConfig`; a mapping with its ``arch`` key is converted).
+    heatmap: the heatmap module's config (a mapping is converted). Its ``image_size`` is
+        the S of the scene image, head mask and depth map; a pose + depth gaze module must
+        have the same ``image_size`` since it reads the same depth map.
+    fov_alpha: exponent of the sharpened FoV map ``V^alpha`` (3 in GFIE and the paper).
+    """
+
+    arch: str = "GazeTargetPipeline"
+    gaze: PoseDepthGazeConfig | HeadCropGazeConfig = field(default_factory=PoseDepthGazeConfig)
+    heatmap: HeatmapEncoderDecoderConfig = field(default_factory=HeatmapEncoderDecoderConfig)
+    fov_alpha: float = 3.0
+
+    def __post_init__(self) -> None:
+        if self.arch != "GazeTargetPipeline":
+            raise ValueError(f"GazeTargetPipelineConfig.arch must be 'GazeTargetPipeline', got {self.arch!r}")
+        if isinstance(self.gaze, Mapping):
+            arch = self.gaze.get("arch")
+            if arch not in _GAZE_CONFIGS:
+                raise ValueError(f"gaze config has arch {arch!r}; expected one of {sorted(_GAZE_CONFIGS)}")
+            object.__setattr__(self, "gaze", make_config(_GAZE_CONFIGS[arch], {}, self.gaze))
+        if isinstance(self.heatmap, Mapping):
+            object.__setattr__(self, "heatmap", make_config(HeatmapEncoderDecoderConfig, {}, self.heatmap))
+        if not isinstance(self.gaze, tuple(_GAZE_CONFIGS.values())):
+            raise TypeError(f"gaze must be a gaze module config, got {type(self.gaze).__name__}")
+        if not isinstance(self.heatmap, HeatmapEncoderDecoderConfig):
+            raise TypeError(
+                f"heatmap must be a HeatmapEncoderDecoderConfig, got {type(self.heatmap).__name__}")
+        gaze_size = getattr(self.gaze, "image_size", None)
+        if gaze_size is not None and gaze_size != self.heatmap.image_size:
+            raise ValueError(
+                f"the gaze module reads {gaze_size}x{gaze_size} depth maps but the heatmap module "
+                f"{self.heatmap.image_size}x{self.heatmap.image_size} images: both read the same "
+                "batch, set one image_size for both")
+        if not self.fov_alpha >= 1.0:
+            raise ValueError(f"fov_alpha must be >= 1, got {self.fov_alpha}")
+
+
+@register_arch
+class GazeTargetPipeline(nn.Module):
+    """Gaze module -> FoV maps -> heatmap (see the module docstring).
+
+    Args:
+        gaze_module: a :class:`PoseDepthGaze` or :class:`HeadCropGaze`.
+        heatmap_module: a :class:`HeatmapEncoderDecoder`.
+        fov_alpha: exponent of ``V^alpha``.
+
+    Raises:
+        TypeError: modules of the wrong kind.
+        ValueError: modules of inconsistent image sizes.
+    """
+
+    config_cls = GazeTargetPipelineConfig
+
+    def __init__(self, gaze_module: nn.Module, heatmap_module: HeatmapEncoderDecoder,
+                 *, fov_alpha: float = 3.0) -> None:
+        super().__init__()
+        if not isinstance(gaze_module, tuple(_GAZE_CLASSES.values())):
+            raise TypeError(f"gaze_module must be one of {sorted(_GAZE_CLASSES)}, "
+                             f"got {type(gaze_module).__name__}")
+        if not isinstance(heatmap_module, HeatmapEncoderDecoder):
+            raise TypeError(
+                f"heatmap_module must be a HeatmapEncoderDecoder, got {type(heatmap_module).__name__}")
+        self.config = GazeTargetPipelineConfig(
+            gaze=gaze_module.config, heatmap=heatmap_module.config, fov_alpha=fov_alpha)
+        self.gaze = gaze_module
+        self.heatmap = heatmap_module
+
+    @classmethod
+    def from_config(cls, config: GazeTargetPipelineConfig, *,
+                    load_pretrained: bool = True) -> GazeTargetPipeline:
+        """Build both modules from ``config`` (backbones initialised as it says when ``load_pretrained``)."""
+        gaze = _GAZE_CLASSES[config.gaze.arch](config.gaze, load_pretrained=load_pretrained)
+        heatmap = HeatmapEncoderDecoder(config.heatmap, load_pretrained=load_pretrained)
+        return cls(gaze, heatmap, fov_alpha=config.fov_alpha)
+
+    @property
+    def inputs(self) -> tuple[str, ...]:
+        """Batch keys read by :meth:`forward` (plus "gaze_vec" with ``oracle_gaze=True``)."""
+        return tuple(dict.fromkeys((*self.gaze.inputs, *_PIPELINE_INPUTS)))
+
+    @property
+    def input_spec(self) -> InputSpec:
+        gaze_spec = self.gaze.input_spec
+        return InputSpec(inputs=self.inputs, image_size=self.config.heatmap.image_size,
+                         head_crop_size=gaze_spec.head_crop_size,
+                         heatmap_size=self.config.heatmap.heatmap_size, joints=gaze_spec.joints)
+
+    def forward(self, batch: Mapping[str, Tensor], *, oracle_gaze: bool = False) -> dict[str, Tensor]:
+        """Run the pipeline on a batch.
+
+        Args:
+            batch: the gaze module's inputs plus "image" (B, 3, S, S) ImageNet-normalised,
+                "head_mask" (B, 1, S, S) {0, 1}, "depth" (B, 1, S, S) metres (0 = invalid),
+                "eye_xyz" (B, 3) metres, "intrinsics" (B, 4) ``[fx, fy, cx, cy]`` and
+                "full_size" (B, 2) ``[W, H]`` of the full-resolution image; with
+                ``oracle_gaze`` also "gaze_vec" (B, 3) unit.
+            oracle_gaze: compute the FoV maps from the ground-truth "gaze_vec" instead of
+                the prediction (oracle / teacher-forcing ablation; the heatmap loss then
+                does not reach the gaze module). The predicted gaze is returned either way.
+
+        Returns:
+            "gaze": (B, 3) float32 predicted unit gaze; "heatmap": (B, 1, Hm, Hm) float32
+            (target: a Gaussian peaking at 1); "fov": (B, 2, S, S) float32 ``[V, V^alpha]``
+            as fed to the heatmap module.
+        """
+        name, s = type(self).__name__, self.config.heatmap.image_size
+        image = get_input(batch, "image", (None, 3, s, s), name)
+        b = image.shape[0]
+        head_mask = get_input(batch, "head_mask", (b, 1, s, s), name)
+        depth = get_input(batch, "depth", (b, 1, s, s), name)
+        eye = get_input(batch, "eye_xyz", (b, 3), name)
+        intrinsics = get_input(batch, "intrinsics", (b, 4), name)
+        full_size = get_input(batch, "full_size", (b, 2), name)
+        gaze = self.gaze(batch)["gaze"]  # (B, 3)
+        if gaze.shape[0] != b:
+            raise ValueError(f"{name}: the gaze module's inputs have batch size {gaze.shape[0]}, "
+                             f"the image {b}")
+        fov_gaze = get_input(batch, "gaze_vec", (b, 3), name) if oracle_gaze else gaze
+        fov = fov_maps(depth, eye, fov_gaze, intrinsics, full_size,
+                       alpha=self.config.fov_alpha)  # (B, 2, S, S)
+        heatmap = self.heatmap(image, head_mask, fov)  # (B, 1, Hm, Hm)
+        return {"gaze": gaze, "heatmap": heatmap, "fov": fov}
+
+
+def pipeline_config(
+    gaze_config_cls: type,
+    gaze_defaults: Mapping[str, Any],
+    heatmap_defaults: Mapping[str, Any],
+    overrides: Mapping[str, Any],
+) -> GazeTargetPipelineConfig:
+    """The config of a pipeline preset with ``overrides`` applied.
+
+    ``overrides`` may hold the pipeline's own fields (``arch``, ``fov_alpha``), nested
+    ``gaze`` / ``heatmap`` mappings of sub-config fields (applied last, as
+    ``dataclasses.asdict(config)`` gives them), and flat sub-config fields, each applied
+    to every sub-config that has it (``pretrained="none"`` and ``image_size=128`` reach
+    both modules; ``heatmap_size`` the heatmap module; ``joints`` the gaze module).
+
+    Raises:
+        ValueError: a key that no config has, or invalid values.
+    """
+    over = dict(overrides)
+    gaze_nested = dict(over.pop("gaze", None) or {})
+    heat_nested = dict(over.pop("heatmap", None) or {})
+    top = {k: over.pop(k) for k in ("arch", "fov_alpha") if k in over}
+    gaze_fields = {f.name for f in dataclasses.fields(gaze_config_cls)} - {"arch"}
+    heat_fields = {f.name for f in dataclasses.fields(HeatmapEncoderDecoderConfig)} - {"arch"}
+    unknown = sorted(k for k in over if k not in gaze_fields | heat_fields)
+    if unknown:
+        raise ValueError(
+            f"unknown pipeline override(s) {unknown}; valid: arch, fov_alpha, gaze={{...}}, heatmap={{...}}, "
+            f"and the fields of {gaze_config_cls.__name__} {sorted(gaze_fields)} or of "
+            f"HeatmapEncoderDecoderConfig {sorted(heat_fields)}")
+    gaze_flat = {k: v for k, v in over.items() if k in gaze_fields}
+    heat_flat = {k: v for k, v in over.items() if k in heat_fields}
+    gaze_cfg = make_config(gaze_config_cls, {**gaze_defaults, **gaze_flat}, gaze_nested)
+    heat_cfg = make_config(HeatmapEncoderDecoderConfig, {**heatmap_defaults, **heat_flat}, heat_nested)
+    return make_config(GazeTargetPipelineConfig, {}, {"gaze": gaze_cfg, "heatmap": heat_cfg, **top})
+
+
+# ---------------------------------------------------------------------------------------------
+# Presets; the _cpu variants are the same architectures with ResNet-18s and smaller inputs
+# (S = 64, heatmap 32x32, head crop 64x64; the decoder's native 24x24 output is resized to
+# 32x32), sized so that a training step of batch 16 takes a fraction of a second on 2 CPU cores.
+
+HEATMAP_R50: dict[str, Any] = {"backbone": "resnet50", "image_size": 224, "heatmap_size": 64}
+HEATMAP_CPU: dict[str, Any] = {"backbone": "resnet18", "image_size": 64, "heatmap_size": 32}
+
+
+def _build(gaze_cls: type, gaze_defaults: Mapping[str, Any], heatmap_defaults: Mapping[str, Any],
+           overrides: Mapping[str, Any]) -> GazeTargetPipeline:
+    config = pipeline_config(gaze_cls, gaze_defaults, heatmap_defaults, overrides)
+    return GazeTargetPipeline.from_config(config)
+
+
+@register_model
+def gtd_posedepth_r50(**overrides: Any) -> GazeTargetPipeline:
+    """The paper's pipeline: pose + depth gaze (ResNet-50, 13 joints) + ResNet-50 heatmap;
+    S = 224 (image, head mask, depth), heatmap 64x64."""
+    return _build(PoseDepthGazeConfig, POSEDEPTH_R50, HEATMAP_R50, overrides)
+
+
+@register_model
+def gtd_posedepth_r50_full(**overrides: Any) -> GazeTargetPipeline:
+    """:func:`gtd_posedepth_r50` with all 17 COCO joints (the paper's ablation)."""
+    return _build(PoseDepthGazeConfig, {**POSEDEPTH_R50, "joints": "full"}, HEATMAP_R50, overrides)
+
+
+@register_model
+def gtd_headcrop_r50(**overrides: Any) -> GazeTargetPipeline:
+    """GFIE's baseline pipeline: head-crop gaze (ResNet-50, 224x224 crop) + ResNet-50 heatmap;
+    S = 224, heatmap 64x64."""
+    return _build(HeadCropGazeConfig, HEADCROP_R50, HEATMAP_R50, overrides)
+
+
+@register_model
+def gtd_posedepth_r50_cpu(**overrides: Any) -> GazeTargetPipeline:
+    """CPU preset of :func:`gtd_posedepth_r50`: ResNet-18s, S = 64, heatmap 32x32, 13 joints."""
+    return _build(PoseDepthGazeConfig, POSEDEPTH_CPU, HEATMAP_CPU, overrides)
+
+
+@register_model
+def gtd_posedepth_r50_full_cpu(**overrides: Any) -> GazeTargetPipeline:
+    """CPU preset of :func:`gtd_posedepth_r50_full`: ResNet-18s, S = 64, heatmap 32x32, 17 joints."""
+    return _build(PoseDepthGazeConfig, {**POSEDEPTH_CPU, "joints": "full"}, HEATMAP_CPU, overrides)
+
+
+@register_model
+def gtd_headcrop_r50_cpu(**overrides: Any) -> GazeTargetPipeline:
+    """CPU preset of :func:`gtd_headcrop_r50`: ResNet-18s, head crop 64x64, S = 64, heatmap 32x32."""
+    return _build(HeadCropGazeConfig, HEADCROP_CPU, HEATMAP_CPU, overrides)
