@@ -1,0 +1,687 @@
+"""GFIE-layout dataset for gaze target detection (the real GFIE, or a synthgaze folder).
+
+Reads the layout of GFIE (Hu et al., CVPR 2023) described in ``docs/format.md``:
+``rgb/{split}/scene{N}/{FFFF}.jpg``, ``depth/{split}/scene{N}/{FFFF}.npy`` (float metres, NaN
+invalid) or ``.png`` (uint16 millimetres, 0 invalid), ``CameraKinect.npy``,
+``{split}_annotation.txt``, plus synthgaze's optional ``extras/{split}/scene{N}/{FFFF}.json``
+(key points, per-frame intrinsics). One sample per annotation row (one row per person per
+frame). All labels follow :mod:`synthgaze.camera` (OpenCV camera frame, metres; integer
+pixel coordinates at pixel centres); normalised 2D coordinates are GFIE's ``u / W, v / H``.
+
+One sample's way: annotation row -> labels in full-resolution pixels
+(:class:`gtd.transforms.Geometry`) -> augmentation (jitter, crop, flip: exact arithmetic
+on the labels; the pixels are cut and resized to match) -> privacy blur -> tensors.
+
+Privacy: with ``DataConfig.blur_head`` (the default), the scene image is Gaussian-blurred
+inside the head box of every person of the frame (sigma = 1/4 of the box's longer side,
+:data:`gtd.transforms.HEAD_BLUR_SIGMA`) before any model sees it. ``head_crop`` is the
+unblurred face of the face-based baseline; set ``head_crop_size=None`` for a pipeline that
+never touches a face.
+
+Reproducible augmentation: sample ``i`` of epoch ``e`` draws from
+``numpy.random.default_rng(SeedSequence(seed, spawn_key=(AUGMENT_STREAM, e, i)))``, so
+the augmentation depends only on ``(seed, epoch, index)``, never on worker count, batch
+composition or order. Call ``dataset.set_epoch(e)`` before iterating epoch ``e``; the
+loaders of :func:`make_loader` start fresh workers per epoch (``persistent_workers=False``),
+which copy the dataset and therefore see the new epoch.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from gtd import transforms as T
+from gtd.geometry import POSE_JOINTS, normalize_pose
+
+log = logging.getLogger(__name__)
+
+# GFIE's 16 annotation columns, in GFIE's order (used only when a file has no header row).
+GFIE_COLUMNS = (
+    "scene_id", "frame_id", "h_x_min", "h_y_min", "h_x_max", "h_y_max", "eye_u", "eye_v",
+    "eye_X", "eye_Y", "eye_Z", "gaze_u", "gaze_v", "gaze_X", "gaze_Y", "gaze_Z",
+)
+INTEGER_COLUMNS = ("scene_id", "frame_id", "person_index", "person_id", "frame_index")
+SPLITS = ("train", "valid", "test")
+KEYPOINT_KEYS = {"detected": "keypoints_2d_detected", "exact": "keypoints_2d"}
+# spawn_key stream of the augmentation generators (apart from any other use of the seed).
+AUGMENT_STREAM = 7
+# JPEG decoding scales tried (libjpeg decodes at 1/2, 1/4, 1/8 for a fraction of the cost).
+DECODE_SCALES = (8, 4, 2)
+# A reduced decode must keep at least this many pixels per output pixel on the short side.
+MIN_DECODE_OVERSAMPLING = 2.0
+_EXTRAS_CACHE = 512  # frames of parsed extras JSON kept per dataset copy (per worker)
+
+KEYPOINTS_HOWTO = (
+    "GFIE ships no skeletons: run a COCO-17 2D pose estimator on the RGB frames and write, per "
+    "frame, extras/{split}/scene{N}/{FFFF}.json with at least "
+    '{"persons": [{"keypoints_2d_detected": [[u, v, conf] x 17]}]} (see docs/format.md, '
+    '"Keypoints for the real GFIE"), or use keypoints=None for a model that needs none'
+)
+
+
+class DatasetError(ValueError):
+    """A dataset folder or file that does not follow the GFIE layout (message says how to fix)."""
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """What a sample contains and how it is augmented (stored in checkpoints).
+
+    image_size: S, side of the scene image, head mask and depth map (224 as GFIE; 112 for
+        CPU presets). Resizing ignores the aspect ratio (GFIE).
+    heatmap_size: side of the ground-truth heatmap (64 as GFIE).
+    heatmap_sigma: Gaussian sigma in heatmap cells; None = 3 * heatmap_size / 64 (GFIE's 3 at
+        64, scaled so that it covers the same fraction of the image at any size).
+    head_crop_size: side of the (unblurred) head crop of the face-based baseline, or None to
+        compute none.
+    joints: ``"upper"`` (13 joints, the paper) or ``"full"`` (17) key points.
+    keypoints: ``"detected"`` (extras' ``keypoints_2d_detected``), ``"exact"``
+        (``keypoints_2d``, whose visibility flag serves as the confidence: 0 = outside the
+        image = missing), or None when the model uses no key points.
+    blur_head: the privacy rule: blur inside head boxes before any model sees the image.
+    aug_head_jitter, aug_crop, aug_flip, aug_color: GFIE's augmentations, each applied with
+        probability ``aug_prob`` (only for ``train=True`` datasets).
+    reduced_decode: decode JPEGs at 1/2, 1/4 or 1/8 resolution when ``image_size`` is much
+        smaller than the frame (never when a head crop is needed); labels stay exact.
+    """
+
+    image_size: int = 224
+    heatmap_size: int = 64
+    heatmap_sigma: float | None = None
+    head_crop_size: int | None = 224
+    joints: str = "upper"
+    keypoints: str | None = "detected"
+    blur_head: bool = True
+    aug_head_jitter: bool = True
+    aug_crop: bool = True
+    aug_flip: bool = True
+    aug_color: bool = True
+    aug_prob: float = 0.5
+    reduced_decode: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("image_size", "heatmap_size"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"DataConfig.{name} must be a positive int, got {v!r}")
+        if self.head_crop_size is not None and (not isinstance(self.head_crop_size, int)
+                                                or self.head_crop_size < 1):
+            raise ValueError(f"DataConfig.head_crop_size must be a positive int or None, "
+                             f"got {self.head_crop_size!r}")
+        if self.heatmap_sigma is not None and not self.heatmap_sigma > 0:
+            raise ValueError(f"DataConfig.heatmap_sigma must be > 0 or None, got {self.heatmap_sigma!r}")
+        if self.joints not in POSE_JOINTS:
+            raise ValueError(f"DataConfig.joints must be one of {sorted(POSE_JOINTS)}, got {self.joints!r}")
+        if self.keypoints is not None and self.keypoints not in KEYPOINT_KEYS:
+            raise ValueError(f"DataConfig.keypoints must be one of {sorted(KEYPOINT_KEYS)} or None, "
+                             f"got {self.keypoints!r}")
+        if not 0.0 <= self.aug_prob <= 1.0:
+            raise ValueError(f"DataConfig.aug_prob must be in [0, 1], got {self.aug_prob!r}")
+
+    @property
+    def sigma(self) -> float:
+        """The heatmap sigma in cells (``heatmap_sigma`` or 3 * heatmap_size / 64)."""
+        return float(self.heatmap_sigma) if self.heatmap_sigma is not None else 3.0 * self.heatmap_size / 64
+
+
+# ---------------------------------------------------------------------------------------
+# Files
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def read_annotations(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a GFIE ``*_annotation.txt`` by column name.
+
+    Comma-separated with a header row; any extra columns and any column order are allowed;
+    a header without rows is an empty split.
+    A file without a header row is accepted only with exactly GFIE's 16 columns, in GFIE's
+    order. Returns ``{column: (N,) array}``: float64 for numbers, int64 for the integer
+    columns (:data:`INTEGER_COLUMNS`), str for non-numeric extra columns.
+
+    Raises DatasetError for a missing/empty file, ragged rows, missing GFIE columns (naming
+    them), or non-numeric / non-finite values in GFIE's columns.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"annotation file {path} does not exist")
+    with open(path, newline="") as f:
+        lines = [row for row in csv.reader(f) if row and any(c.strip() for c in row)]
+    if not lines:
+        raise DatasetError(f"annotation file {path} is empty")
+    header = [c.strip() for c in lines[0]]
+    if all(_is_number(c) for c in header):
+        if len(header) != len(GFIE_COLUMNS):
+            raise DatasetError(f"{path} has no header row and {len(header)} columns; a header naming the "
+                               f"columns is required (GFIE's are: {', '.join(GFIE_COLUMNS)})")
+        log.warning("%s has no header row: assuming GFIE's 16 columns in GFIE's order", path)
+        header, body = list(GFIE_COLUMNS), lines
+    else:
+        body = lines[1:]
+    missing = [c for c in GFIE_COLUMNS if c not in header]
+    if missing:
+        raise DatasetError(f"{path} lacks the GFIE column(s) {', '.join(missing)} "
+                           f"(found: {', '.join(header)})")
+    for k, row in enumerate(body):
+        if len(row) != len(header):
+            raise DatasetError(f"{path} line {k + 2}: {len(row)} fields, the header has {len(header)}")
+    table = np.array(body, dtype=str).reshape(len(body), len(header))  # (N, C); N = 0: header only
+    out: dict[str, np.ndarray] = {}
+    for j, name in enumerate(header):
+        if not name:
+            name = f"column{j}"
+        col = np.char.strip(table[:, j])
+        try:
+            values = col.astype(np.float64)
+        except ValueError:
+            if name in GFIE_COLUMNS or name in INTEGER_COLUMNS:
+                bad = next(k for k, c in enumerate(col) if not _is_number(c))
+                raise DatasetError(f"{path} line {bad + 2}: column {name} holds {col[bad]!r}, "
+                                   f"not a number") from None
+            out[name] = col
+            continue
+        if name in GFIE_COLUMNS and not np.all(np.isfinite(values)):
+            bad = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise DatasetError(f"{path} line {bad + 2}: column {name} is not finite ({col[bad]!r})")
+        if name in INTEGER_COLUMNS:
+            if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
+                raise DatasetError(f"{path}: column {name} must hold integers")
+            values = values.astype(np.int64)
+        out[name] = values
+    return out
+
+
+def read_intrinsics(path: str | os.PathLike) -> np.ndarray:
+    """``CameraKinect.npy`` -> (4,) float64 ``[fx, fy, cx, cy]`` pixels (a 3x3 K is accepted too)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path} does not exist: a GFIE folder holds the camera intrinsics "
+                           f"[fx, fy, cx, cy] in CameraKinect.npy")
+    try:
+        v = np.asarray(np.load(path, allow_pickle=False), dtype=np.float64)
+    except (ValueError, OSError) as e:
+        raise DatasetError(f"cannot read {path} as a NumPy array: {e}") from e
+    if v.shape == (3, 3):
+        v = np.array([v[0, 0], v[1, 1], v[0, 2], v[1, 2]])
+    v = v.reshape(-1)
+    if v.size != 4 or not np.all(np.isfinite(v)) or v[0] <= 0 or v[1] <= 0:
+        raise DatasetError(f"{path} must hold 4 finite numbers [fx, fy, cx, cy] with fx, fy > 0, "
+                           f"got {v.tolist()}")
+    return v
+
+
+def read_depth(path: str | os.PathLike, mmap: bool = False) -> np.ndarray:
+    """Read one depth map: ``.npy`` float metres or synthgaze's png16 ``.png`` (uint16
+    millimetres, decoded by :func:`synthgaze.writer.png16_to_depth`).
+
+    Returns (H, W) metres with invalid pixels as NaN (NaN, and values <= 0, as
+    :func:`synthgaze.writer.read_depth`): float32, or with ``mmap=True`` and a ``.npy`` file a
+    read-only memory map in the file's dtype whose values <= 0 are left as they are (every
+    consumer here treats them as invalid) so that only the pixels used are read.
+    """
+    path = Path(path)
+    if path.suffix == ".npy":
+        try:
+            d = np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+        except (ValueError, OSError) as e:
+            raise DatasetError(f"cannot read depth {path}: {e}") from e
+        if d.ndim == 2 and not mmap:
+            d = d.astype(np.float32, copy=True)
+            with np.errstate(invalid="ignore"):
+                d[~(d > 0)] = np.nan
+    elif path.suffix == ".png":
+        from synthgaze.writer import png16_to_depth  # imported here: it brings the generator's modules
+
+        mm = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if mm is None:
+            raise DatasetError(f"cannot read depth {path}")
+        if mm.ndim != 2 or mm.dtype != np.uint16:
+            raise DatasetError(f"depth PNG {path} must be single-channel uint16 millimetres, got "
+                               f"{mm.dtype} of shape {mm.shape}")
+        d = png16_to_depth(mm)
+    else:
+        raise DatasetError(f"unknown depth file type {path.suffix!r} ({path}); expected .npy or .png")
+    if d.ndim != 2:
+        raise DatasetError(f"depth {path} must be an (H, W) map, got shape {d.shape}")
+    return d
+
+
+def decode_scale(width: int, height: int, config: DataConfig) -> int:
+    """JPEG decoding scale (1, 2, 4 or 8) for a ``width x height`` frame.
+
+    The largest scale that divides both sides (so full-resolution pixel boundaries stay
+    exact) and keeps ``MIN_DECODE_OVERSAMPLING * image_size`` pixels on the short side;
+    1 when a head crop is needed (it wants the face's full resolution) or
+    ``reduced_decode`` is off.
+    """
+    if not config.reduced_decode or config.head_crop_size is not None:
+        return 1
+    for r in DECODE_SCALES:
+        if width % r == 0 and height % r == 0 and min(width, height) / r >= (
+                MIN_DECODE_OVERSAMPLING * config.image_size):
+            return r
+    return 1
+
+
+_REDUCED_FLAGS = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
+                  8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
+def _decode_rgb(path: Path, scale: int) -> np.ndarray:
+    """(h, w, 3) uint8 BGR, decoded at 1/scale."""
+    img = cv2.imread(str(path), _REDUCED_FLAGS[scale])
+    if img is None:
+        raise DatasetError(f"cannot read image {path}" + ("" if path.is_file() else " (no such file)"))
+    return img
+
+
+# ---------------------------------------------------------------------------------------
+# Dataset
+
+
+class GFIEDataset(Dataset):
+    """One split of a GFIE-layout folder; one sample per annotation row.
+
+    Args:
+        root: the dataset folder (holding ``rgb/``, ``depth/``, ``CameraKinect.npy``,
+            ``{split}_annotation.txt``, optionally ``extras/``).
+        split: ``"train"``, ``"valid"`` or ``"test"`` (any ``{split}_annotation.txt`` works).
+        config: :class:`DataConfig`.
+        train: apply the augmentations (reproducibly, see :meth:`set_epoch`).
+        seed: master seed of the augmentations.
+
+    Each sample (``dataset[i]``) is a dict of tensors, float32 unless said; ``S`` =
+    ``image_size``, ``W x H`` = the (cropped) full-resolution frame:
+
+    - ``image`` (3, S, S): RGB resized with aspect ignored, the head box of every person of
+      the frame blurred if ``blur_head``, colour-jittered, ImageNet-normalised.
+    - ``head_mask`` (1, S, S): {0, 1}, 1 on the head box (:func:`gtd.transforms.box_region`).
+    - ``depth`` (1, S, S): metres, bicubic from full resolution, 0 = invalid
+      (:func:`gtd.transforms.resize_depth`: invalid pixels never bleed into valid ones).
+    - ``keypoints`` (J, 2), ``keypoints_valid`` (J,) bool: :func:`gtd.geometry.normalize_pose`
+      of the (cropped, flipped) key points; only when ``config.keypoints`` is set.
+    - ``head_crop`` (3, Sh, Sh): the UNBLURRED head box grown by 10%, ImageNet-normalised;
+      only when ``config.head_crop_size`` is set.
+    - ``eye_xyz``, ``target_xyz`` (3,): metres, camera frame. ``gaze_vec`` (3,): unit vector
+      ``normalize(target_xyz - eye_xyz)``.
+    - ``eye_uv``, ``target_uv`` (2,): ``(u / W, v / H)``. ``head_box`` (4,): normalised the same.
+    - ``heatmap`` (1, Hm, Hm): Gaussian at ``target_uv * Hm``, peak 1
+      (:func:`gtd.transforms.gaussian_heatmap`).
+    - ``intrinsics`` (4,): ``[fx, fy, cx, cy]`` of the (cropped, flipped) full-resolution frame.
+    - ``full_size`` (2,): ``[W, H]``. ``index`` () int64: the row.
+    """
+
+    def __init__(self, root: str | os.PathLike, split: str, config: DataConfig, train: bool,
+                 seed: int = 0) -> None:
+        self.root = Path(root)
+        self.split = str(split)
+        self.config = config
+        self.train = bool(train)
+        if int(seed) < 0:
+            raise ValueError(f"seed must be >= 0, got {seed}")
+        self.seed = int(seed)
+        self.epoch = 0
+        if not self.root.is_dir():
+            raise DatasetError(f"dataset folder {self.root} does not exist")
+        ann = self.root / f"{self.split}_annotation.txt"
+        if not (self.root / "rgb").is_dir() or not (self.root / "depth").is_dir():
+            raise DatasetError(f"{self.root} is not a GFIE-layout folder: expected "
+                               f"rgb/{{split}}/scene{{N}}/, "
+                               f"depth/{{split}}/scene{{N}}/, CameraKinect.npy and {{split}}_annotation.txt "
+                               f"(see docs/format.md)")
+        if not ann.is_file():
+            found = sorted(p.name for p in self.root.glob("*_annotation.txt"))
+            raise DatasetError(f"{self.root} has no {ann.name} (split {self.split!r}); annotation files "
+                               f"found: {', '.join(found) or 'none'}")
+        self.columns = read_annotations(ann)
+        self._n = len(self.columns["scene_id"])
+        self._intrinsics = read_intrinsics(self.root / "CameraKinect.npy")
+        c = self.columns
+        self._person_index = c["person_index"] if "person_index" in c else np.zeros(self._n, np.int64)
+        gaze = np.stack([c["gaze_X"] - c["eye_X"], c["gaze_Y"] - c["eye_Y"], c["gaze_Z"] - c["eye_Z"]], 1)
+        short = np.linalg.norm(gaze, axis=1) < 1e-9
+        if short.any():
+            k = int(np.flatnonzero(short)[0])
+            raise DatasetError(f"{ann} line {k + 2}: the gaze target coincides with the eye "
+                               f"(no gaze direction)")
+        # rows of the same frame (their head boxes are all blurred)
+        keys = np.stack([c["scene_id"], c["frame_id"]], 1)
+        _, frame_of_row = np.unique(keys, axis=0, return_inverse=True)
+        order = np.argsort(frame_of_row.reshape(-1), kind="stable")
+        bounds = np.flatnonzero(np.diff(frame_of_row.reshape(-1)[order])) + 1
+        groups = np.split(order, bounds)
+        self._frame_rows = [None] * self._n
+        for g in groups:
+            for r in g:
+                self._frame_rows[r] = g
+        self._rows: list[dict[str, Any]] | None = None
+        self._extras_cache: OrderedDict[Path, dict | None] = OrderedDict()
+        self.has_extras = (self.root / "extras" / self.split).is_dir()
+        self._depth_ext = ".npy"
+        self.image_size: tuple[int, int] | None = None  # (W, H) of the first frame
+        if self._n == 0:
+            log.warning("%s has no rows: the %s split of %s is empty", ann, self.split, self.root)
+            return
+        # What the first row tells about the whole split.
+        self._depth_ext = None
+        for ext in (".npy", ".png"):
+            if self._path("depth", 0, ext).is_file():
+                self._depth_ext = ext
+                break
+        if self._depth_ext is None:
+            raise DatasetError(f"no depth for the first row of {ann.name}: expected "
+                               f"{self._path('depth', 0, '.npy')} (or .png)")
+        if not self._path("rgb", 0, ".jpg").is_file():
+            raise DatasetError(f"no image for the first row of {ann.name}: expected "
+                               f"{self._path('rgb', 0, '.jpg')}")
+        if config.keypoints is not None:
+            key = KEYPOINT_KEYS[config.keypoints]
+            if not self.has_extras:
+                raise DatasetError(f"DataConfig.keypoints={config.keypoints!r} needs key points, but "
+                                   f"{self.root / 'extras' / self.split} does not exist. {KEYPOINTS_HOWTO}")
+            person = self._person_extras(0)
+            if key not in person:
+                raise DatasetError(f"{self._path('extras', 0, '.json')} has no {key!r} for person "
+                                   f"{self._person_index[0]}. {KEYPOINTS_HOWTO}")
+        depth0 = read_depth(self._path("depth", 0, self._depth_ext), mmap=True)
+        self.image_size = (int(depth0.shape[1]), int(depth0.shape[0]))
+        log.info("GFIE %s split of %s: %d rows, %dx%d, depth %s, extras %s, train=%s", self.split, self.root,
+                 self._n, *self.image_size, self._depth_ext, "yes" if self.has_extras else "no", self.train)
+
+    # -- bookkeeping -------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return self._n
+
+    def set_epoch(self, epoch: int) -> None:
+        """Select the augmentations of epoch ``epoch`` (call before iterating it)."""
+        if int(epoch) < 0:
+            raise ValueError(f"epoch must be >= 0, got {epoch}")
+        self.epoch = int(epoch)
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        """The annotation table as one dict per row (column -> Python scalar), for reports."""
+        if self._rows is None:
+            names = list(self.columns)
+            cols = [self.columns[n].tolist() for n in names]
+            self._rows = [dict(zip(names, vals, strict=True)) for vals in zip(*cols, strict=True)]
+        return self._rows
+
+    def rng(self, index: int) -> np.random.Generator:
+        """The augmentation generator of sample ``index`` at the current epoch."""
+        ss = np.random.SeedSequence(self.seed, spawn_key=(AUGMENT_STREAM, self.epoch, int(index)))
+        return np.random.default_rng(ss)
+
+    def _check_index(self, i: int) -> int:
+        i = int(i)
+        if not -self._n <= i < self._n:
+            raise IndexError(f"index {i} out of range for a dataset of {self._n} rows")
+        return i % self._n
+
+    def _path(self, kind: str, i: int, ext: str) -> Path:
+        s, f = int(self.columns["scene_id"][i]), int(self.columns["frame_id"][i])
+        return self.root / kind / self.split / f"scene{s}" / f"{f:04d}{ext}"
+
+    def _depth_path(self, i: int) -> Path:
+        p = self._path("depth", i, self._depth_ext)
+        if p.is_file():
+            return p
+        other = self._path("depth", i, ".png" if self._depth_ext == ".npy" else ".npy")
+        if other.is_file():
+            return other
+        raise DatasetError(f"missing depth file {p} (row {i})")
+
+    def _extras(self, i: int) -> dict | None:
+        """Parsed extras JSON of row ``i``'s frame, None when the split has no extras."""
+        if not self.has_extras:
+            return None
+        p = self._path("extras", i, ".json")
+        if p in self._extras_cache:
+            self._extras_cache.move_to_end(p)
+            return self._extras_cache[p]
+        if p.is_file():
+            try:
+                with open(p) as f:
+                    data = json.load(f)
+            except (OSError, json.JSONDecodeError) as e:
+                raise DatasetError(f"cannot read extras {p}: {e}") from e
+            if not isinstance(data, dict):
+                raise DatasetError(f"extras {p} must hold a JSON object")
+        else:
+            data = None
+        self._extras_cache[p] = data
+        if len(self._extras_cache) > _EXTRAS_CACHE:
+            self._extras_cache.popitem(last=False)
+        return data
+
+    def _person_extras(self, i: int) -> dict:
+        ex = self._extras(i)
+        p = self._path("extras", i, ".json")
+        if ex is None:
+            raise DatasetError(f"missing extras file {p} (row {i}). {KEYPOINTS_HOWTO}")
+        persons = ex.get("persons")
+        k = int(self._person_index[i])
+        if not isinstance(persons, list) or not 0 <= k < len(persons):
+            raise DatasetError(f"{p} has no persons[{k}] (row {i}, person_index {k})")
+        return persons[k]
+
+    def _frame_intrinsics(self, i: int) -> np.ndarray:
+        ex = self._extras(i)
+        if ex is not None and "intrinsics" in ex:
+            k = np.asarray(ex["intrinsics"], dtype=np.float64).reshape(-1)
+            if k.size != 4 or not np.all(np.isfinite(k)):
+                raise DatasetError(f"{self._path('extras', i, '.json')}: intrinsics must be [fx, fy, cx, cy]")
+            return k
+        return self._intrinsics.copy()
+
+    def _keypoints(self, i: int) -> np.ndarray:
+        """(17, 3) float64 [u, v, conf] pixels of row ``i``'s person, NaN where missing."""
+        key = KEYPOINT_KEYS[self.config.keypoints]
+        person = self._person_extras(i)
+        if key not in person:
+            raise DatasetError(f"{self._path('extras', i, '.json')} has no {key!r} for person "
+                               f"{self._person_index[i]}. {KEYPOINTS_HOWTO}")
+        try:
+            kp = np.array([[np.nan if v is None else float(v) for v in j] for j in person[key]],
+                          dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise DatasetError(f"{self._path('extras', i, '.json')}: {key} must be 17 [u, v, conf]") from e
+        if kp.shape != (17, 3):
+            raise DatasetError(f"{self._path('extras', i, '.json')}: {key} must be 17 [u, v, conf], "
+                               f"got shape {kp.shape}")
+        return kp
+
+    def geometry(self, i: int, size: tuple[int, int] | None = None) -> T.Geometry:
+        """Labels of row ``i`` in full-resolution pixels, before augmentation.
+
+        ``size`` = ``(W, H)`` of the frame (read from its depth map when None).
+        """
+        i = self._check_index(i)
+        c = self.columns
+        if size is None:
+            d = read_depth(self._depth_path(i), mmap=True)
+            size = (int(d.shape[1]), int(d.shape[0]))
+        others = [r for r in self._frame_rows[i] if r != i]
+        ob = np.array([[c["h_x_min"][r], c["h_y_min"][r], c["h_x_max"][r], c["h_y_max"][r]] for r in others],
+                      dtype=np.float64).reshape(-1, 4)
+        return T.Geometry(
+            size=(int(size[0]), int(size[1])),
+            intrinsics=self._frame_intrinsics(i),
+            head_box=np.array([c["h_x_min"][i], c["h_y_min"][i], c["h_x_max"][i], c["h_y_max"][i]]),
+            eye_uv=np.array([c["eye_u"][i], c["eye_v"][i]]),
+            target_uv=np.array([c["gaze_u"][i], c["gaze_v"][i]]),
+            eye_xyz=np.array([c["eye_X"][i], c["eye_Y"][i], c["eye_Z"][i]]),
+            target_xyz=np.array([c["gaze_X"][i], c["gaze_Y"][i], c["gaze_Z"][i]]),
+            keypoints=self._keypoints(i) if self.config.keypoints is not None else None,
+            other_boxes=ob,
+        )
+
+    # -- samples -----------------------------------------------------------------------
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        i = self._check_index(i)
+        return self.sample(i, rng=self.rng(i) if self.train else None)
+
+    def sample(self, i: int, rng: np.random.Generator | None = None,
+               augmentation: T.Augmentation | None = None) -> dict[str, torch.Tensor]:
+        """Sample ``i`` (see the class docstring), augmented by ``augmentation`` if given, else
+        by one drawn from ``rng`` if given, else not augmented (whatever ``train`` says)."""
+        i = self._check_index(i)
+        cfg = self.config
+        s = cfg.image_size
+        depth_full = read_depth(self._depth_path(i), mmap=True)  # (H, W), NaN invalid
+        h_full, w_full = depth_full.shape
+        ex = self._extras(i)
+        if ex is not None and "image_size" in ex and tuple(ex["image_size"]) != (w_full, h_full):
+            raise DatasetError(f"{self._path('extras', i, '.json')} says image_size {ex['image_size']}, "
+                               f"the depth map is {w_full}x{h_full}")
+        g0 = self.geometry(i, size=(w_full, h_full))
+        scale = decode_scale(w_full, h_full, cfg)
+        aug = augmentation
+        if aug is None and rng is not None:
+            aug = T.sample_augmentation(rng, g0, prob=cfg.aug_prob, head_jitter=cfg.aug_head_jitter,
+                                        crop=cfg.aug_crop, flip=cfg.aug_flip, color=cfg.aug_color,
+                                        align=scale)
+        aug = aug or T.Augmentation()
+        g_pre = T.apply_geometry(g0, T.Augmentation(head_jitter=aug.head_jitter, crop=aug.crop))
+        g = T.flip_geometry(g_pre) if aug.flip else g_pre
+        x0, y0, x1, y1 = aug.crop if aug.crop is not None else (0, 0, w_full, h_full)
+        if any(v % scale for v in (x0, y0, x1, y1)):
+            scale = 1  # a crop off the decoding grid: decode at full resolution to stay exact
+        w, h = g.size
+
+        # scene image: decode (maybe reduced), cut, resize, flip, blur, jitter
+        bgr = _decode_rgb(self._path("rgb", i, ".jpg"), scale)
+        want = (-(-h_full // scale), -(-w_full // scale))
+        if bgr.shape[:2] != want:
+            raise DatasetError(f"image {self._path('rgb', i, '.jpg')} is {bgr.shape[1] * scale}x"
+                               f"{bgr.shape[0] * scale} but its depth map is {w_full}x{h_full}")
+        cut = bgr[y0 // scale:-(-y1 // scale), x0 // scale:-(-x1 // scale)]
+        down = cut.shape[0] > s or cut.shape[1] > s
+        scene = cv2.resize(cut, (s, s), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
+        scene = cv2.cvtColor(scene, cv2.COLOR_BGR2RGB)
+        if aug.flip:
+            scene = np.ascontiguousarray(scene[:, ::-1])
+        norm = np.array([w, h, w, h], dtype=np.float64)
+        box_n = g.head_box / norm
+        scene = scene.astype(np.float32) * np.float32(1.0 / 255.0)
+        if cfg.blur_head:
+            T.blur_boxes(scene, np.vstack([box_n[None], g.other_boxes / norm]))
+        images = [scene]
+        if cfg.head_crop_size is not None:
+            box = T.head_crop_box(g_pre.head_box) + np.array([x0, y0, x0, y0], dtype=np.float64)
+            hc = cv2.cvtColor(T.crop_resize(bgr, box, cfg.head_crop_size, scale), cv2.COLOR_BGR2RGB)
+            if aug.flip:
+                hc = hc[:, ::-1]
+            images.append(hc.astype(np.float32) * np.float32(1.0 / 255.0))
+        if aug.color is not None:
+            T.color_jitter(images, aug.color)
+
+        # depth: NaN -> 0, cut, resize (invalid-aware), flip
+        depth = T.resize_depth(depth_full[y0:y1, x0:x1], s)
+        if aug.flip:
+            depth = np.ascontiguousarray(depth[:, ::-1])
+
+        size2 = np.array([w, h], dtype=np.float64)
+        target_uv = g.target_uv / size2
+        gaze = g.target_xyz - g.eye_xyz
+        out = {
+            "image": torch.from_numpy(T.to_chw_normalized(images[0])),
+            "head_mask": torch.from_numpy(T.head_mask(box_n, s)[None]),
+            "depth": torch.from_numpy(depth[None]),
+        }
+        if g.keypoints is not None:
+            kp, valid = normalize_pose(g.keypoints, cfg.joints)
+            out["keypoints"] = torch.from_numpy(kp)
+            out["keypoints_valid"] = torch.from_numpy(valid)
+        if cfg.head_crop_size is not None:
+            out["head_crop"] = torch.from_numpy(T.to_chw_normalized(images[1]))
+        f32 = {
+            "eye_xyz": g.eye_xyz, "target_xyz": g.target_xyz, "gaze_vec": gaze / np.linalg.norm(gaze),
+            "eye_uv": g.eye_uv / size2, "target_uv": target_uv, "head_box": box_n,
+            "intrinsics": g.intrinsics, "full_size": size2,
+        }
+        out.update({k: torch.from_numpy(np.asarray(v, dtype=np.float32)) for k, v in f32.items()})
+        out["heatmap"] = torch.from_numpy(T.gaussian_heatmap(target_uv, cfg.heatmap_size, cfg.sigma)[None])
+        out["index"] = torch.tensor(i, dtype=torch.int64)
+        return out
+
+    def load_eval(self, i: int) -> dict[str, Any]:
+        """Full-resolution, un-augmented data of row ``i`` for GFIE's evaluation protocol.
+
+        Returns numpy data: ``depth`` (H, W) float32 metres, invalid (NaN) -> 0;
+        ``intrinsics`` (4,) float64 ``[fx, fy, cx, cy]``; ``eye_xyz``, ``target_xyz``,
+        ``gaze_vec`` (3,) float64 metres / unit; ``eye_uv``, ``target_uv`` (2,) and
+        ``head_box`` (4,) float64 normalised by ``(W, H)``; ``image_size`` ``(H, W)``;
+        ``scene_id``, ``frame_id``, ``person_index``, ``index`` ints.
+        """
+        i = self._check_index(i)
+        depth = np.nan_to_num(read_depth(self._depth_path(i)), nan=0.0, posinf=0.0, neginf=0.0)
+        h, w = depth.shape
+        g = self.geometry(i, size=(w, h))
+        size2 = np.array([w, h], dtype=np.float64)
+        gaze = g.target_xyz - g.eye_xyz
+        return {
+            "depth": depth.astype(np.float32, copy=False),
+            "intrinsics": g.intrinsics,
+            "eye_xyz": g.eye_xyz, "target_xyz": g.target_xyz, "gaze_vec": gaze / np.linalg.norm(gaze),
+            "eye_uv": g.eye_uv / size2, "target_uv": g.target_uv / size2,
+            "head_box": g.head_box / np.tile(size2, 2),
+            "image_size": (h, w),
+            "scene_id": int(self.columns["scene_id"][i]), "frame_id": int(self.columns["frame_id"][i]),
+            "person_index": int(self._person_index[i]), "index": i,
+        }
+
+
+def _worker_init(worker_id: int) -> None:
+    """One torch thread per worker (the cores are shared by the workers); seed the global
+    generators of any third-party code from torch's per-worker seed (gtd itself uses none).
+
+    OpenCV's thread count is left alone: ``cv2.setNumThreads`` in a forked worker can wait
+    forever on the parent's pool threads, which do not exist in the child.
+    """
+    del worker_id
+    torch.set_num_threads(1)
+    seed = torch.initial_seed() % 2**32
+    np.random.seed(seed)  # for third-party code only: gtd passes generators explicitly
+    import random
+
+    random.seed(seed)
+
+
+def make_loader(dataset: Dataset, batch_size: int, shuffle: bool, num_workers: int, seed: int,
+                drop_last: bool = False) -> DataLoader:
+    """A DataLoader whose shuffling order comes from a generator seeded with ``seed``.
+
+    Workers start fresh each epoch (``persistent_workers=False``) so that a
+    :meth:`GFIEDataset.set_epoch` made before iterating reaches them. Given the same seed,
+    the sequence of epochs reproduces the same batches whatever ``num_workers``.
+    """
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    if num_workers < 0:
+        raise ValueError(f"num_workers must be >= 0, got {num_workers}")
+    gen = torch.Generator()
+    gen.manual_seed(int(seed))
+    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
+                      generator=gen, worker_init_fn=_worker_init if num_workers > 0 else None,
+                      drop_last=drop_last, persistent_workers=False)
