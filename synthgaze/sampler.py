@@ -80,6 +80,9 @@ PERSON_GAP = 0.08  # clearance between two people's footprints
 ROOM_MARGIN = 0.05  # metres between a person's footprint circle and the walls
 EPS_SEGMENT = 0.004  # metres trimmed from both ends of a visibility segment
 FACING_COS = 0.4  # gaze within ~66 degrees of the direction to the camera: the face must be seen
+# Gaze targets lie within the depth sensor's range (Azure Kinect NFOV binned: 0.5-5.46 m,
+# synthgaze.sensor.KINECT_RANGE_M), with a margin for noise, so their depth is measurable.
+MAX_TARGET_CAMERA_DEPTH = 5.2
 MIN_FACING_COS = 0.25  # target surfaces face the camera at most ~75 degrees off (not grazing)
 PIXEL_RAY_EPS = 0.03  # the ray through a label's pixel centre must be clear up to this short of it
 
@@ -1516,7 +1519,7 @@ def _sample_candidates(
         p = np.einsum("kj,kjd->kd", bw, tri[fi])
         uv = project(world_to_camera(p, world_from_cam), K)
         zc = world_to_camera(p, world_from_cam)[:, 2]
-        keep = _in_image(uv, K, IMAGE_MARGIN_PX + 1.0) & (zc > 0.3)
+        keep = _in_image(uv, K, IMAGE_MARGIN_PX + 1.0) & (zc > 0.3) & (zc < MAX_TARGET_CAMERA_DEPTH)
         if keep.any():
             idx = np.flatnonzero(keep)
             starts = np.tile(cam, (2 * len(idx), 1))
@@ -1984,6 +1987,8 @@ class _FrameSampler:
             self._reject("eye_behind_camera")
         if np.any(pts_c[:, 2] <= 0.1) or not np.all(_in_image(project(pts_c, K), K, IMAGE_MARGIN_PX)):
             self._reject("outside_image")
+        if pts_c[-1, 2] > MAX_TARGET_CAMERA_DEPTH:
+            self._reject("target_out_of_sensor_range")
         # sight lines: the person sees the target; the camera sees the target and the eye
         # point (through the back of the head when facing away; on the face, hidden by nothing
         # but the nose, when the gaze comes towards the camera)
