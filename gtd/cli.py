@@ -1,0 +1,183 @@
+"""``python -m gtd train|evaluate|models``: thin entry points (parse, build, run)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+
+PROG = "python -m gtd"
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train a gaze module or the full pipeline",
+                       description="Train on a GFIE-layout folder (synthgaze's output or the real GFIE). "
+                                   "Rerunning the same command resumes an interrupted run.")
+    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
+    p.add_argument("--out", required=True, help="run folder: last.pt, model.pt, metrics.csv, curves.png")
+    p.add_argument("--stage", default="full", choices=("gaze", "full"),
+                   help="gaze: the gaze module alone (cosine loss); full: the whole pipeline (default)")
+    p.add_argument("--variant", default="posedepth", choices=("posedepth", "posedepth_full", "headcrop"),
+                   help="gaze module: upper-body pose + depth (paper), 17-joint pose + depth (ablation), "
+                        "or GFIE's head-crop baseline (default posedepth)")
+    p.add_argument("--preset", default="cpu", choices=("paper", "cpu"),
+                   help="paper: ResNet-50s at 224 px, the paper's batch sizes/epochs (GPU); "
+                        "cpu: ResNet-18s at 64 px (default)")
+    p.add_argument("--model", default="", help="registry name overriding stage/variant/preset (see 'models')")
+    p.add_argument("--init-from", default="", metavar="CKPT",
+                   help="start from a checkpoint: a gaze-stage one for the multi-stage regime, "
+                        "a full one to fine-tune (e.g. synthgaze -> GFIE); none = end-to-end")
+    p.add_argument("--epochs", type=int, default=0, help="default: the preset's")
+    p.add_argument("--batch-size", type=int, default=0, help="default: the preset's")
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--weight-decay", type=float, default=1e-4)
+    p.add_argument("--w-heat", type=float, default=10000.0, help="heatmap MSE weight")
+    p.add_argument("--w-gaze", type=float, default=10.0, help="cosine gaze loss weight")
+    p.add_argument("--pretrained", default="",
+                   help="backbone weights: imagenet (torchvision; random init with a warning if they "
+                        "cannot be loaded), none, or a .pth file; default: the preset's")
+    p.add_argument("--keypoints", default="detected", choices=("detected", "exact"),
+                   help="which 2D key points to read from the extras (default: detector-like)")
+    p.add_argument("--no-blur", action="store_true", help="do not blur the head in the scene image (ablation)")
+    p.add_argument("--no-augment", action="store_true", help="no crop/flip/colour/head-box augmentation")
+    p.add_argument("--max-train", type=int, default=0, help="train on at most this many rows (0 = all)")
+    p.add_argument("--max-val", type=int, default=0, help="validate on at most this many rows (0 = all)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--num-workers", type=int, default=0, help="data-loader processes")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
+    p.add_argument("--overwrite", action="store_true", help="start afresh in a non-empty --out")
+
+
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="score a checkpoint or a reference predictor with GFIE's protocol",
+                       description="GFIE's evaluation protocol: argmax of the heatmap, window retrieval "
+                                   "on the full-resolution depth, 3D distance, angle, AUC, 2D distance.")
+    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
+    p.add_argument("--split", default="test", help="train, valid or test (default test)")
+    p.add_argument("--predictor", required=True,
+                   help="RUN/model.pt (or RUN), or one of: oracle, center, random")
+    p.add_argument("--out", default="", help="write the summary JSON here (default: print only)")
+    p.add_argument("--per-sample", default="", metavar="CSV", help="also write one row per sample")
+    p.add_argument("--max-samples", type=int, default=0, help="evaluate the first N rows only (0 = all)")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--num-workers", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the random predictor")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
+    p.add_argument("--device", default="auto")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description="Privacy-preserving 3D gaze target detection "
+                                     "(upper-body pose + depth) on GFIE-layout datasets.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("-q", "--quiet", action="store_true", help="warnings only, no progress bars")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_train(sub)
+    _add_evaluate(sub)
+    sub.add_parser("models", help="list the registered models")
+    return parser
+
+
+def _write_json(path: str, obj: dict) -> None:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=2) + "\n")
+    os.replace(tmp, p)
+
+
+def _write_rows(path: str, rows: list[dict]) -> None:
+    import csv
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, p)
+
+
+def _run_train(a: argparse.Namespace) -> int:
+    from gtd.train import TrainConfig, train
+
+    cfg = TrainConfig(root=a.root, out=a.out, stage=a.stage, variant=a.variant, preset=a.preset,
+                      model=a.model, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
+                      weight_decay=a.weight_decay, w_heat=a.w_heat, w_gaze=a.w_gaze, seed=a.seed,
+                      num_workers=a.num_workers, init_from=a.init_from, pretrained=a.pretrained,
+                      blur_head=not a.no_blur, augment=not a.no_augment, keypoints=a.keypoints,
+                      max_train=a.max_train, max_val=a.max_val, threads=a.threads, device=a.device)
+    res = train(cfg, overwrite=a.overwrite, progress=not a.quiet)
+    last = res["history"][-1] if res["history"] else {}
+    shown = {k: round(v, 4) for k, v in last.items() if k.startswith("val_")}
+    print(f"trained {cfg.model or a.variant} -> {res['out']}/model.pt; last epoch validation: {shown}")
+    return 0
+
+
+def _run_evaluate(a: argparse.Namespace) -> int:
+    import torch
+
+    from gtd.checkpoint import model_from_checkpoint, read_checkpoint
+    from gtd.data import DataConfig, GFIEDataset
+    from gtd.evaluate import BASELINES, evaluate_baseline, evaluate_model, summarize
+
+    if a.max_samples < 0 or a.batch_size < 1 or a.num_workers < 0:
+        raise ValueError("--max-samples and --num-workers must be >= 0, --batch-size >= 1")
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    if a.predictor in BASELINES:
+        ds = GFIEDataset(a.root, a.split, DataConfig(keypoints=None, head_crop_size=None), train=False)
+        rows = evaluate_baseline(a.predictor, ds, seed=a.seed, max_samples=a.max_samples,
+                                 progress=not a.quiet)
+        info = {"predictor": a.predictor}
+    else:
+        ckpt = read_checkpoint(a.predictor)
+        model = model_from_checkpoint(ckpt)
+        device = torch.device("cuda" if a.device == "auto" and torch.cuda.is_available() else
+                              ("cpu" if a.device == "auto" else a.device))
+        model.to(device)
+        data_cfg = DataConfig(**ckpt["data_config"])
+        ds = GFIEDataset(a.root, a.split, data_cfg, train=False)
+        rows = evaluate_model(model, ds, ckpt["kind"], batch_size=a.batch_size, num_workers=a.num_workers,
+                              max_samples=a.max_samples, progress=not a.quiet, device=device)
+        info = {"predictor": ckpt["path"], "model": ckpt.get("model_name"), "kind": ckpt["kind"],
+                "epoch": ckpt.get("epoch")}
+    summary = {**summarize(rows), **info, "split": a.split, "root": str(a.root)}
+    if a.out:
+        _write_json(a.out, summary)
+    if a.per_sample:
+        _write_rows(a.per_sample, rows)
+    print(json.dumps(summary))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    level = logging.DEBUG if a.verbose else (logging.WARNING if a.quiet else logging.INFO)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    from gtd.checkpoint import CheckpointError
+    from gtd.data import DatasetError
+    from gtd.train import TrainError
+
+    try:
+        if a.command == "train":
+            return _run_train(a)
+        if a.command == "evaluate":
+            return _run_evaluate(a)
+        from gtd.models import list_models
+
+        print("\n".join(list_models()))
+        return 0
+    except (TrainError, DatasetError, CheckpointError, ValueError, FileNotFoundError) as e:
+        print(f"{PROG} {a.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG} {a.command}: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130

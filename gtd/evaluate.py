@@ -1,0 +1,138 @@
+"""Evaluation with GFIE's protocol, for trained models and the reference predictors.
+
+Every predictor yields, per sample, a 2D heatmap and a 3D gaze direction; both then go
+through the same protocol (:func:`gtd.metrics.sample_metrics`: argmax, window retrieval
+on the full-resolution depth with the ground-truth eye, 3D distance, angle of the
+retrieved direction, AUC, 2D distance). Predictors:
+
+- a checkpoint (``RUN/model.pt``): the pipeline's heatmap and gaze. A gaze-only
+  checkpoint is scored on its raw gaze angle (``gaze_angle_deg``) alone.
+- ``oracle``: the ground-truth gaze vector and a ground-truth heatmap (Gaussian at the
+  target). It still goes through retrieval, so it shows the protocol's own ceiling and
+  proves that retrieval recovers known targets.
+- ``center``: the heatmap peaks at the image centre and the gaze points from the eye to the
+  centre of the point cloud (mean of the valid 3D points), the paper's Center baseline.
+- ``random``: the heatmap peaks at a uniformly random pixel and the gaze points at a
+  uniformly random valid 3D point (the paper's Random baseline), seeded by ``--seed``.
+
+Besides ``angle_deg`` (the protocol's angle of the retrieved direction), model rows carry
+``gaze_angle_deg``, the angle of the network's raw gaze vector.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from gtd import metrics
+from gtd.data import GFIEDataset, make_loader
+from gtd.transforms import gaussian_heatmap
+
+log = logging.getLogger(__name__)
+
+BASELINES = ("oracle", "center", "random")
+HEATMAP_SIZE = 64  # heatmap side of the reference predictors (GFIE's output size)
+
+
+def _baseline_prediction(kind: str, ev: dict[str, Any], rng: np.random.Generator
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """(heatmap (64, 64), gaze (3,)) of a reference predictor for one sample."""
+    eye = np.asarray(ev["eye_xyz"], dtype=np.float64)
+    if kind == "oracle":
+        return gaussian_heatmap(np.asarray(ev["target_uv"]), HEATMAP_SIZE, 3.0), ev["gaze_vec"]
+    depth = ev["depth"]
+    valid = depth > 0
+    fx, fy, cx, cy = ev["intrinsics"]
+    rows, cols = np.nonzero(valid)
+    if rows.size == 0:
+        pts = np.zeros((1, 3))
+    else:
+        z = depth[rows, cols].astype(np.float64)
+        pts = np.stack([(cols - cx) / fx * z, (rows - cy) / fy * z, z], axis=1)
+    if kind == "center":
+        uv = np.array([0.5, 0.5])
+        point = pts.mean(axis=0)
+    elif kind == "random":
+        uv = rng.uniform(0.0, 1.0, size=2)
+        point = pts[rng.integers(len(pts))]
+    else:
+        raise ValueError(f"unknown predictor {kind!r}; use one of {BASELINES} or a checkpoint")
+    heat = gaussian_heatmap(uv, HEATMAP_SIZE, 3.0)
+    g = point - eye
+    n = np.linalg.norm(g)
+    return heat, (g / n if n > 0 else np.array([0.0, 0.0, 1.0]))
+
+
+def _row(ds: GFIEDataset, i: int, heatmap: np.ndarray, gaze: np.ndarray, with_auc: bool
+         ) -> dict[str, Any]:
+    ev = ds.load_eval(i)
+    row = metrics.sample_metrics(heatmap, ev["depth"], ev["intrinsics"], ev["eye_xyz"], gaze,
+                                 ev["target_xyz"], ev["target_uv"], with_auc=with_auc)
+    point, direction = row.pop("point"), row.pop("direction")
+    row.update(index=i, scene_id=ev["scene_id"], frame_id=ev["frame_id"],
+               person_index=ev["person_index"],
+               pred_X=float(point[0]), pred_Y=float(point[1]), pred_Z=float(point[2]),
+               pred_gx=float(direction[0]), pred_gy=float(direction[1]), pred_gz=float(direction[2]))
+    return row
+
+
+def evaluate_baseline(kind: str, ds: GFIEDataset, seed: int = 0, max_samples: int = 0,
+                      with_auc: bool = True, progress: bool = True) -> list[dict[str, Any]]:
+    """Per-sample metric rows of a reference predictor (see the module docstring)."""
+    if kind not in BASELINES:
+        raise ValueError(f"unknown predictor {kind!r}; use one of {BASELINES} or a checkpoint")
+    n = len(ds) if max_samples <= 0 else min(max_samples, len(ds))
+    out = []
+    for i in tqdm(range(n), desc=f"evaluate {kind}", disable=not progress, unit="sample"):
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(i,)))
+        ev = ds.load_eval(i)
+        heat, gaze = _baseline_prediction(kind, ev, rng)
+        out.append(_row(ds, i, heat, gaze, with_auc))
+    return out
+
+
+@torch.no_grad()
+def evaluate_model(model: nn.Module, ds: GFIEDataset, kind: str, batch_size: int = 32,
+                   num_workers: int = 0, max_samples: int = 0, with_auc: bool = True,
+                   progress: bool = True, device: str | torch.device = "cpu") -> list[dict[str, Any]]:
+    """Per-sample metric rows of a model (``kind`` "full": the whole protocol; "gaze": raw angle)."""
+    was_training = model.training
+    model.eval()
+    n = len(ds) if max_samples <= 0 else min(max_samples, len(ds))
+    subset = ds if n == len(ds) else torch.utils.data.Subset(ds, range(n))
+    loader = make_loader(subset, batch_size=batch_size, shuffle=False, num_workers=num_workers, seed=0)
+    rows: list[dict[str, Any]] = []
+    try:
+        for batch in tqdm(loader, desc="evaluate", disable=not progress, unit="batch"):
+            batch = {k: v.to(device) for k, v in batch.items()}
+            out = model(batch)
+            gaze = out["gaze"].float().cpu().numpy()
+            gt = batch["gaze_vec"].cpu().numpy()
+            raw = metrics.angle_error_deg(gaze, gt)
+            idx = batch["index"].cpu().numpy()
+            if kind == "full":
+                heat = out["heatmap"][:, 0].float().cpu().numpy()
+                for j, i in enumerate(idx):
+                    row = _row(ds, int(i), heat[j], gaze[j], with_auc)
+                    row["gaze_angle_deg"] = float(raw[j])
+                    rows.append(row)
+            else:
+                rows.extend({"index": int(i), "gaze_angle_deg": float(a)} for i, a in zip(idx, raw))
+    finally:
+        model.train(was_training)
+    return rows
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """:func:`gtd.metrics.summarize` (GFIE's four metrics and ``n``) plus the mean
+    ``gaze_angle_deg`` (raw network gaze) when the rows have it."""
+    out = metrics.summarize(rows)
+    raw = [r["gaze_angle_deg"] for r in rows if "gaze_angle_deg" in r]
+    if raw:
+        out["gaze_angle_deg"] = float(np.mean(raw))
+    return out
