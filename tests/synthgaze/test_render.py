@@ -1,5 +1,6 @@
 """Known-answer tests of the renderer: planes at known depth, tiny objects on known pixels,
-exact instance ids, the two passes agreeing, the mesh cache, platform selection."""
+exact instance ids, colour and labels agreeing, shading against a NumPy model of the
+shader, exposure, watertight tessellation, the caches, platform selection."""
 
 from __future__ import annotations
 
@@ -11,8 +12,17 @@ import trimesh
 
 from synthgaze import render
 from synthgaze.camera import Intrinsics, look_at, opencv_to_opengl_pose, project, world_to_camera
-from synthgaze.frame import Camera, Frame, Light, SceneObject
-from synthgaze.render import RenderBackendError, Renderer, RenderResult, select_platform
+from synthgaze.frame import Camera, Frame, Light, Person, SceneObject
+from synthgaze.render import (
+    RenderBackendError,
+    Renderer,
+    RenderResult,
+    frame_exposure,
+    linear_to_srgb,
+    select_platform,
+    srgb_to_linear,
+    tone_map,
+)
 
 W, H = 64, 48
 # Non-integer principal point: a half-pixel convention error shows up at once.
@@ -40,10 +50,49 @@ def obj(name: str, iid: int, mesh: trimesh.Trimesh, **kw) -> SceneObject:
 
 
 def make_frame(objects: list[SceneObject], intr: Intrinsics = K, pose: np.ndarray | None = None,
-               ambient: float = 1.0, lights: tuple[Light, ...] = (), index: int = 0) -> Frame:
+               ambient: float = 1.0, lights: tuple[Light, ...] = (), index: int = 0,
+               persons: tuple[Person, ...] = ()) -> Frame:
     cam = Camera(intr, np.eye(4) if pose is None else pose, znear=0.05, zfar=20.0)
     return Frame(index=index, seed=0, split="train", scene_id=0, frame_id=index, scene_family="test",
-                 camera=cam, objects=tuple(objects), lights=lights, persons=(), ambient=ambient)
+                 camera=cam, objects=tuple(objects), lights=lights, persons=persons, ambient=ambient)
+
+
+def person_at(eye: np.ndarray) -> Person:
+    """A Person record with only its eye point set (what the exposure meter reads)."""
+    z = np.zeros(3)
+    return Person(person_id=1, joints=np.zeros((17, 3)), eye=np.asarray(eye, dtype=np.float64), gaze=z,
+                  target=z, target_object="", head_points=np.zeros((0, 3)), face_points=np.zeros((0, 3)),
+                  activity="idle")
+
+
+def reference_rgb(p: np.ndarray, n: np.ndarray, color: tuple[int, int, int], roughness: float, metallic: float,
+                  lights: tuple[Light, ...], ambient: float, exposure: float, max_shininess: float) -> np.ndarray:
+    """The shader's lighting model in NumPy: 8-bit sRGB seen at surface points p (P, 3) with unit
+    normal n (3,), camera at the origin (any frame works: the model is frame-independent)."""
+    base = srgb_to_linear(np.asarray(color) / 255.0)
+    v = -p / np.linalg.norm(p, axis=1, keepdims=True)
+    r2 = np.clip(roughness, 0.04, 1.0) ** 2
+    s = np.clip(2.0 / r2**2 - 2.0, 1.0, max_shininess)
+    f0 = 0.04 + (base - 0.04) * metallic
+    direct = np.zeros((len(p), 3))
+    spec = np.zeros((len(p), 3))
+    for light in lights:
+        if light.kind == "directional":
+            d = np.asarray(light.direction, dtype=np.float64)
+            l_dir, att = np.broadcast_to(-d / np.linalg.norm(d), p.shape), np.ones(len(p))
+        else:
+            d = np.asarray(light.position) - p
+            d2 = np.einsum("pd,pd->p", d, d)
+            l_dir, att = d / np.sqrt(d2)[:, None], 1.0 / d2
+        e = (att * np.maximum(l_dir @ n, 0.0))[:, None] * np.asarray(light.color) * light.intensity / np.pi
+        h = l_dir + v
+        h /= np.linalg.norm(h, axis=1, keepdims=True)
+        c = 1.0 - np.maximum(np.einsum("pd,pd->p", v, h), 0.0)
+        fresnel = f0 + (1.0 - f0) * c[:, None] ** 5
+        direct += e
+        spec += e * fresnel * ((s + 8.0) / 8.0 * np.maximum(h @ n, 0.0) ** s)[:, None]
+    radiance = base * (ambient + (1.0 - metallic) * direct) + spec
+    return np.rint(255.0 * linear_to_srgb(tone_map(exposure * radiance)))
 
 
 def ray_dirs(intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
@@ -55,6 +104,12 @@ def ray_dirs(intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
 @pytest.fixture(scope="module")
 def renderer() -> Renderer:
     with Renderer(W, H) as r:
+        yield r
+
+
+@pytest.fixture(scope="module")
+def fragment_renderer() -> Renderer:
+    with Renderer(W, H, shading="fragment") as r:
         yield r
 
 
@@ -161,9 +216,9 @@ def test_nearest_surface_wins_whatever_the_order(renderer: Renderer) -> None:
     assert a.rgb[0, 0, 2] > 100 and a.rgb[0, 0, 0] < 20
 
 
-def test_colour_and_label_passes_cover_the_same_pixels(renderer: Renderer) -> None:
+def test_colour_and_labels_cover_the_same_pixels(renderer: Renderer) -> None:
     # Boxes and a sphere under full ambient light: every covered pixel is coloured, every
-    # empty one black, and the label pass agrees pixel for pixel with the colour pass.
+    # empty one black, and ids and depth agree pixel for pixel with the colour (one pass).
     rng = np.random.default_rng(2)
     objects = []
     for i in range(6):
@@ -176,7 +231,7 @@ def test_colour_and_label_passes_cover_the_same_pixels(renderer: Renderer) -> No
     covered = res.rgb.max(axis=-1) > 0
     assert covered.sum() > 200
     mismatch = covered != (res.instance > 0)
-    assert mismatch.sum() <= 2, f"{mismatch.sum()} pixels differ between the passes"
+    assert mismatch.sum() == 0, f"{mismatch.sum()} pixels differ between colour and ids"
     np.testing.assert_array_equal(np.isnan(res.depth), res.instance == 0)
 
 
@@ -218,6 +273,128 @@ def test_world_pose_and_lighting(renderer: Renderer) -> None:
     with pytest.raises(ValueError, match="light kind"):
         renderer.render(dataclasses.replace(frame, lights=(Light("laser", np.zeros(3), np.zeros(3),
                                                                    (1, 1, 1), 1.0),)))
+
+
+def lit_plane_frame(color: tuple[int, int, int], roughness: float, metallic: float) -> Frame:
+    """A 3 m x 2 m plane 2 m in front of the camera (filling the view), an oblique key light,
+    a point light between camera and plane, some ambient."""
+    plane = obj("plane", 1, camera_plane(2.0, -1.5, 1.5, -1.0, 1.0, color=color), roughness=roughness,
+                metallic=metallic)
+    lights = (Light("directional", np.zeros(3), np.array([0.4, -0.3, 1.0]), (1.0, 0.95, 0.9), 2.5),
+              Light("point", np.array([0.5, -0.3, 1.2]), np.zeros(3), (0.9, 0.9, 1.0), 1.5))
+    return make_frame([plane], ambient=0.15, lights=lights)
+
+
+@pytest.mark.parametrize("shading", ["fragment", "vertex"])
+@pytest.mark.parametrize("material", [(0.8, 0.0), (0.3, 0.0), (0.5, 0.7)])
+def test_shading_matches_the_model(renderer: Renderer, fragment_renderer: Renderer, shading: str,
+                                   material: tuple[float, float]) -> None:
+    # Every pixel of a lit plane against the NumPy model of the shader at its pixel centre's surface
+    # point: lit per pixel, within 1 level (float32, the framebuffer's sRGB encoding) everywhere; lit
+    # at the vertices and interpolated over the 0.4 m tessellation, within a few levels.
+    color = (200, 150, 100)
+    frame = lit_plane_frame(color, *material)
+    r = fragment_renderer if shading == "fragment" else renderer
+    res = r.render(frame)
+    dx, dy = ray_dirs(K)
+    points = np.stack([2.0 * dx, 2.0 * dy, np.full_like(dx, 2.0)], axis=-1).reshape(-1, 3)
+    expected = reference_rgb(points, np.array([0.0, 0.0, -1.0]), color, *material, frame.lights, frame.ambient,
+                             frame_exposure(frame), render.MAX_SHININESS[shading]).reshape(H, W, 3)
+    err = np.abs(res.rgb.astype(int) - expected)
+    assert np.all(res.instance == 1)
+    assert len(np.unique(expected[..., 0])) > 10  # the light varies across the plane
+    if shading == "fragment":
+        assert err.max() <= 1, err.max()
+    else:
+        # Highlights (narrow lobes, metals) suffer most from interpolation between vertices.
+        assert err.max() <= 24 and err.mean() < 2.0 and np.percentile(err, 99) <= 12, (err.max(), err.mean())
+
+
+def test_vertex_lighting_follows_point_light_falloff_on_big_triangles(renderer: Renderer,
+                                                                      fragment_renderer: Renderer) -> None:
+    # A 6 m x 4 m wall of two triangles 1 m away, a point light 0.5 m in front of it: lit only at its
+    # 4 corners the wall would be dark everywhere; tessellated, vertex lighting shows the hotspot as
+    # per-pixel lighting does. The split wall stays watertight: every pixel is the wall, depth exact.
+    wall = obj("wall", 3, camera_plane(1.0, -3.0, 3.0, -2.0, 2.0), category="structure")
+    frame = make_frame([wall], ambient=0.05, persons=(person_at(np.array([0.0, 0.0, 1.0])),),
+                       lights=(Light("point", np.array([0.1, 0.05, 0.5]), np.zeros(3), (1.0, 1.0, 1.0), 1.0),))
+    vert, frag = renderer.render(frame), fragment_renderer.render(frame)
+    np.testing.assert_array_equal(vert.instance, np.full((H, W), 3))
+    np.testing.assert_array_equal(vert.depth, frag.depth)
+    assert np.max(np.abs(vert.depth - 1.0)) < 1e-6
+    err = np.abs(vert.rgb.astype(int) - frag.rgb.astype(int))
+    assert err.max() <= 16 and err.mean() < 5.0, (err.max(), err.mean())  # (untessellated: 186, 141)
+    luma = frag.rgb.astype(float).mean(axis=-1)
+    assert luma.max() - luma.min() > 80  # a real hotspot
+
+
+def test_tessellation_is_watertight_and_keeps_orientation() -> None:
+    # Two triangles sharing a 2 m edge, one far larger than the other (different subdivision levels):
+    # both cut the shared edge at bit-identical points; the pieces cover exactly the original area,
+    # all facing the original way; the crease-free normal stays the face's.
+    v = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 0.1, 0.0], [1.3, -3.1, 0.0]])
+    mesh = trimesh.Trimesh(v, [[0, 1, 2], [1, 0, 3]], process=False)
+    mesh.visual.face_colors = np.array([100, 120, 140, 255], dtype=np.uint8)
+    data = render._prepare([obj("m", 1, mesh)], max_edge=0.4)
+    tri = data.positions[data.indices.reshape(-1, 3).astype(int)]  # (T, 3, 3)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    assert np.all(cross[:, 2] >= 0.0)  # counter-clockwise (seen from +z) or degenerate
+    np.testing.assert_allclose(cross[:, 2].sum() / 2, 0.5 * 2.0 * 0.1 + 0.5 * 2.0 * 3.1, rtol=1e-12)
+    edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=-1)
+    assert edges[cross[:, 2] > 0].max() <= 2 * 0.4  # (snapping to a shorter edge's cuts can stretch)
+    on_edge = data.positions[(data.positions[:, 1] == 0.0)]
+    above = {tuple(p) for t, c in zip(tri, cross) if c[2] > 0 and t[:, 1].max() > 0 for p in t if p[1] == 0.0}
+    below = {tuple(p) for t, c in zip(tri, cross) if c[2] > 0 and t[:, 1].min() < 0 for p in t if p[1] == 0.0}
+    assert above == below and len(above) == 6  # 0, 0.4, ..., 2.0 m on both sides, bit for bit
+    assert {tuple(p) for p in on_edge} == above
+    np.testing.assert_allclose(data.normals, np.tile([0.0, 0.0, 1.0], (len(data.normals), 1)), atol=1e-6)
+    assert sum(data.sizes) == len(data.positions)
+
+
+def test_exposure_meters_the_faces() -> None:
+    # One person's eye 3 m ahead, a white point light 1 m ahead (between camera and face, so it
+    # lights the camera-facing side fully): metered light = ambient + I / pi / d**2; a directional
+    # light from behind the face adds nothing. Exposure = key / (ref**(1 - a) * M**a).
+    eye = np.array([0.0, 0.0, 3.0])
+    lights = (Light("point", np.array([0.0, 0.0, 1.0]), np.zeros(3), (1.0, 1.0, 1.0), 8.0),
+              Light("directional", np.zeros(3), np.array([0.0, 0.0, -1.0]), (1.0, 1.0, 1.0), 5.0))
+    frame = make_frame([], ambient=0.2, lights=lights, persons=(person_at(eye),))
+    m = 0.2 + 8.0 / np.pi / 4.0
+    a = render.EXPOSURE_ADAPTATION
+    expected = render.EXPOSURE_KEY / (render.EXPOSURE_REFERENCE ** (1 - a) * m**a)
+    assert frame_exposure(frame) == pytest.approx(expected, rel=1e-12)
+    # Without people the meter reads 3 m ahead on the optical axis: the same point here.
+    assert frame_exposure(dataclasses.replace(frame, persons=())) == pytest.approx(expected, rel=1e-12)
+    # Brighter light: lower exposure, yet a brighter image (the adaptation is partial).
+    dim, bright = (make_frame([obj("wall", 1, camera_plane(2.0))], ambient=x) for x in (0.1, 0.4))
+    assert frame_exposure(bright) < frame_exposure(dim)
+    assert frame_exposure(bright) * 0.4 > frame_exposure(dim) * 0.1
+    lo, hi = render.EXPOSURE_RANGE
+    assert frame_exposure(make_frame([], ambient=0.0)) == hi
+    assert frame_exposure(make_frame([], ambient=1e6)) == lo
+
+
+def test_tone_curve_and_srgb() -> None:
+    # The tone curve rises from 0 and rolls off, reaching 1 only at about 7.2; the sRGB transfer
+    # functions invert each other and match the standard's break point.
+    x = np.linspace(0.0, 7.2, 1441)
+    y = tone_map(x)
+    assert y[0] == 0.0 and np.all(np.diff(y) > 0) and y[-1] < 1.0
+    assert tone_map(7.3) == 1.0 and tone_map(100.0) == 1.0
+    assert tone_map(1.0) == pytest.approx(0.8038, abs=1e-4)
+    c = np.linspace(0.0, 1.0, 1001)
+    np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(c)), c, atol=1e-12)
+    assert srgb_to_linear(0.5) == pytest.approx(0.21404, abs=1e-5)
+    assert linear_to_srgb(0.0031308) == pytest.approx(0.04045, abs=1e-5)
+
+
+def test_bad_renderer_arguments(renderer: Renderer) -> None:
+    with pytest.raises(ValueError, match="unknown shading 'pbr'; valid: vertex, fragment"):
+        Renderer(8, 8, shading="pbr")
+    many = tuple(Light("point", np.array([0.0, 0.0, 1.0]), np.zeros(3), (1.0, 1.0, 1.0), 1.0)
+                 for _ in range(render.MAX_LIGHTS + 1))
+    with pytest.raises(ValueError, match="at most 16"):
+        renderer.render(make_frame([obj("wall", 1, camera_plane(2.0))], lights=many))
 
 
 def test_cache_follows_content(renderer: Renderer) -> None:
@@ -271,8 +448,8 @@ def test_cached_meshes_seen_from_another_camera(renderer: Renderer) -> None:
 
 
 def test_antialias_blends_edges_but_not_labels(renderer: Renderer) -> None:
-    # A white square on black, edges off the pixel grid: with 4x multisampling (EGL) the colour
-    # pass has intermediate edge values; ids and depth are the same as without it.
+    # A white square on black, edges off the pixel grid: with 4x multisampling (EGL or OSMesa) the
+    # colour has intermediate edge values; ids and depth are the same as without it.
     frame = make_frame([obj("sq", 5, camera_plane(2.0, -0.31, 0.27, -0.23, 0.19, color=(255, 255, 255)))])
     sharp = renderer.render(frame)
     with Renderer(W, H, antialias=True) as r:
@@ -281,8 +458,7 @@ def test_antialias_blends_edges_but_not_labels(renderer: Renderer) -> None:
     np.testing.assert_array_equal(smooth.depth, sharp.depth)
     levels = np.unique(sharp.rgb[..., 0])
     assert len(levels) == 2  # aliased: background and the square only
-    if renderer.platform == "egl":
-        assert len(np.unique(smooth.rgb[..., 0])) > 2  # partly covered edge pixels
+    assert len(np.unique(smooth.rgb[..., 0])) > 2  # partly covered edge pixels
 
 
 def test_bare_render_and_empty_frame(renderer: Renderer) -> None:
@@ -335,33 +511,56 @@ import sys
 import numpy as np
 from synthgaze.render import Renderer
 from tests.synthgaze.test_render import W, H, platform_test_frame
-with Renderer(W, H, platform=sys.argv[1]) as r:
+out = {}
+for shading in ("vertex", "fragment"):
+    with Renderer(W, H, platform=sys.argv[1], shading=shading) as r:
+        res = r.render(platform_test_frame())
+    out.update({f"{shading}_rgb": res.rgb, f"{shading}_depth": res.depth, f"{shading}_instance": res.instance})
+with Renderer(W, H, platform=sys.argv[1], antialias=True) as r:
     res = r.render(platform_test_frame())
-np.savez(sys.argv[2], rgb=res.rgb, depth=res.depth, instance=res.instance)
+out.update(aa_rgb=res.rgb, aa_depth=res.depth, aa_instance=res.instance)
+np.savez(sys.argv[2], **out)
 """
 
 
 @pytest.mark.slow
-def test_egl_and_osmesa_render_the_same(renderer: Renderer, tmp_path) -> None:
-    # The other platform, in a fresh process (a process cannot switch), gives identical output.
+@pytest.mark.parametrize("which", ["same", "other"])
+def test_platforms_and_processes_render_the_same(renderer: Renderer, fragment_renderer: Renderer,
+                                                 tmp_path, which: str) -> None:
+    # A fresh process on this platform, and one on the other platform (a process cannot switch),
+    # give bit-identical colour, ids and depth in both shading modes; with antialiasing, ids and
+    # depth are those of the plain render and the colour differs at edges only (by a level inside).
+    import os
     import subprocess
     import sys
     from pathlib import Path
 
-    other = "osmesa" if renderer.platform == "egl" else "egl"
-    if render._probe(other) is not None:
-        pytest.skip(f"{other} is not available here: {render._probe(other)}")
+    platform = renderer.platform if which == "same" else ("osmesa" if renderer.platform == "egl" else "egl")
+    if render._probe(platform) is not None:
+        pytest.skip(f"{platform} is not available here: {render._probe(platform)}")
     out = tmp_path / "other.npz"
     root = Path(__file__).resolve().parents[2]
-    env = {k: v for k, v in __import__("os").environ.items() if k != "PYOPENGL_PLATFORM"}
-    proc = subprocess.run([sys.executable, "-c", _PLATFORM_SCRIPT, other, str(out)], cwd=root, env=env,
+    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    proc = subprocess.run([sys.executable, "-c", _PLATFORM_SCRIPT, platform, str(out)], cwd=root, env=env,
                           capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     theirs = np.load(out)
-    mine = renderer.render(platform_test_frame())
-    np.testing.assert_array_equal(theirs["instance"], mine.instance)
-    np.testing.assert_array_equal(theirs["depth"], mine.depth)
-    assert np.abs(theirs["rgb"].astype(int) - mine.rgb.astype(int)).max() <= 1
+    frame = platform_test_frame()
+    for shading, r in (("vertex", renderer), ("fragment", fragment_renderer)):
+        mine = r.render(frame)
+        for name in ("rgb", "depth", "instance"):
+            np.testing.assert_array_equal(theirs[f"{shading}_{name}"], getattr(mine, name), err_msg=shading)
+    plain = renderer.render(frame)
+    np.testing.assert_array_equal(theirs["aa_instance"], plain.instance)
+    np.testing.assert_array_equal(theirs["aa_depth"], plain.depth)
+    diff = np.abs(theirs["aa_rgb"].astype(int) - plain.rgb.astype(int)).max(axis=-1)
+    inner = np.ones((H, W), dtype=bool)  # pixels whose 3x3 neighbourhood is one surface
+    ids = np.pad(plain.instance, 1, mode="edge")
+    for dr in range(3):
+        for dc in range(3):
+            inner &= ids[dr:dr + H, dc:dc + W] == plain.instance
+    assert diff[~inner].max() > 50  # blended edges
+    assert diff[inner].max() <= 1  # inside surfaces: the resolve's sRGB round trip at most
 
 
 def test_select_platform_rules(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -414,11 +613,12 @@ def test_probe_runs_a_real_context() -> None:
 
 
 def test_texture_and_vertex_colours(renderer: Renderer) -> None:
-    # A quad textured with a 2x2 image (red, green / blue, white) shows the four colours in its
+    # A quad textured with a 4x4 image (quadrants red, green / blue, white) shows the four colours in its
     # four quadrants; a vertex-coloured quad beside it shows its colour; neither is merged wrongly.
     from PIL import Image
 
     tex = np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [255, 255, 255]]], dtype=np.uint8)
+    tex = np.kron(tex, np.ones((2, 2, 1), dtype=np.uint8))  # 2x2 texels per quadrant: filtering keeps them
     m = camera_plane(2.0, -0.8, 0.0, -0.5, 0.5)
     # Corners (x0,y0), (x0,y1), (x1,y1), (x1,y0); image row 0 is the top (v = 1), y grows downwards.
     uv = np.array([[0.0, 1.0], [0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
@@ -431,8 +631,8 @@ def test_texture_and_vertex_colours(renderer: Renderer) -> None:
         c, r = (int(np.floor(t + 0.5)) for t in project(np.array([x, y, 2.0]), K))
         return res.rgb[r, c].astype(int)
 
-    for (x, y), rgb in (((-0.6, -0.3), (1, 0, 0)), ((-0.2, -0.3), (0, 1, 0)), ((-0.6, 0.3), (0, 0, 1)),
-                        ((-0.2, 0.3), (1, 1, 1)), ((0.35, 0.0), (1, 1, 0))):
+    for (x, y), rgb in (((-0.6, -0.25), (1, 0, 0)), ((-0.2, -0.25), (0, 1, 0)), ((-0.6, 0.25), (0, 0, 1)),
+                        ((-0.2, 0.25), (1, 1, 1)), ((0.35, 0.0), (1, 1, 0))):
         got = px(x, y)
         assert np.all((got > 150) == np.array(rgb, bool)), (x, y, got)
         assert np.all((got < 40) == ~np.array(rgb, bool)), (x, y, got)
