@@ -32,7 +32,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                         "a full one to fine-tune (e.g. synthgaze -> GFIE); none = end-to-end")
     p.add_argument("--epochs", type=int, default=0, help="default: the preset's")
     p.add_argument("--batch-size", type=int, default=0, help="default: the preset's")
-    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--lr", type=float, default=0.0, help="default: the preset's (paper 1e-4, cpu 5e-4)")
     p.add_argument("--weight-decay", type=float, default=1e-4)
     p.add_argument("--w-heat", type=float, default=10000.0, help="heatmap MSE weight")
     p.add_argument("--w-gaze", type=float, default=10.0, help="cosine gaze loss weight")

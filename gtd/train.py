@@ -9,7 +9,8 @@
 Presets (``PRESETS``): ``paper`` is the paper's configuration (ResNet-50s at 224 px,
 ImageNet weights, Adam lr = weight decay = 1e-4, batch 128 / 30 epochs for the gaze
 module, batch 32 / 50 epochs for the pipeline; meant for a GPU); ``cpu`` keeps the same
-architectures with ResNet-18s at 64 px (minutes on 2 CPU cores). Every field can be
+architectures with ResNet-18s at 64 px, random initialisation and lr 5e-4 (minutes on
+2 CPU cores). Every field can be
 overridden. The run folder holds ``last.pt`` (resumable after an interruption: rerun the
 same command), ``model.pt`` (best validation score), ``metrics.csv`` and ``curves.png``.
 """
@@ -53,11 +54,14 @@ class Preset:
     epochs: dict[str, int]
     batch_size: dict[str, int]
     pretrained: str
+    lr: float
 
 
 PRESETS = {
-    "paper": Preset("", {"gaze": 30, "full": 50}, {"gaze": 128, "full": 32}, "imagenet"),
-    "cpu": Preset("_cpu", {"gaze": 10, "full": 10}, {"gaze": 32, "full": 16}, "none"),
+    "paper": Preset("", {"gaze": 30, "full": 50}, {"gaze": 128, "full": 32}, "imagenet", 1e-4),
+    # The CPU preset trains from random initialisation for a few hundred steps: a larger
+    # learning rate than the paper's 1e-4 converges in that budget.
+    "cpu": Preset("_cpu", {"gaze": 10, "full": 10}, {"gaze": 32, "full": 16}, "none", 5e-4),
 }
 
 
@@ -77,7 +81,7 @@ class TrainConfig:
     model: str = ""  # registry name; default from stage, variant and preset
     epochs: int = 0
     batch_size: int = 0
-    lr: float = 1e-4
+    lr: float = 0.0  # 0 = the preset's (paper: 1e-4)
     weight_decay: float = 1e-4
     w_heat: float = 10000.0
     w_gaze: float = 10.0
@@ -107,7 +111,8 @@ class TrainConfig:
         model = self.model or f"{'gaze' if self.stage == 'gaze' else 'gtd'}_{VARIANTS[self.variant]}{p.suffix}"
         cfg = dataclasses.replace(
             self, model=model, epochs=self.epochs or p.epochs[self.stage],
-            batch_size=self.batch_size or p.batch_size[self.stage], pretrained=self.pretrained or p.pretrained)
+            batch_size=self.batch_size or p.batch_size[self.stage], pretrained=self.pretrained or p.pretrained,
+            lr=self.lr or p.lr)
         for name in ("epochs", "batch_size"):
             if getattr(cfg, name) < 1:
                 raise TrainError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(cfg, name)}")
