@@ -1,0 +1,326 @@
+"""Command line: ``generate.py`` / ``python -m synthgaze [generate|check|preview]``.
+
+``main()`` parses, validates everything (numbers, resolution, scene specs, the output
+folder, an OpenGL context) before it writes anything, then runs. A user's mistake is one
+line on stderr (``PROG: error: ...``) and exit status 2; a failed run exits 1; Ctrl-C stops
+the workers, keeps every finished frame and exits 130 (SIGTERM likewise, exit 143).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from synthgaze.options import (
+    DEFAULT_OUT,
+    DEPTH_FORMATS,
+    GL_CHOICES,
+    ConfigError,
+    GeneratorConfig,
+    available_cores,
+    parse_persons,
+    parse_resolution,
+)
+
+log = logging.getLogger("synthgaze.cli")
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
+SUBCOMMANDS = ("generate", "check", "preview")
+
+
+class UsageError(Exception):
+    """Bad command-line input; the message is the whole explanation."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors raise :class:`UsageError` (main prints one line)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def _positive_int(name: str, lo: int = 1):
+    def parse(text: str) -> int:
+        try:
+            value = int(text.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if value < lo:
+            raise argparse.ArgumentTypeError(f"{name} must be >= {lo}, got {value}")
+        return value
+
+    return parse
+
+
+def _typed(fn):
+    def parse(text: str):
+        try:
+            return fn(text)
+        except ConfigError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    return parse
+
+
+def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The generator's argument parser (``--help`` explains every flag)."""
+    try:
+        from synthgaze.sensor import DEPTH_NOISE_MODELS
+    except ImportError:  # the help text only
+        DEPTH_NOISE_MODELS = ("none", "kinect")
+    p = _Parser(
+        prog=prog,
+        description="Generate a synthgaze dataset: RGB-D frames of mannequins looking at known 3D targets, "
+                    "in the GFIE layout (see docs/format.md). Rerunning the same command resumes an "
+                    "interrupted run; a larger --n extends the dataset; the output is byte-identical "
+                    "whatever --workers is and however often the run was interrupted.",
+    )
+    p.add_argument("--n", type=_positive_int("--n"), required=True, metavar="N",
+                   help="number of frames (frame indices 0..N-1), split train/valid/test like GFIE "
+                        "(82.5/8.75/8.75 %%)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
+                   help=f"output folder (default: {DEFAULT_OUT})")
+    p.add_argument("--seed", type=_positive_int("--seed", 0), default=0,
+                   help="master seed; every random draw derives from (seed, frame index) (default: 0)")
+    p.add_argument("--workers", type=_positive_int("--workers"), default=None, metavar="K",
+                   help="worker processes (default: all cores available, here "
+                        f"{available_cores()}); 1 makes every frame in this process")
+    p.add_argument("--scene", default="all", metavar="NAME|PATH",
+                   help="'all' (default: every built-in scene family, taking turns per scene layout), "
+                        "a built-in scene name (from scenes/) or the path of a scene spec file")
+    p.add_argument("--persons", type=_typed(parse_persons), default=(1, 1), metavar="K|MIN-MAX",
+                   help="people per frame: a count (2) or an inclusive range (1-3) (default: 1)")
+    p.add_argument("--resolution", type=_typed(parse_resolution), default=(640, 360), metavar="WxH",
+                   help="image size in pixels, even width and height (default: 640x360; GFIE: 1920x1080)")
+    p.add_argument("--depth-noise", default="kinect", metavar="MODEL",
+                   help=f"depth sensor model: {', '.join(DEPTH_NOISE_MODELS)} (default: kinect, an Azure "
+                        "Kinect time-of-flight model: noise, edge holes, dropout, range)")
+    p.add_argument("--depth-format", choices=DEPTH_FORMATS, default="npy",
+                   help="npy: float32 metres, NaN invalid, as GFIE (default); png16: uint16 millimetres "
+                        "PNG, 0 invalid, about 6x smaller with Kinect noise (readers must convert, see "
+                        "docs/format.md)")
+    p.add_argument("--frames-per-scene", type=_positive_int("--frames-per-scene"), default=25, metavar="F",
+                   help="frames per scene layout (room, furniture, camera) (default: 25)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="delete an existing synthgaze dataset in --out first (needed when its settings "
+                        "differ from this run's); other folders are never deleted")
+    p.add_argument("--gl", choices=GL_CHOICES, default=None,
+                   help="OpenGL platform for offscreen rendering (default: $SYNTHGAZE_GL, else auto: "
+                        "EGL, then OSMesa)")
+    verbosity = p.add_mutually_exclusive_group()
+    verbosity.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
+    verbosity.add_argument("-v", "--verbose", action="store_true",
+                           help="debug messages (e.g. why a sample was rejected and resampled)")
+    return p
+
+
+def build_check_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    p = _Parser(prog=prog, description="Check every annotation row of a GFIE-layout folder (synthgaze's or "
+                                       "GFIE's) against its depth map and intrinsics. Exit 1 if any fails.")
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def build_preview_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    p = _Parser(prog=prog, description="Draw a contact sheet of a few frames of a GFIE-layout folder with "
+                                       "their labels.")
+    p.add_argument("dir", type=Path, help="dataset folder")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE",
+                   help="PNG to write (default: DIR/preview.png)")
+    p.add_argument("--n", type=_positive_int("--n"), default=8, metavar="K",
+                   help="frames to draw, spread over the splits (default: 8)")
+    return p
+
+
+_handler: logging.Handler | None = None
+
+
+def setup_logging(level: int) -> None:
+    """Send the package's log records to stderr at ``level`` (idempotent)."""
+    global _handler
+    pkg = logging.getLogger("synthgaze")
+    if _handler is not None:
+        pkg.removeHandler(_handler)
+    _handler = logging.StreamHandler(sys.stderr)
+    fmt = "%(levelname)s %(name)s: %(message)s" if level <= logging.DEBUG else "%(message)s"
+    _handler.setFormatter(logging.Formatter(fmt))
+    pkg.addHandler(_handler)
+    pkg.setLevel(level)
+    pkg.propagate = False
+
+
+def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
+    width, height = args.resolution
+    return GeneratorConfig(
+        n=args.n, out=args.out, seed=args.seed,
+        workers=args.workers if args.workers is not None else available_cores(),
+        scene=args.scene, persons=tuple(args.persons), width=width, height=height,
+        depth_noise=args.depth_noise, depth_format=args.depth_format,
+        frames_per_scene=args.frames_per_scene, gl=args.gl or "auto", overwrite=args.overwrite,
+    )
+
+
+def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, Any], Any, str]:
+    """Validate everything a run needs, writing nothing: the settings, the scene specs, the
+    output folder, and an OpenGL context (probed in a subprocess).
+
+    gl: platform preference passed to ``render.select_platform`` (None: $SYNTHGAZE_GL / auto).
+    Returns (specs, output plan, OpenGL platform). Raises ConfigError (incl. OutputError),
+    ``config.SpecError`` or ``render.RenderBackendError``.
+    """
+    from synthgaze import writer
+    from synthgaze.render import select_platform
+    from synthgaze.runner import resolve_specs
+    from synthgaze.seeding import SPLITS
+
+    config.validate()
+    specs = resolve_specs(config.scene)
+    for name, spec in specs.items():
+        for split in SPLITS:
+            if config.persons[1] > spec.pool_size(split):
+                raise ConfigError(f"persons max {config.persons[1]} exceeds the {spec.pool_size(split)} "
+                                  f"{split} identities of scene {name!r}; lower --persons or raise "
+                                  f"persons.pool_size.{split} in the spec")
+    plan = writer.plan_output(Path(config.out), config.identity(specs), config.overwrite)
+    try:
+        platform = select_platform(gl)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    return specs, plan, platform
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from synthgaze.config import SpecError
+    from synthgaze.render import RenderBackendError
+
+    return ConfigError, SpecError, RenderBackendError
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C (a batch scheduler's polite stop)."""
+
+
+_terminated = threading.Event()
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    _terminated.set()
+    raise _Terminated()
+
+
+def _generate(argv: Sequence[str], prog: str | None) -> int:
+    previous = None
+    _terminated.clear()
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        return _generate_inner(argv, prog)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _generate_inner(argv: Sequence[str], prog: str | None) -> int:
+    args = build_generate_parser(prog).parse_args(argv)
+    setup_logging(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
+    config = config_from_args(args)
+    specs, plan, platform = prepare(config, args.gl)
+    from synthgaze.runner import GenerationError, run
+
+    log.debug("OpenGL platform %s; %d scene spec(s): %s", platform, len(specs), ", ".join(specs))
+    try:
+        from tqdm.contrib.logging import logging_redirect_tqdm
+
+        with logging_redirect_tqdm(loggers=[logging.getLogger("synthgaze")]):
+            summary = run(config, specs, plan, progress=not args.quiet)
+    except KeyboardInterrupt as e:
+        from synthgaze import writer
+
+        done = len(writer.scan_frames(config.out)) if Path(config.out).is_dir() else 0
+        what = "terminated" if isinstance(e, _Terminated) else "interrupted"
+        sys.stderr.write(f"{_prog(prog)}: {what}; {done} complete frames kept in {config.out}; "
+                         "run the same command again to resume\n")
+        return EXIT_TERMINATED if isinstance(e, _Terminated) else EXIT_INTERRUPTED
+    except GenerationError as e:
+        if _terminated.is_set():  # the workers died of the same SIGTERM first
+            sys.stderr.write(f"{_prog(prog)}: terminated; complete frames are kept in {config.out}; "
+                             "run the same command again to resume\n")
+            return EXIT_TERMINATED
+        sys.stderr.write(f"{_prog(prog)}: error: {e}\n")
+        return EXIT_FAILED
+    except OSError as e:
+        sys.stderr.write(f"{_prog(prog)}: error: writing {config.out} failed: {e}\n")
+        return EXIT_FAILED
+    if not args.quiet:
+        sys.stdout.write(summary.text() + "\n")
+    return EXIT_OK
+
+
+def _check(argv: Sequence[str], prog: str | None) -> int:
+    from synthgaze import writer
+
+    args = build_check_parser(prog).parse_args(argv)
+    setup_logging(logging.WARNING if args.quiet else logging.INFO)
+    report = writer.check_dataset(args.dir, progress=not args.quiet)
+    sys.stdout.write(report.text() + "\n")
+    return EXIT_FAILED if report.n_failures else EXIT_OK
+
+
+def _preview(argv: Sequence[str], prog: str | None) -> int:
+    from synthgaze import writer
+    from synthgaze.preview import write_preview
+
+    args = build_preview_parser(prog).parse_args(argv)
+    setup_logging(logging.INFO)
+    why = writer.gfie_layout_problem(args.dir)
+    if why:
+        raise writer.OutputError(why)
+    try:
+        path = write_preview(args.dir, args.out, n=args.n)
+    except (FileNotFoundError, ValueError) as e:
+        raise writer.OutputError(str(e)) from None
+    if path is None:
+        raise writer.OutputError(f"{args.dir} has no annotated frames to draw")
+    sys.stdout.write(f"{path}\n")
+    return EXIT_OK
+
+
+def _prog(prog: str | None) -> str:
+    return prog or os.path.basename(sys.argv[0]) or "synthgaze"
+
+
+def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
+    """Entry point. ``argv`` defaults to ``sys.argv[1:]``; a first word ``check`` or ``preview``
+    selects that subcommand (``generate`` is the default and may be given explicitly).
+    Returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = "generate"
+    if argv and argv[0] in SUBCOMMANDS:
+        command = argv.pop(0)
+        sub_prog = f"{_prog(prog)} {command}"
+    else:
+        sub_prog = _prog(prog)
+    handler = {"generate": _generate, "check": _check, "preview": _preview}[command]
+    try:
+        return handler(argv, sub_prog)
+    except UsageError as e:
+        sys.stderr.write(f"{sub_prog}: error: {e} (see --help)\n")
+        return EXIT_USAGE
+    except SystemExit as e:  # --help
+        return int(e.code or 0) if not isinstance(e.code, str) else EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{sub_prog}: interrupted\n")
+        return EXIT_INTERRUPTED
+    except Exception as e:
+        if isinstance(e, _user_errors()):
+            sys.stderr.write(f"{sub_prog}: error: {e}\n")
+            return EXIT_USAGE
+        raise

@@ -1,0 +1,481 @@
+"""Frame index -> slot -> sample -> render -> sensor -> labels (+ checks) -> files, over a worker pool.
+
+One frame's way (:meth:`FrameMaker.make`)::
+
+    index -> slot (seeding.split_schedule) -> scene spec of the slot's layout
+          -> sampler.sample_frame(spec, slot, seed, attempt, persons, K) -> Renderer.render
+          -> sensor.simulate_depth / simulate_rgb (generator: seeding.sensor_rng(seed, index, attempt))
+          -> labels.make_labels -> labels.check_frame (exact render) and labels.check_row (each row
+             against the depth as written: what ``python -m synthgaze check`` runs)
+          -> any failure: attempt + 1, again (at most ``max_attempts``) -> writer
+
+A frame's files depend only on (configuration, seed, index): the number of workers, the
+order frames are made in and interruptions change nothing. Workers write their own frames
+(atomically, extras JSON last) and send back a few numbers; the parent process writes
+nothing but the aggregate files, rebuilt from the per-frame files at the end of every run.
+
+``workers == 1`` makes every frame in this process (no pool), for debugging and tests.
+Otherwise a ``spawn`` process pool: each worker creates its own :class:`~synthgaze.render.Renderer`
+(an OpenGL context belongs to one process) in its initializer, with ``LP_NUM_THREADS``
+set so that workers x llvmpipe threads do not exceed the cores.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import multiprocessing as mp
+import os
+import platform as _platform
+import signal
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from synthgaze import writer
+from synthgaze.camera import Intrinsics
+from synthgaze.options import GeneratorConfig, available_cores
+from synthgaze.seeding import SPLITS, Slot, sensor_rng, split_schedule
+
+log = logging.getLogger(__name__)
+
+
+class GenerationError(RuntimeError):
+    """A frame could not be made (no sample passed the label checks within the attempt bound)."""
+
+
+# --------------------------------------------------------------------------- scene specs
+
+
+def resolve_specs(scene: str) -> dict[str, Any]:
+    """``"all"`` -> every built-in spec ``{name: SceneSpec}`` (in :func:`scene_names` order);
+    a name or a path -> ``{spec.name: spec}``. Raises ``synthgaze.config.SpecError``."""
+    from synthgaze.config import SpecError, load_scene_spec, scene_names
+
+    if scene == "all":
+        names = list(scene_names())
+        if not names:
+            raise SpecError("no built-in scene specs found (the scenes/ folder is empty)")
+        return {name: load_scene_spec(name) for name in names}
+    spec = load_scene_spec(scene)
+    return {spec.name: spec}
+
+
+def spec_name_for(slot: Slot, names: Sequence[str]) -> str:
+    """The scene family of ``slot``'s layout: the families take turns per split, each split
+    starting one family further along, so every split sees every family as soon as it has
+    as many layouts as there are families."""
+    return names[(slot.scene_index + SPLITS.index(slot.split)) % len(names)]
+
+
+# --------------------------------------------------------------------------- one process
+
+
+@dataclass(frozen=True)
+class FrameOutcome:
+    """What a worker reports about one written frame.
+
+    index: frame index; split: its split; n_rows: persons (annotation rows); attempt: the
+    attempt that passed; seconds: time to make and write it; pid: worker process;
+    peak_rss_kib: the worker's peak resident memory so far (KiB, 0 where unknown).
+    """
+
+    index: int
+    split: str
+    n_rows: int
+    attempt: int
+    seconds: float
+    pid: int
+    peak_rss_kib: int
+
+
+@dataclass(frozen=True)
+class MadeFrame:
+    """One frame ready to be written. frame: the sampled Frame; result: the clean render;
+    rgb: (H, W, 3) uint8 sensed RGB; depth: (H, W) float32 metres, NaN invalid, sensed depth;
+    labels: labels.FrameLabels; attempt: the attempt that passed the checks;
+    rejections: the problems of every failed attempt, in order."""
+
+    frame: Any
+    result: Any
+    rgb: np.ndarray
+    depth: np.ndarray
+    labels: Any
+    attempt: int
+    rejections: list[list[str]] = field(default_factory=list)
+
+
+def _failures(problems: Sequence[str]) -> list[str]:
+    return [p for p in problems if not str(p).startswith("warning:")]
+
+
+def _peak_rss_kib() -> int:
+    try:
+        import resource
+    except ImportError:
+        return 0
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
+class FrameMaker:
+    """Makes and writes frames in one process; owns that process's Renderer.
+
+    config: the run's configuration; specs: ``{name: SceneSpec}`` as :func:`resolve_specs`
+    returns; renderer: an open Renderer of the configured size, or None to create one.
+    """
+
+    def __init__(self, config: GeneratorConfig, specs: dict[str, Any], renderer: Any = None):
+        from synthgaze.render import Renderer
+
+        if not specs:
+            raise ValueError("FrameMaker needs at least one scene spec")
+        self.config = config
+        self.specs = dict(specs)
+        self.names = list(self.specs)
+        self.intrinsics = Intrinsics.kinect(config.width, config.height)
+        self._own_renderer = renderer is None
+        gl = None if config.gl == "auto" else config.gl
+        self.renderer = renderer if renderer is not None else Renderer(config.width, config.height, gl)
+
+    def close(self) -> None:
+        if self._own_renderer and self.renderer is not None:
+            self.renderer.close()
+        self.renderer = None
+
+    def __enter__(self) -> FrameMaker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def make(self, slot: Slot) -> MadeFrame:
+        """Sample, render, sense and label frame ``slot.index``, resampling (attempt + 1) until
+        :func:`labels.check_frame` and :meth:`written_problems` find no failure."""
+        from synthgaze.labels import check_frame, make_labels
+        from synthgaze.sampler import SamplingError, sample_frame
+        from synthgaze.sensor import simulate_depth, simulate_rgb
+
+        cfg = self.config
+        spec = self.specs[spec_name_for(slot, self.names)]
+        rejections: list[list[str]] = []
+        for attempt in range(cfg.max_attempts):
+            try:
+                frame = sample_frame(spec, slot, cfg.seed, attempt, cfg.persons, self.intrinsics)
+            except SamplingError as e:
+                rejections.append([f"sampling: {e}"])
+                log.debug("frame %d attempt %d: sampling failed: %s", slot.index, attempt, e)
+                continue
+            result = self.renderer.render(frame)
+            rng = sensor_rng(cfg.seed, slot.index, attempt)
+            depth = simulate_depth(result.depth, result.rgb, cfg.depth_noise, rng)
+            rgb = simulate_rgb(result.rgb, rng)
+            labels = make_labels(frame, result, depth, rng)
+            problems = _failures(check_frame(frame, result, labels))
+            if not problems:
+                problems = self.written_problems(labels, depth)
+            if not problems:
+                return MadeFrame(frame, result, rgb, depth, labels, attempt, rejections)
+            rejections.append(list(problems))
+            log.debug("frame %d attempt %d rejected: %s", slot.index, attempt, "; ".join(problems))
+        last = "; ".join(rejections[-1]) if rejections else "none recorded"
+        raise GenerationError(
+            f"frame {slot.index} ({slot.split}/scene{slot.scene_id}/{slot.frame_id:04d}, scene "
+            f"{spec_name_for(slot, self.names)!r}): no sample passed the label checks in "
+            f"{cfg.max_attempts} attempts; last problems: {last}")
+
+    def written_problems(self, labels: Any, depth: np.ndarray) -> list[str]:
+        """Failures of ``labels.check_row`` on the rows and the depth as they will be written
+        (png16 quantised to millimetres), so that ``python -m synthgaze check`` passes on every
+        generated dataset. depth: (H, W) float32 metres, NaN invalid (the sensed depth)."""
+        from synthgaze.labels import check_row
+
+        if self.config.depth_format == "png16":
+            depth = writer.png16_to_depth(writer.depth_to_png16(depth))
+        problems: list[str] = []
+        for row in labels.rows:
+            problems += [f"as written: {p}" for p in _failures(check_row(row, depth, self.intrinsics))]
+        return problems
+
+    def encode(self, made: MadeFrame) -> writer.EncodedFrame:
+        """The frame's file bytes. Checks that the annotation rows the writer will rebuild from
+        the extras JSON are exactly the rows the labels produced."""
+        labels = made.labels
+        encoded = writer.encode_frame(made.rgb, made.depth, labels.mask, labels.extras,
+                                      self.config.depth_format)
+        rebuilt = writer.rows_from_extras(json.loads(encoded.extras))
+        expected = [writer.to_jsonable({c: r[c] for c in writer.ANNOTATION_COLUMNS}) for r in labels.rows]
+        if rebuilt != expected:
+            raise GenerationError(f"frame {made.frame.index}: the annotation rows rebuilt from the extras "
+                                  "JSON differ from the labels' rows (a labelling bug)")
+        return encoded
+
+    def produce(self, slot: Slot) -> FrameOutcome:
+        """Make, encode and write one frame under ``config.out``."""
+        t0 = time.perf_counter()
+        made = self.make(slot)
+        encoded = self.encode(made)
+        if (encoded.split, encoded.scene_id, encoded.frame_id) != (slot.split, slot.scene_id, slot.frame_id):
+            raise GenerationError(f"frame {slot.index}: labels place it at {encoded.split}/scene"
+                                  f"{encoded.scene_id}/{encoded.frame_id}, the schedule at {slot.split}/scene"
+                                  f"{slot.scene_id}/{slot.frame_id}")
+        writer.write_frame(self.config.out, encoded)
+        return FrameOutcome(slot.index, slot.split, encoded.n_rows, made.attempt, time.perf_counter() - t0,
+                            os.getpid(), _peak_rss_kib())
+
+
+# --------------------------------------------------------------------------- worker processes
+
+_worker: dict[str, Any] = {}  # this worker process's FrameMaker (or the error that prevented it)
+
+
+def _init_worker(config: GeneratorConfig, specs: dict[str, Any], log_level: int,
+                 lp_threads: int | None) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+    pkg = logging.getLogger("synthgaze")  # the package's records only (not OpenGL's INFO chatter)
+    handler = logging.StreamHandler()
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s [%(process)d]: %(message)s"))
+    pkg.addHandler(handler)
+    pkg.setLevel(log_level)
+    pkg.propagate = False
+    if lp_threads is not None:
+        os.environ["LP_NUM_THREADS"] = str(lp_threads)
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)
+        _worker["maker"] = FrameMaker(config, specs)
+    except Exception as e:  # reported by the first task, with its own message (not "broken pool")
+        _worker["error"] = e
+
+
+def _work(slot: Slot) -> FrameOutcome:
+    if "error" in _worker:
+        raise _worker["error"]
+    return _worker["maker"].produce(slot)
+
+
+def llvmpipe_threads(workers: int, cores: int | None = None) -> int:
+    """llvmpipe threads per worker so that workers x threads <= cores (at least 1)."""
+    return max(1, (cores or available_cores()) // max(1, workers))
+
+
+def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequence[Slot],
+                   renderer: Any = None) -> Iterator[FrameOutcome]:
+    """Make and write ``slots``; yields one outcome per frame as it completes (any order).
+
+    ``config.workers == 1`` (or a single slot): in this process, with ``renderer`` if given.
+    Otherwise a spawn process pool of ``min(workers, len(slots))`` workers, fed a few frames
+    ahead. If the consumer stops early (an exception, Ctrl-C) or a frame fails, the frames
+    not started are cancelled and the pool shuts down once the running ones are written
+    (every worker ignores SIGINT); finished frames stay on disk. A worker that dies (killed,
+    out of memory) raises GenerationError instead of hanging the run.
+    """
+    if not slots:
+        return
+    workers = min(config.workers, len(slots))
+    if workers == 1:
+        with FrameMaker(config, specs, renderer) as maker:
+            for slot in slots:
+                yield maker.produce(slot)
+        return
+    lp = None if "LP_NUM_THREADS" in os.environ else llvmpipe_threads(workers)
+    level = logging.getLogger("synthgaze").getEffectiveLevel()
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                               initargs=(config, specs, level, lp))
+    queue = iter(slots)
+    pending: set[Future] = set()
+    try:
+        for slot in itertools.islice(queue, 3 * workers):
+            pending.add(pool.submit(_work, slot))
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                outcome = future.result()  # re-raises a worker's exception here
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending.add(pool.submit(_work, nxt))
+                yield outcome
+    except BrokenProcessPool:
+        raise GenerationError("a worker process died (killed, or out of memory?); the finished frames are "
+                              "kept: run the same command again to resume") from None
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+# --------------------------------------------------------------------------- a whole run
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of Python and of the packages that decide the output's bytes."""
+    import cv2
+    import trimesh
+
+    def dist(*names: str) -> str:
+        for n in names:
+            try:
+                return metadata.version(n)
+            except metadata.PackageNotFoundError:
+                continue
+        return "unknown"
+
+    return {
+        "python": _platform.python_version(),
+        "numpy": np.__version__,
+        "trimesh": trimesh.__version__,
+        "pyrender": dist("pyrender2", "pyrender", "pyrender-maintained"),
+        "opencv": cv2.__version__,
+        "PyOpenGL": dist("PyOpenGL"),
+        "synthgaze": dist("synthgaze"),
+    }
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """The outcome of :func:`run`.
+
+    out: the dataset folder; requested: frames asked for (n); made: frames made by this run;
+    kept: frames of ``0..n-1`` already complete before it; redone: incomplete frames found and
+    made again; counts: ``{split: {"frames": int, "rows": int}}`` of the whole folder (which may
+    hold more than n frames from an earlier, larger run); seconds: wall time of the run;
+    gen_seconds: time spent making frames; rejected: failed attempts (resampled frames);
+    disk_bytes: size of the folder; preview: preview.png path or None; annotations: paths;
+    workers: worker processes used; peak_rss_mib: largest peak memory of a frame-making process.
+    """
+
+    out: Path
+    requested: int
+    made: int
+    kept: int
+    redone: int
+    counts: dict[str, dict[str, int]]
+    seconds: float
+    gen_seconds: float
+    rejected: int
+    disk_bytes: int
+    preview: Path | None
+    annotations: list[Path]
+    workers: int
+    peak_rss_mib: float
+
+    @property
+    def frames_per_second(self) -> float:
+        """Frames made per second of frame-making time (0 if none were made)."""
+        return self.made / self.gen_seconds if self.made and self.gen_seconds > 0 else 0.0
+
+    def text(self) -> str:
+        """The one-paragraph summary printed at the end of a run."""
+        total = sum(c["frames"] for c in self.counts.values())
+        rows = sum(c["rows"] for c in self.counts.values())
+        per_split = ", ".join(f"{s} {c['frames']} frames / {c['rows']} rows" for s, c in self.counts.items())
+        made = f"made {self.made} frames"
+        if self.redone:
+            made += f" ({self.redone} incomplete ones redone)"
+        speed = (f" in {self.gen_seconds:.1f} s ({self.frames_per_second:.1f} frames/s, {self.workers} "
+                 f"worker{'s' if self.workers != 1 else ''})" if self.made else "")
+        parts = [
+            f"synthgaze: {made}{speed}, kept {self.kept} already complete;",
+            f"{self.rejected} resampled attempt{'s' if self.rejected != 1 else ''};" if self.rejected else "",
+            f"{self.out} now holds {total} frames and {rows} annotation rows ({per_split}),",
+            f"{_human_bytes(self.disk_bytes)} on disk; total time {self.seconds:.1f} s.",
+            f"Preview: {self.preview}." if self.preview else "No preview (no frames).",
+            f"Annotations: {', '.join(str(p) for p in self.annotations)}.",
+        ]
+        return " ".join(p for p in parts if p)
+
+
+def _human_bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} TiB"
+
+
+def missing_slots(config: GeneratorConfig) -> tuple[list[Slot], int, int]:
+    """The slots of frames ``0..n-1`` still to make, the number already complete, and the
+    number found incomplete (their files are deleted here so they are made again)."""
+    slots = split_schedule(config.n, config.shares, config.frames_per_scene)
+    todo, kept, redone = [], 0, 0
+    for s in slots:
+        paths = writer.frame_paths(config.out, s.split, s.scene_id, s.frame_id, config.depth_format)
+        if paths.extras.exists():
+            if writer.frame_complete(paths):
+                kept += 1
+                continue
+            writer.remove_frame(paths)
+            redone += 1
+        todo.append(s)
+    return todo, kept, redone
+
+
+def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan, *,
+        progress: bool = True, renderer: Any = None,
+        on_outcome: Callable[[FrameOutcome], None] | None = None) -> RunSummary:
+    """Generate (or resume, or extend) a dataset. Everything must already be validated:
+    ``specs`` from :func:`resolve_specs`, ``plan`` from :func:`writer.plan_output` (see
+    :func:`synthgaze.cli.prepare`). Writes ``config.out``; returns the summary.
+
+    progress: show a tqdm bar (frames/s, ETA); renderer: an open Renderer to use when
+    frames are made in this process; on_outcome: called after each frame is written.
+    """
+    from tqdm import tqdm
+
+    from synthgaze.preview import write_preview
+
+    t_start = time.perf_counter()
+    out = Path(config.out)
+    identity = config.identity(specs)
+    intrinsics = Intrinsics.kinect(config.width, config.height).as_gfie()
+    versions = package_versions()
+    if plan.stored_versions and plan.stored_versions != versions:
+        changed = sorted(k for k in set(versions) | set(plan.stored_versions)
+                         if versions.get(k) != plan.stored_versions.get(k))
+        log.warning("resuming a dataset made with other package versions (%s): new frames may differ "
+                    "in their pixels from an uninterrupted run", ", ".join(changed))
+    with writer.locked(out):
+        if plan.mode == "overwrite":
+            log.info("--overwrite: deleting the dataset in %s", out)
+            writer.clear_dataset(out)
+        stale = writer.remove_stale_temporaries(out)
+        if stale:
+            log.info("removed %d temporary files left by an interrupted run", stale)
+        if writer.read_manifest(out) is None:
+            writer.write_manifest(out, identity, intrinsics, versions, counts=None)
+        todo, kept, redone = missing_slots(config)
+        workers = min(config.workers, max(1, len(todo)))
+        if kept:
+            log.info("resuming: %d of %d frames already complete, %d to make", kept, config.n, len(todo))
+        made, rejected, peak_kib = 0, 0, 0
+        t_gen = time.perf_counter()
+        bar = tqdm(total=len(todo), unit="frame", desc="generating", disable=not progress or not todo,
+                   dynamic_ncols=True, smoothing=0.05)
+        outcomes = produce_frames(config, specs, todo, renderer)
+        try:
+            for outcome in outcomes:
+                made += 1
+                rejected += outcome.attempt
+                peak_kib = max(peak_kib, outcome.peak_rss_kib)
+                bar.update(1)
+                if on_outcome is not None:
+                    on_outcome(outcome)
+        finally:
+            outcomes.close()  # stops the pool at once if the loop ended early
+            bar.close()
+        gen_seconds = time.perf_counter() - t_gen
+        counts = writer.write_aggregates(out, identity, intrinsics, versions)
+        preview = write_preview(out, out / writer.PREVIEW_FILE)
+    return RunSummary(
+        out=out, requested=config.n, made=made, kept=kept, redone=redone, counts=counts,
+        seconds=time.perf_counter() - t_start, gen_seconds=gen_seconds, rejected=rejected,
+        disk_bytes=writer.disk_usage(out), preview=preview,
+        annotations=[out / writer.annotation_file(s) for s in SPLITS], workers=workers,
+        peak_rss_mib=peak_kib / 1024.0,
+    )

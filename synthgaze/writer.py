@@ -1,0 +1,745 @@
+"""The on-disk GFIE layout: per-frame files, aggregate files, atomic writes and resume.
+
+Every file is written to a temporary name in its destination folder and then renamed
+with :func:`os.replace`, so a kill at any moment leaves whole files only. A frame is
+complete iff its extras JSON exists: it is written last. Aggregate files
+(``{split}_annotation.txt``, ``CameraKinect.npy``, ``manifest.json``) are rebuilt from the
+per-frame files by :func:`write_aggregates`, so they always describe the whole folder.
+Nothing written depends on time, the machine or the order frames were made in.
+
+See docs/format.md for every file, column and unit.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import math
+import os
+import re
+import shutil
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from synthgaze.labels import EXTRA_COLUMNS, GFIE_COLUMNS
+from synthgaze.options import FORMAT_VERSION, ConfigError
+from synthgaze.seeding import SPLITS
+
+log = logging.getLogger(__name__)
+
+# GFIE's 16 annotation columns (GFIE's order and spelling), then synthgaze's extra columns.
+ANNOTATION_COLUMNS = GFIE_COLUMNS + EXTRA_COLUMNS
+
+CAMERA_FILE = "CameraKinect.npy"
+MANIFEST_FILE = "manifest.json"
+PREVIEW_FILE = "preview.png"
+LOCK_FILE = ".synthgaze.lock"
+FRAME_DIRS = ("rgb", "depth", "mask", "extras")
+JPEG_QUALITY = 95
+PNG16_SCALE = 1000.0  # png16 depth: uint16 millimetres
+_TMP_SUFFIX = ".tmp"
+
+
+class OutputError(ConfigError):
+    """The output folder cannot be used as asked (a file, unwritable, another dataset, ...)."""
+
+
+def annotation_file(split: str) -> str:
+    """``"train"`` -> ``"train_annotation.txt"``."""
+    return f"{split}_annotation.txt"
+
+
+# --------------------------------------------------------------------------- paths
+
+
+@dataclass(frozen=True)
+class FramePaths:
+    """Files of one frame. rgb: .jpg; depth: .npy or .png (depth format); mask: .png; extras: .json."""
+
+    rgb: Path
+    depth: Path
+    mask: Path
+    extras: Path
+
+    def data_files(self) -> tuple[Path, Path, Path]:
+        """The files written before the extras JSON."""
+        return self.rgb, self.depth, self.mask
+
+
+def frame_paths(out: Path, split: str, scene_id: int, frame_id: int, depth_format: str = "npy") -> FramePaths:
+    """Paths of frame ``frame_id`` of GFIE scene ``scene_id`` in ``split`` under ``out``."""
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    rel = Path(split) / f"scene{int(scene_id)}"
+    name = f"{int(frame_id):04d}"
+    depth_ext = {"npy": ".npy", "png16": ".png"}.get(depth_format)
+    if depth_ext is None:
+        raise ValueError(f"depth_format must be 'npy' or 'png16', got {depth_format!r}")
+    out = Path(out)
+    return FramePaths(
+        rgb=out / "rgb" / rel / f"{name}.jpg",
+        depth=out / "depth" / rel / f"{name}{depth_ext}",
+        mask=out / "mask" / rel / f"{name}.png",
+        extras=out / "extras" / rel / f"{name}.json",
+    )
+
+
+def find_depth(out: Path, split: str, scene_id: int, frame_id: int) -> Path:
+    """The depth file of a frame in whichever format exists (.npy first). Raises FileNotFoundError."""
+    base = Path(out) / "depth" / split / f"scene{int(scene_id)}" / f"{int(frame_id):04d}"
+    for ext in (".npy", ".png"):
+        p = base.with_suffix(ext)
+        if p.exists():
+            return p
+    raise FileNotFoundError(f"no depth file {base}.npy or {base}.png")
+
+
+# --------------------------------------------------------------------------- encoding
+
+
+def encode_rgb(rgb: np.ndarray) -> bytes:
+    """rgb: (H, W, 3) uint8 RGB -> JPEG bytes (quality 95, deterministic)."""
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:
+        raise RuntimeError("OpenCV failed to encode a JPEG")
+    return buf.tobytes()
+
+
+def depth_to_png16(depth: np.ndarray) -> np.ndarray:
+    """depth: (H, W) float metres, NaN/<=0 invalid -> (H, W) uint16 millimetres, 0 invalid.
+
+    Values are rounded to the nearest millimetre; depth beyond 65.535 m is invalid (0).
+    """
+    mm = np.array(depth, dtype=np.float64)  # a copy, worked on in place
+    if mm.ndim != 2:
+        raise ValueError(f"depth must be (H, W), got shape {mm.shape}")
+    mm *= PNG16_SCALE
+    np.rint(mm, out=mm)
+    with np.errstate(invalid="ignore"):
+        mm[~((mm > 0) & (mm <= np.iinfo(np.uint16).max))] = 0  # NaN compares False: invalid too
+    return mm.astype(np.uint16)
+
+
+def png16_to_depth(mm: np.ndarray) -> np.ndarray:
+    """(H, W) uint16 millimetres, 0 invalid -> (H, W) float32 metres, NaN invalid."""
+    mm = np.asarray(mm)
+    if mm.ndim != 2 or mm.dtype != np.uint16:
+        raise ValueError(f"png16 depth must be (H, W) uint16, got {mm.shape} {mm.dtype}")
+    d = mm.astype(np.float32) / np.float32(PNG16_SCALE)
+    d[mm == 0] = np.nan
+    return d
+
+
+def encode_depth(depth: np.ndarray, depth_format: str) -> bytes:
+    """depth: (H, W) float32 metres, NaN invalid -> .npy bytes (float32) or 16-bit PNG bytes (mm)."""
+    depth = np.asarray(depth)
+    if depth.ndim != 2:
+        raise ValueError(f"depth must be (H, W), got shape {depth.shape}")
+    if depth_format == "npy":
+        buf = io.BytesIO()
+        np.save(buf, np.ascontiguousarray(depth, dtype=np.float32), allow_pickle=False)
+        return buf.getvalue()
+    if depth_format == "png16":
+        return _encode_png(depth_to_png16(depth))
+    raise ValueError(f"depth_format must be 'npy' or 'png16', got {depth_format!r}")
+
+
+def encode_mask(mask: np.ndarray) -> bytes:
+    """mask: (H, W) uint8, 0 = no person, p + 1 = person p -> PNG bytes."""
+    mask = np.asarray(mask)
+    if mask.ndim != 2 or mask.dtype != np.uint8:
+        raise ValueError(f"mask must be (H, W) uint8, got {mask.shape} {mask.dtype}")
+    return _encode_png(mask, level=1)
+
+
+def _encode_png(image: np.ndarray, level: int = 3) -> bytes:
+    # zlib's run-length strategy: on sensor-noisy depth as small as the default strategy and
+    # about twice as fast; on masks (long runs of one value) half the size.
+    params = [cv2.IMWRITE_PNG_COMPRESSION, level, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(image), params)
+    if not ok:
+        raise RuntimeError("OpenCV failed to encode a PNG")
+    return buf.tobytes()
+
+
+def to_jsonable(value: Any) -> Any:
+    """NumPy scalars/arrays, tuples and paths -> plain JSON types; non-finite floats -> None."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, Path):
+        return value.as_posix()
+    raise TypeError(f"cannot write {type(value).__name__} to JSON: {value!r}")
+
+
+def encode_json(obj: Any, indent: int | None = None) -> bytes:
+    """Deterministic UTF-8 JSON (keys in insertion order, shortest round-trip floats); NumPy
+    values and non-finite floats are converted by :func:`to_jsonable` (NaN -> null)."""
+    seps = (",", ":") if indent is None else (",", ": ")
+    try:  # plain data (as labels.make_labels returns) needs no conversion pass
+        text = json.dumps(obj, indent=indent, allow_nan=False, separators=seps)
+    except (TypeError, ValueError):
+        text = json.dumps(to_jsonable(obj), indent=indent, allow_nan=False, separators=seps)
+    return (text + "\n").encode("utf-8")
+
+
+@dataclass(frozen=True)
+class EncodedFrame:
+    """One frame, encoded. split/scene_id/frame_id: its place; rgb, depth, mask, extras: file bytes;
+    depth_format: "npy" or "png16"; n_rows: persons (annotation rows) in the frame."""
+
+    split: str
+    scene_id: int
+    frame_id: int
+    depth_format: str
+    rgb: bytes
+    depth: bytes
+    mask: bytes
+    extras: bytes
+    n_rows: int
+
+
+def encode_frame(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, extras: dict[str, Any],
+                 depth_format: str) -> EncodedFrame:
+    """Encode one frame's files.
+
+    rgb: (H, W, 3) uint8; depth: (H, W) float32 metres, NaN invalid (the sensed depth);
+    mask: (H, W) uint8; extras: the per-frame JSON dict (docs/format.md), with at least
+    ``split``, ``scene_id``, ``frame_id`` and ``persons``.
+    """
+    h, w = np.shape(depth)[:2]
+    if np.shape(rgb)[:2] != (h, w) or np.shape(mask) != (h, w):
+        raise ValueError(f"rgb {np.shape(rgb)}, depth {np.shape(depth)} and mask {np.shape(mask)} "
+                         "must have the same height and width")
+    for key in ("split", "scene_id", "frame_id", "persons"):
+        if key not in extras:
+            raise ValueError(f"frame extras lack the key {key!r}")
+    return EncodedFrame(
+        split=str(extras["split"]), scene_id=int(extras["scene_id"]), frame_id=int(extras["frame_id"]),
+        depth_format=depth_format, rgb=encode_rgb(rgb), depth=encode_depth(depth, depth_format),
+        mask=encode_mask(mask), extras=encode_json(extras), n_rows=len(extras["persons"]),
+    )
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and os.replace."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}{_TMP_SUFFIX}")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_frame(out: Path, frame: EncodedFrame) -> FramePaths:
+    """Write one encoded frame under ``out``: rgb, depth and mask first, the extras JSON last."""
+    paths = frame_paths(out, frame.split, frame.scene_id, frame.frame_id, frame.depth_format)
+    atomic_write(paths.rgb, frame.rgb)
+    atomic_write(paths.depth, frame.depth)
+    atomic_write(paths.mask, frame.mask)
+    atomic_write(paths.extras, frame.extras)
+    return paths
+
+
+def frame_complete(paths: FramePaths) -> bool:
+    """True iff the frame's extras JSON and all its data files exist."""
+    return paths.extras.exists() and all(p.exists() for p in paths.data_files())
+
+
+def remove_frame(paths: FramePaths) -> None:
+    """Delete a frame's files (extras first, so a kill never leaves a 'complete' partial frame)."""
+    paths.extras.unlink(missing_ok=True)
+    for p in paths.data_files():
+        p.unlink(missing_ok=True)
+
+
+def remove_stale_temporaries(out: Path) -> int:
+    """Delete temporary files left by a killed run; returns how many were removed."""
+    out = Path(out)
+    n = 0
+    roots = [out / d for d in FRAME_DIRS if (out / d).is_dir()]
+    candidates = [p for r in roots for p in r.rglob(f".*{_TMP_SUFFIX}")]
+    candidates += list(out.glob(f".*{_TMP_SUFFIX}"))
+    for p in candidates:
+        if p.is_file() and re.fullmatch(rf"\..+\.\d+{re.escape(_TMP_SUFFIX)}", p.name):
+            p.unlink()
+            n += 1
+    return n
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """JPEG/PNG -> (H, W, 3) uint8 RGB."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FileNotFoundError(f"cannot read image {path}")
+    return np.ascontiguousarray(img[:, :, ::-1])
+
+
+def read_depth(path: Path) -> np.ndarray:
+    """A depth file -> (H, W) float32 metres, NaN invalid.
+
+    ``.npy``: GFIE's float metres (zeros are also treated as invalid); ``.png``: synthgaze's
+    png16, uint16 millimetres with 0 invalid.
+    """
+    path = Path(path)
+    if path.suffix == ".npy":
+        d = np.load(path, allow_pickle=False)
+        if d.ndim != 2:
+            raise ValueError(f"{path}: depth must be a 2D array, got shape {d.shape}")
+        d = d.astype(np.float32, copy=True)
+        d[~(d > 0)] = np.nan
+        return d
+    if path.suffix == ".png":
+        mm = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if mm is None:
+            raise FileNotFoundError(f"cannot read depth image {path}")
+        return png16_to_depth(mm)
+    raise ValueError(f"unknown depth file type {path.suffix!r} ({path}); expected .npy or .png")
+
+
+def read_mask(path: Path) -> np.ndarray:
+    """Mask PNG -> (H, W) uint8 (0 = no person, p + 1 = person p)."""
+    m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if m is None:
+        raise FileNotFoundError(f"cannot read mask {path}")
+    return m
+
+
+def read_extras(path: Path) -> dict[str, Any]:
+    """A per-frame extras JSON -> dict."""
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def rows_from_extras(extras: dict[str, Any]) -> list[dict[str, Any]]:
+    """The annotation rows of one frame (one per person), rebuilt from its extras JSON.
+
+    Keys are :data:`ANNOTATION_COLUMNS`; pixel values in px, 3D values in metres (camera frame).
+    """
+    rows = []
+    for p in extras["persons"]:
+        x0, y0, x1, y1 = p["head_box"]
+        rows.append({
+            "scene_id": int(extras["scene_id"]), "frame_id": int(extras["frame_id"]),
+            "h_x_min": x0, "h_y_min": y0, "h_x_max": x1, "h_y_max": y1,
+            "eye_u": p["eye_uv"][0], "eye_v": p["eye_uv"][1],
+            "eye_X": p["eye_xyz"][0], "eye_Y": p["eye_xyz"][1], "eye_Z": p["eye_xyz"][2],
+            "gaze_u": p["target_uv"][0], "gaze_v": p["target_uv"][1],
+            "gaze_X": p["target_xyz"][0], "gaze_Y": p["target_xyz"][1], "gaze_Z": p["target_xyz"][2],
+            "person_index": int(p["person_index"]), "person_id": int(p["person_id"]),
+            "frame_index": int(extras["frame_index"]),
+        })
+    return rows
+
+
+def format_value(value: Any) -> str:
+    """Deterministic text of one annotation value: integers as integers, floats as the
+    shortest text that reads back to the same float64 (``repr``)."""
+    if isinstance(value, (bool, np.bool_)):
+        return str(int(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        f = float(value)
+        if f.is_integer() and abs(f) < 2**53:
+            return str(int(f))
+        return repr(f)
+    raise TypeError(f"annotation values must be numbers, got {type(value).__name__} {value!r}")
+
+
+def annotation_text(rows: Sequence[dict[str, Any]], columns: Sequence[str] = ANNOTATION_COLUMNS) -> str:
+    """CSV text (header + one line per row, ``\\n`` line ends) of annotation rows."""
+    lines = [",".join(columns)]
+    for r in rows:
+        lines.append(",".join(format_value(r[c]) for c in columns))
+    return "\n".join(lines) + "\n"
+
+
+def read_annotation(path: Path) -> tuple[list[str], list[dict[str, float]]]:
+    """Read any GFIE-style annotation file by column name.
+
+    Returns (columns, rows); each row maps column -> float (int columns hold integral floats).
+    An unnamed leading index column (as pandas writes) is dropped. Raises ValueError when the
+    header lacks a GFIE column or a value is not a number.
+    """
+    path = Path(path)
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise ValueError(f"{path} is empty (expected a header row with GFIE's columns)") from None
+        missing = [c for c in GFIE_COLUMNS if c not in header]
+        if missing:
+            raise ValueError(f"{path}: header lacks GFIE column(s) {', '.join(missing)}")
+        keep = [(i, h) for i, h in enumerate(header) if h]
+        rows = []
+        for lineno, rec in enumerate(reader, start=2):
+            if not rec or all(not x.strip() for x in rec):
+                continue
+            if len(rec) != len(header):
+                raise ValueError(f"{path}:{lineno}: {len(rec)} values for {len(header)} columns")
+            try:
+                rows.append({h: float(rec[i]) for i, h in keep})
+            except ValueError:
+                raise ValueError(f"{path}:{lineno}: a value is not a number: {rec}") from None
+    return [h for _, h in keep], rows
+
+
+# --------------------------------------------------------------------------- dataset level
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """A complete frame found on disk. split, scene_id, frame_id: its place; extras: its path."""
+
+    split: str
+    scene_id: int
+    frame_id: int
+    extras: Path
+
+
+def scan_frames(out: Path) -> list[FrameRecord]:
+    """All frames with an extras JSON under ``out``, ordered by split, scene, frame."""
+    out = Path(out)
+    found = []
+    for split in SPLITS:
+        root = out / "extras" / split
+        if not root.is_dir():
+            continue
+        for scene_dir in root.iterdir():
+            m = re.fullmatch(r"scene(\d+)", scene_dir.name)
+            if not m or not scene_dir.is_dir():
+                continue
+            for f in scene_dir.glob("*.json"):
+                fm = re.fullmatch(r"(\d{4,})\.json", f.name)
+                if fm:
+                    found.append(FrameRecord(split, int(m.group(1)), int(fm.group(1)), f))
+    found.sort(key=lambda r: (SPLITS.index(r.split), r.scene_id, r.frame_id))
+    return found
+
+
+def write_aggregates(out: Path, identity: dict[str, Any], intrinsics: np.ndarray,
+                     versions: dict[str, str]) -> dict[str, dict[str, int]]:
+    """Rebuild the annotation files, CameraKinect.npy and manifest.json from the per-frame files.
+
+    identity: :meth:`GeneratorConfig.identity`; intrinsics: (4,) [fx, fy, cx, cy] px;
+    versions: package versions. Returns the counts ``{split: {"frames": int, "rows": int}}``.
+    """
+    out = Path(out)
+    rows_by_split: dict[str, list[dict[str, Any]]] = {s: [] for s in SPLITS}
+    frames_by_split = {s: 0 for s in SPLITS}
+    for rec in scan_frames(out):
+        rows = rows_from_extras(read_extras(rec.extras))
+        rows.sort(key=lambda r: r["person_index"])
+        rows_by_split[rec.split].extend(rows)
+        frames_by_split[rec.split] += 1
+    for split in SPLITS:
+        atomic_write(out / annotation_file(split), annotation_text(rows_by_split[split]).encode("utf-8"))
+    write_camera(out, intrinsics)
+    counts = {s: {"frames": frames_by_split[s], "rows": len(rows_by_split[s])} for s in SPLITS}
+    write_manifest(out, identity, intrinsics, versions, counts)
+    return counts
+
+
+def write_camera(out: Path, intrinsics: np.ndarray) -> None:
+    """CameraKinect.npy: float64 (4,) [fx, fy, cx, cy] in pixels."""
+    k = np.asarray(intrinsics, dtype=np.float64).reshape(-1)
+    if k.shape != (4,):
+        raise ValueError(f"intrinsics must be 4 numbers [fx, fy, cx, cy], got shape {k.shape}")
+    buf = io.BytesIO()
+    np.save(buf, k, allow_pickle=False)
+    atomic_write(Path(out) / CAMERA_FILE, buf.getvalue())
+
+
+def manifest_dict(identity: dict[str, Any], intrinsics: np.ndarray, versions: dict[str, str],
+                  counts: dict[str, dict[str, int]] | None) -> dict[str, Any]:
+    """The content of manifest.json (docs/format.md). counts None = not finalised yet."""
+    return {
+        "generator": "synthgaze",
+        "format_version": FORMAT_VERSION,
+        "config": identity,
+        "intrinsics": [float(x) for x in np.asarray(intrinsics, dtype=np.float64).reshape(-1)],
+        "versions": dict(sorted(versions.items())),
+        "counts": counts,
+        "files": {
+            "annotations": [annotation_file(s) for s in SPLITS],
+            "camera": CAMERA_FILE,
+            "preview": PREVIEW_FILE,
+        },
+    }
+
+
+def write_manifest(out: Path, identity: dict[str, Any], intrinsics: np.ndarray, versions: dict[str, str],
+                   counts: dict[str, dict[str, int]] | None) -> None:
+    atomic_write(Path(out) / MANIFEST_FILE, encode_json(manifest_dict(identity, intrinsics, versions, counts),
+                                                         indent=2))
+
+
+def read_manifest(out: Path) -> dict[str, Any] | None:
+    """manifest.json of ``out`` as a dict, None if there is none. Raises OutputError if unreadable."""
+    p = Path(out) / MANIFEST_FILE
+    if not p.exists():
+        return None
+    try:
+        with open(p, encoding="utf-8") as f:
+            m = json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise OutputError(f"{p} is not a readable synthgaze manifest ({e}); pass --overwrite to replace "
+                          "the dataset") from None
+    if not isinstance(m, dict) or m.get("generator") != "synthgaze" or "config" not in m:
+        raise OutputError(f"{p} is not a synthgaze manifest; choose another --out")
+    return m
+
+
+def disk_usage(out: Path) -> int:
+    """Total bytes of the regular files under ``out``."""
+    total = 0
+    for dirpath, _, names in os.walk(out):
+        for n in names:
+            try:
+                total += os.lstat(os.path.join(dirpath, n)).st_size
+            except OSError:
+                pass
+    return total
+
+
+# --------------------------------------------------------------------------- the output folder
+
+
+@dataclass(frozen=True)
+class OutputPlan:
+    """What a run will do with its output folder. mode: "new" (create or fill an empty folder),
+    "resume" (same configuration: keep finished frames), or "overwrite" (delete the dataset first);
+    stored_versions: package versions in the existing manifest (resume only)."""
+
+    out: Path
+    mode: str
+    stored_versions: dict[str, str] | None = None
+
+
+def plan_output(out: Path, identity: dict[str, Any], overwrite: bool) -> OutputPlan:
+    """Decide how to use ``out`` without writing anything. Raises OutputError with the reason.
+
+    Refuses: a path that is a file or lies under a file; an unwritable folder; a non-empty
+    folder that is not a synthgaze dataset (even with ``overwrite``: it is never deleted);
+    a dataset made with another configuration unless ``overwrite`` (the message lists the
+    settings that differ).
+    """
+    from synthgaze.options import describe_difference
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out} is a file, not a folder")
+    if not out.exists():
+        parent = out.absolute().parent
+        while not parent.exists():
+            parent = parent.parent
+        if not parent.is_dir():
+            raise OutputError(f"cannot create --out {out}: {parent} is a file, not a folder")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise OutputError(f"cannot create --out {out}: {parent} is not writable")
+        return OutputPlan(out, "new")
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise OutputError(f"--out {out} is not writable")
+    manifest = read_manifest(out)
+    if manifest is None:
+        entries = [p.name for p in out.iterdir() if p.name != LOCK_FILE]
+        if entries:
+            raise OutputError(f"--out {out} is not empty and holds no synthgaze dataset "
+                              f"(no {MANIFEST_FILE}); choose an empty or new folder")
+        return OutputPlan(out, "new")
+    if overwrite:
+        return OutputPlan(out, "overwrite")
+    diff = describe_difference(manifest["config"], identity)
+    if diff:
+        raise OutputError(f"--out {out} holds a dataset made with other settings: {'; '.join(diff)}. "
+                          "Use the same settings to resume or extend it, another --out, or --overwrite")
+    return OutputPlan(out, "resume", manifest.get("versions"))
+
+
+def clear_dataset(out: Path) -> None:
+    """Delete everything synthgaze writes under ``out`` (only its own files and folders)."""
+    out = Path(out)
+    for d in FRAME_DIRS:
+        if (out / d).is_dir():
+            shutil.rmtree(out / d)
+    for name in [annotation_file(s) for s in SPLITS] + [CAMERA_FILE, PREVIEW_FILE, MANIFEST_FILE]:
+        (out / name).unlink(missing_ok=True)
+    remove_stale_temporaries(out)
+
+
+@contextmanager
+def locked(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``out`` (``.synthgaze.lock``) so two runs never write one dataset.
+
+    Raises OutputError if another process holds it. The lock file is removed on exit.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_FILE
+    f = open(path, "a+b")
+    try:
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: no advisory lock available
+            fcntl = None
+        if fcntl is not None:
+            try:
+                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise OutputError(f"another synthgaze run is writing to {out}; wait for it or stop it"
+                                  ) from None
+        try:
+            yield
+        finally:
+            path.unlink(missing_ok=True)
+    finally:
+        f.close()
+
+
+# --------------------------------------------------------------------------- checking a folder
+
+
+@dataclass
+class CheckReport:
+    """Result of :func:`check_dataset`. rows: rows checked; frames: frames read;
+    failures: ``{kind: [example, ...]}`` (kind = the problem text with its numbers as ``#``);
+    failure_counts: ``{kind: count}``; warnings: number of warnings; splits: rows per split."""
+
+    rows: int = 0
+    frames: int = 0
+    failures: dict[str, list[str]] = field(default_factory=dict)
+    failure_counts: dict[str, int] = field(default_factory=dict)
+    warnings: int = 0
+    splits: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def n_failures(self) -> int:
+        return sum(self.failure_counts.values())
+
+    def add_failure(self, problem: str, where: str, max_examples: int = 3) -> None:
+        kind = re.sub(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?", "#", problem)
+        self.failure_counts[kind] = self.failure_counts.get(kind, 0) + 1
+        examples = self.failures.setdefault(kind, [])
+        if len(examples) < max_examples:
+            examples.append(f"{where}: {problem}")
+
+    def text(self) -> str:
+        """A short human-readable report."""
+        per_split = ", ".join(f"{s} {n}" for s, n in self.splits.items())
+        lines = [f"checked {self.rows} rows ({per_split}) in {self.frames} frames: "
+                 f"{self.n_failures} failures, {self.warnings} warnings"]
+        for kind, count in sorted(self.failure_counts.items(), key=lambda kv: -kv[1]):
+            lines.append(f"  {count} x {kind}")
+            lines.extend(f"      e.g. {ex}" for ex in self.failures[kind])
+        return "\n".join(lines)
+
+
+def gfie_layout_problem(root: Path) -> str | None:
+    """Why ``root`` is not a GFIE-layout folder, or None if it is one."""
+    root = Path(root)
+    if not root.exists():
+        return f"{root} does not exist"
+    if not root.is_dir():
+        return f"{root} is not a folder"
+    if not any((root / annotation_file(s)).is_file() for s in SPLITS):
+        return (f"{root} is not a GFIE-layout folder: none of "
+                f"{', '.join(annotation_file(s) for s in SPLITS)} found")
+    if not (root / CAMERA_FILE).is_file():
+        return f"{root} is not a GFIE-layout folder: {CAMERA_FILE} not found"
+    if not (root / "depth").is_dir():
+        return f"{root} is not a GFIE-layout folder: no depth/ folder"
+    return None
+
+
+def check_dataset(root: Path, progress: bool = True) -> CheckReport:
+    """Run ``synthgaze.labels.check_row`` on every row of every split of a GFIE-layout folder.
+
+    Columns are read by name; depth is ``.npy`` (float metres) or ``.png`` (png16 mm); the
+    intrinsics come from ``CameraKinect.npy`` and each depth map's size. Raises OutputError
+    when ``root`` is not a GFIE layout. Problems starting with ``"warning:"`` count as warnings.
+    """
+    from tqdm import tqdm
+
+    from synthgaze.camera import Intrinsics
+    from synthgaze.labels import check_row
+
+    root = Path(root)
+    why = gfie_layout_problem(root)
+    if why:
+        raise OutputError(why)
+    try:
+        k = np.load(root / CAMERA_FILE, allow_pickle=False)
+        Intrinsics.from_gfie(k, 1, 1)
+    except ValueError as e:
+        raise OutputError(f"{root / CAMERA_FILE}: {e}") from None
+    tables = {}
+    for split in SPLITS:
+        p = root / annotation_file(split)
+        if p.is_file():
+            try:
+                tables[split] = read_annotation(p)[1]
+            except ValueError as e:
+                raise OutputError(str(e)) from None
+    report = CheckReport(splits={s: len(r) for s, r in tables.items()})
+    total = sum(len(r) for r in tables.values())
+    cache: tuple[tuple[str, int, int], Any, Any] | None = None
+    with tqdm(total=total, unit="row", desc="checking", disable=not progress) as bar:
+        for split, rows in tables.items():
+            for i, row in enumerate(rows):
+                key = (split, int(row["scene_id"]), int(row["frame_id"]))
+                where = f"{split} row {i + 1} (scene{key[1]}/{key[2]:04d})"
+                if cache is None or cache[0] != key:
+                    try:
+                        depth = read_depth(find_depth(root, *key))
+                    except (FileNotFoundError, ValueError) as e:
+                        cache = (key, None, str(e))
+                    else:
+                        cache = (key, depth, Intrinsics.from_gfie(k, depth.shape[1], depth.shape[0]))
+                    report.frames += 1
+                report.rows += 1
+                bar.update(1)
+                if cache[1] is None:
+                    report.add_failure(f"depth unreadable: {cache[2]}", where)
+                    continue
+                for problem in check_row(row, cache[1], cache[2]):
+                    if problem.startswith("warning:"):
+                        report.warnings += 1
+                    else:
+                        report.add_failure(problem, where)
+    return report

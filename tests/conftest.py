@@ -1,0 +1,55 @@
+"""Shared fixtures: a tiny generated dataset (made once per test session) and file hashing.
+
+``tiny_dataset`` is what ``generate.py`` writes for :data:`TINY_ARGS` (40 frames, 160x90,
+seed 0, 1-2 persons, one worker): all three splits, two train layouts, npy depth, the
+Kinect depth model. Tests must not modify it (copy it first).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+TINY_ARGS = ("--n", "40", "--seed", "0", "--persons", "1-2", "--resolution", "160x90")
+
+
+def hash_tree(root: Path) -> dict[str, str]:
+    """{relative posix path: sha256 hex} of every file under ``root``."""
+    root = Path(root)
+    return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def make_tiny(out: Path, n: int = 40, workers: int = 1, **overrides) -> Path:
+    """Generate a tiny dataset in-process into ``out`` (the settings of :data:`TINY_ARGS`)."""
+    from synthgaze.cli import prepare
+    from synthgaze.options import GeneratorConfig
+    from synthgaze.runner import run
+
+    settings = dict(n=n, out=Path(out), seed=0, workers=workers, persons=(1, 2), width=160, height=90)
+    settings.update(overrides)
+    config = GeneratorConfig(**settings)
+    specs, plan, _ = prepare(config)
+    run(config, specs, plan, progress=False)
+    return Path(out)
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Path of a 40-frame synthgaze dataset (GFIE layout + extras), read-only by convention."""
+    return make_tiny(tmp_path_factory.mktemp("tiny") / "synthgaze")
+
+
+@pytest.fixture(scope="session")
+def tiny_hashes(tiny_dataset: Path) -> dict[str, str]:
+    """:func:`hash_tree` of ``tiny_dataset``."""
+    return hash_tree(tiny_dataset)
+
+
+@pytest.fixture
+def tree_hashes() -> Callable[[Path], dict[str, str]]:
+    """The :func:`hash_tree` function."""
+    return hash_tree

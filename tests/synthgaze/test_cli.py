@@ -1,0 +1,226 @@
+"""CLI: bad input is one line and writes nothing; refusing another configuration; resume
+summary; Ctrl-C; ``python -m synthgaze check`` and ``preview``."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from synthgaze import cli, writer
+from tests.conftest import TINY_ARGS, hash_tree
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _run(argv, capsys):
+    code = cli.main([str(a) for a in argv], prog="generate.py")
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.fixture
+def bad_files(tmp_path):
+    (tmp_path / "a_file").write_text("not a folder")
+    (tmp_path / "broken.yaml").write_text("name: broken\nroom: [unclosed\n")
+    (tmp_path / "invalid.yaml").write_text("name: invalid\nroom:\n  width: 'wide'\n")
+    return tmp_path
+
+
+BAD = [
+    (["--n", "0"], "--n must be >= 1"),
+    (["--n", "-3"], "--n"),
+    (["--n", "abc"], "--n must be an integer"),
+    (["--n", "2.5"], "--n must be an integer"),
+    ([], "--n"),
+    (["--n", "5", "--seed", "-1"], "--seed must be >= 0"),
+    (["--n", "5", "--workers", "0"], "--workers must be >= 1"),
+    (["--n", "5", "--persons", "0"], "persons must be >= 1"),
+    (["--n", "5", "--persons", "3-1"], "range 3-1 is empty"),
+    (["--n", "5", "--persons", "two"], "persons must be a count"),
+    (["--n", "5", "--persons", "1-9"], "at most"),
+    (["--n", "5", "--resolution", "640"], "WIDTHxHEIGHT"),
+    (["--n", "5", "--resolution", "641x360"], "even"),
+    (["--n", "5", "--resolution", "100000x100000"], "too large"),
+    (["--n", "5", "--resolution", "0x0"], "width must be >= 32"),
+    (["--n", "5", "--depth-noise", "banana"], "unknown depth noise model 'banana'"),
+    (["--n", "5", "--depth-format", "tiff"], "invalid choice"),
+    (["--n", "5", "--frames-per-scene", "0"], "--frames-per-scene must be >= 1"),
+    (["--n", "5", "--scene", "nosuchscene"], "unknown scene 'nosuchscene'"),
+    (["--n", "5", "--scene", "{dir}/missing.yaml"], "not found"),
+    (["--n", "5", "--scene", "{dir}/broken.yaml"], "malformed YAML"),
+    (["--n", "5", "--scene", "{dir}/invalid.yaml"], "invalid.yaml"),
+    (["--n", "5", "--gl", "vulkan"], "invalid choice"),
+    (["--n", "5", "--bogus"], "unrecognized arguments"),
+]
+
+
+@pytest.mark.parametrize("argv,message", BAD, ids=[" ".join(a) or "no-args" for a, _ in BAD])
+def test_bad_input_is_one_line_and_writes_nothing(argv, message, bad_files, capsys):
+    out = bad_files / "out"
+    argv = [a.replace("{dir}", str(bad_files)) for a in argv] + ["--out", str(out)]
+    code, stdout, err = _run(argv, capsys)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("generate.py: error: "), err
+    assert message in lines[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("where", ["a_file", "a_file/sub"])
+def test_out_that_is_a_file_is_refused(where, bad_files, capsys):
+    code, _, err = _run(["--n", "3", "--out", bad_files / where], capsys)
+    assert code == 2 and err.count("\n") == 1 and "is a file" in err
+    assert (bad_files / "a_file").read_text() == "not a folder"
+
+
+def test_unwritable_out_is_refused(tmp_path, capsys, monkeypatch):
+    parent = tmp_path / "ro"
+    parent.mkdir()
+    real_access = os.access
+    # Simulated, so that the test also runs as root (which may write anywhere).
+    monkeypatch.setattr(writer.os, "access", lambda p, mode: real_access(p, mode) and Path(p) != parent)
+    code, _, err = _run(["--n", "3", "--out", parent / "out"], capsys)
+    assert code == 2 and err.count("\n") == 1 and f"{parent} is not writable" in err
+    code, _, err = _run(["--n", "3", "--out", parent], capsys)
+    assert code == 2 and err.count("\n") == 1 and "is not writable" in err
+    assert not (parent / "out").exists()
+
+
+def test_no_working_opengl_is_one_line(tmp_path, capsys, monkeypatch):
+    from synthgaze import render
+
+    def fail(preferred=None):
+        raise render.RenderBackendError("no working OpenGL platform (tried egl: boom; osmesa: boom)")
+
+    monkeypatch.setattr(render, "select_platform", fail)
+    code, _, err = _run(["--n", "3", "--out", tmp_path / "out"], capsys)
+    assert code == 2 and err.strip().splitlines() == [
+        "generate.py: error: no working OpenGL platform (tried egl: boom; osmesa: boom)"]
+    assert not (tmp_path / "out").exists()
+
+
+def test_script_error_has_no_traceback(tmp_path):
+    proc = subprocess.run([sys.executable, "generate.py", "--n", "0", "--out", str(tmp_path / "o")], cwd=REPO,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == ["generate.py: error: argument --n: --n must be >= 1, got 0 "
+                                                "(see --help)"]
+    assert not (tmp_path / "o").exists()
+
+
+def test_help_explains_every_flag(capsys):
+    code = cli.main(["--help"], prog="generate.py")
+    text = capsys.readouterr().out
+    assert code == 0
+    for flag in ("--n", "--out", "--seed", "--workers", "--scene", "--persons", "--resolution",
+                 "--depth-noise", "--depth-format", "--overwrite", "--gl", "--frames-per-scene", "--quiet",
+                 "--verbose"):
+        assert flag in text
+
+
+def test_other_settings_are_refused_then_overwritten(tmp_path, tiny_dataset, tiny_hashes, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_dataset, out)
+    code, _, err = _run([*TINY_ARGS, "--out", out, "--seed", "7", "--depth-noise", "none"], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "seed 0 (this run: 7)" in err and 'depth noise "kinect" (this run: "none")' in err
+    assert hash_tree(out) == tiny_hashes
+    code, stdout, _ = _run(["--n", "3", "--persons", "1-2", "--resolution", "160x90", "--seed", "7",
+                            "--out", out, "--overwrite", "--workers", "1"], capsys)
+    assert code == 0
+    assert len(writer.scan_frames(out)) == 3
+    assert writer.read_manifest(out)["config"]["seed"] == 7
+    assert "made 3 frames" in stdout
+
+
+def test_rerun_resumes_and_summarises(tmp_path, tiny_dataset, tiny_hashes, capsys):
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_dataset, out)
+    code, stdout, err = _run([*TINY_ARGS, "--out", out, "--workers", "3"], capsys)
+    assert code == 0, err
+    assert "made 0 frames" in stdout and "kept 40" in stdout and str(out / "preview.png") in stdout
+    assert "train_annotation.txt" in stdout and stdout.count("\n") == 1
+    assert hash_tree(out) == tiny_hashes
+
+
+@pytest.mark.parametrize("sig,code,word", [(signal.SIGINT, 130, "interrupted"),
+                                           (signal.SIGTERM, 143, "terminated")])
+def test_ctrl_c_or_sigterm_keeps_frames(sig, code, word, tmp_path, tiny_hashes):
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen([sys.executable, "generate.py", *TINY_ARGS, "--out", str(out), "--workers", "2"],
+                            cwd=REPO, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and len(writer.scan_frames(out)) < 3:
+        time.sleep(0.01)
+    assert proc.poll() is None, "generate.py ended before the interrupt"
+    os.killpg(proc.pid, sig)  # the whole process group, as a terminal's Ctrl-C or a batch scheduler does
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+    assert word in err.strip().splitlines()[-1] and "resume" in err
+    kept = len(writer.scan_frames(out))
+    assert 3 <= kept < 40
+    from tests.conftest import make_tiny
+
+    make_tiny(out, n=40)
+    assert hash_tree(out) == tiny_hashes
+
+
+def test_check_passes_on_generated_data_and_fails_on_a_corrupted_copy(tmp_path, tiny_dataset, capsys):
+    assert cli.main(["check", str(tiny_dataset), "-q"], prog="synthgaze") == 0
+    report = capsys.readouterr().out
+    assert " 0 failures" in report and "checked" in report
+
+    bad = tmp_path / "bad"
+    shutil.copytree(tiny_dataset, bad)
+    ann = bad / "train_annotation.txt"
+    lines = ann.read_text().splitlines()
+    header = lines[0].split(",")
+    z = header.index("eye_Z")
+    row = lines[1].split(",")
+    row[z] = str(float(row[z]) + 1.5)  # the eye now floats 1.5 m behind the head
+    lines[1] = ",".join(row)
+    ann.write_text("\n".join(lines) + "\n")
+    assert cli.main(["check", str(bad), "-q"], prog="synthgaze") == 1
+    report = capsys.readouterr().out
+    assert " 0 failures" not in report and "train row 1" in report
+
+
+def test_check_on_png16_and_gfie_like_folder(tmp_path, tiny_dataset, capsys):
+    gfie = tmp_path / "gfie"
+    shutil.copytree(tiny_dataset, gfie, ignore=shutil.ignore_patterns("extras", "mask", "manifest.json"))
+    for f in (gfie / "depth").rglob("*.npy"):  # png16 depth instead of npy
+        writer.atomic_write(f.with_suffix(".png"), writer.encode_depth(np.load(f), "png16"))
+        f.unlink()
+    assert cli.main(["check", str(gfie), "-q"], prog="synthgaze") == 0, capsys.readouterr().out
+    capsys.readouterr()
+    out = tmp_path / "sheet.png"
+    assert cli.main(["preview", str(gfie), "--out", str(out), "--n", "3"], prog="synthgaze") == 0
+    import cv2
+
+    sheet = cv2.imread(str(out))
+    assert sheet is not None and sheet.shape[1] > 3 * 300
+
+
+def test_check_and_preview_refuse_a_non_gfie_folder(tmp_path, capsys):
+    for command in ("check", "preview"):
+        code = cli.main([command, str(tmp_path)], prog="synthgaze")
+        err = capsys.readouterr().err
+        assert code == 2 and err.count("\n") == 1 and "not a GFIE-layout folder" in err
+
+
+def test_python_dash_m_preview(tmp_path, tiny_dataset):
+    out = tmp_path / "p.png"
+    proc = subprocess.run([sys.executable, "-m", "synthgaze", "preview", str(tiny_dataset), "--out", str(out),
+                           "--n", "8"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert out.read_bytes() == (tiny_dataset / "preview.png").read_bytes()  # the same sheet, deterministic

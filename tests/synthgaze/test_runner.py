@@ -1,0 +1,158 @@
+"""Runner: scene choice, splits, retries, determinism across worker counts, extension and
+resume after a hard kill (byte for byte against an uninterrupted run)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from synthgaze import runner, writer
+from synthgaze.options import GeneratorConfig
+from synthgaze.seeding import SPLITS, split_schedule
+from tests.conftest import TINY_ARGS, hash_tree, make_tiny
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _frame_files(hashes: dict[str, str]) -> dict[str, str]:
+    return {k: v for k, v in hashes.items() if k.split("/")[0] in writer.FRAME_DIRS}
+
+
+def test_every_split_sees_every_family():
+    names = ["a", "b", "c"]
+    slots = split_schedule(5000)
+    seen = {s: {runner.spec_name_for(x, names) for x in slots if x.split == s} for s in SPLITS}
+    assert seen == {s: set(names) for s in SPLITS}
+    first = {s: runner.spec_name_for(next(x for x in slots if x.split == s), names) for s in SPLITS}
+    assert first == {"train": "a", "valid": "b", "test": "c"}
+    # Frames of one layout always share its family.
+    by_scene = {}
+    for x in slots:
+        by_scene.setdefault(x.scene_id, set()).add(runner.spec_name_for(x, names))
+    assert all(len(v) == 1 for v in by_scene.values())
+
+
+def test_splits_present_and_disjoint(tiny_dataset):
+    scenes, persons = {}, {}
+    for split in SPLITS:
+        _, rows = writer.read_annotation(tiny_dataset / writer.annotation_file(split))
+        assert rows, f"split {split} is empty"
+        scenes[split] = {int(r["scene_id"]) for r in rows}
+        persons[split] = {int(r["person_id"]) for r in rows}
+        code = SPLITS.index(split)
+        assert all(s % 3 == code for s in scenes[split]) and all(p % 3 == code for p in persons[split])
+    for a in SPLITS:
+        for b in SPLITS:
+            if a < b:
+                assert not scenes[a] & scenes[b] and not persons[a] & persons[b]
+    counts = {s: len(list((tiny_dataset / "extras" / s).rglob("*.json"))) for s in SPLITS}
+    expected = {s: sum(1 for x in split_schedule(40) if x.split == s) for s in SPLITS}
+    assert counts == expected
+    families = {writer.read_extras(r.extras)["scene_family"] for r in writer.scan_frames(tiny_dataset)}
+    assert len(families) >= 2
+
+
+def test_byte_identical_whatever_the_worker_count(tmp_path, tiny_hashes):
+    out = make_tiny(tmp_path / "w2", workers=2)
+    assert hash_tree(out) == tiny_hashes
+
+
+def test_larger_n_extends_without_touching_existing_frames(tmp_path, tiny_hashes):
+    out = make_tiny(tmp_path / "d", n=17)
+    first = _frame_files(hash_tree(out))
+    assert len([k for k in first if k.startswith("extras/")]) == 17
+    make_tiny(out, n=40)
+    after = hash_tree(out)
+    assert {k: after[k] for k in first} == first
+    assert after == tiny_hashes
+
+
+def test_smaller_n_changes_nothing(tmp_path, tiny_dataset, tiny_hashes):
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_dataset, out)
+    make_tiny(out, n=5)
+    assert hash_tree(out) == tiny_hashes
+
+
+def test_resume_after_sigkill_is_byte_identical(tmp_path, tiny_dataset, tiny_hashes):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, str(REPO / "generate.py"), *TINY_ARGS, "--out", str(out), "--workers", "2", "-q"]
+    proc = subprocess.Popen(cmd, cwd=REPO, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list(out.glob("extras/*/*/*.json"))) >= 4:
+            break
+        time.sleep(0.01)
+    assert proc.poll() is None, f"generate.py ended before it could be killed: {proc.stderr.read()!r}"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    proc.stderr.close()
+    done = writer.scan_frames(out)
+    assert 4 <= len(done) < 40
+    # Damage it further: a frame whose depth vanished, and a stale temporary file.
+    victim = done[0]
+    writer.frame_paths(out, victim.split, victim.scene_id, victim.frame_id).depth.unlink()
+    stale = out / "rgb" / "train" / "scene0" / ".0099.jpg.12345.tmp"
+    stale.parent.mkdir(parents=True, exist_ok=True)
+    stale.write_bytes(b"partial")
+    make_tiny(out, n=40)
+    assert hash_tree(out) == tiny_hashes
+
+
+def test_resampling_on_failed_checks_is_deterministic(tmp_path, monkeypatch):
+    from synthgaze import labels
+
+    calls = []
+
+    def fail_first_attempt_of_frame_2(frame, result, lab):
+        calls.append(frame.index)
+        if frame.index == 2 and calls.count(2) == 1:
+            return ["synthetic failure", "warning: ignored"]
+        return ["warning: warnings never reject a frame"]
+
+    monkeypatch.setattr(labels, "check_frame", fail_first_attempt_of_frame_2)
+    config = GeneratorConfig(n=4, out=tmp_path / "d", workers=1, persons=(1, 2), width=160, height=90)
+    specs = runner.resolve_specs("all")
+    slots = split_schedule(4)
+    with runner.FrameMaker(config, specs) as maker:
+        made = maker.make(slots[2])
+        assert made.attempt == 1 and made.rejections == [["synthetic failure"]]
+        assert made.labels.extras["attempt"] == 1
+        again = maker.make(slots[2])  # the check passes at once now: attempt 0 is a different frame
+        assert again.attempt == 0
+
+    monkeypatch.setattr(labels, "check_frame", lambda frame, result, lab: ["head box empty"])
+    config = GeneratorConfig(n=4, out=tmp_path / "e", workers=1, width=160, height=90, max_attempts=3)
+    with runner.FrameMaker(config, specs) as maker, pytest.raises(runner.GenerationError) as e:
+        maker.make(slots[0])
+    assert "3 attempts" in str(e.value) and "head box empty" in str(e.value)
+
+
+def test_llvmpipe_threads_never_oversubscribe():
+    assert runner.llvmpipe_threads(1, cores=2) == 2
+    assert runner.llvmpipe_threads(2, cores=2) == 1
+    assert runner.llvmpipe_threads(3, cores=2) == 1
+    assert runner.llvmpipe_threads(4, cores=16) == 4
+
+
+def test_same_frame_same_pixels_every_time(tmp_path):
+    """A frame's pixels must not depend on the process or on what was rendered before (a light
+    or draw order taken from a set of objects once broke this, by float rounding)."""
+    import hashlib
+
+    config = GeneratorConfig(n=1, out=tmp_path, workers=1, persons=(1, 3))  # 640x360: enough pixels to tell
+    specs = runner.resolve_specs("all")
+    slots = split_schedule(7)
+    with runner.FrameMaker(config, specs) as maker:
+        frame = maker.make(slots[0]).frame
+        maker.make(slots[6])  # another frame in between
+        digests = {hashlib.sha256(maker.renderer.render(frame).rgb.tobytes()).hexdigest() for _ in range(8)}
+    assert len(digests) == 1
