@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Installs what synthgaze needs into ./.venv, system OpenGL libraries included.
+#   bash scripts/setup.sh          # generator only (no torch)
+#   bash scripts/setup.sh test     # + the gtd pipeline (torch, torchvision) and the test tools
+# Safe to rerun: it installs only what is missing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+mode=${1:-generate}
+case "$mode" in
+  generate) extras="" ;;
+  gtd) extras="[gtd]" ;;
+  test) extras="[gtd,test]" ;;
+  *) echo "setup.sh: unknown mode '$mode' (use: generate, gtd or test)" >&2; exit 2 ;;
+esac
+
+# Debian/Ubuntu packages: EGL + Mesa (llvmpipe) for headless rendering, OSMesa as the fallback.
+debs="libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6"
+if ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; then debs="$debs python3-venv"; fi
+if command -v dpkg-query >/dev/null 2>&1; then
+  missing=""
+  for p in $debs; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+  done
+  if [ -n "$missing" ]; then
+    if [ "$(id -u)" = 0 ]; then sudo=""; elif command -v sudo >/dev/null 2>&1; then sudo="sudo"; else
+      echo "setup.sh: please install these system packages first:$missing" >&2; exit 1
+    fi
+    echo "setup.sh: installing system packages:$missing"
+    $sudo apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends $missing >/dev/null
+  fi
+else
+  echo "setup.sh: not a Debian-like system; make sure EGL (or OSMesa) and Mesa are installed" >&2
+fi
+
+[ -x .venv/bin/python ] || python3 -m venv .venv
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".$extras"
+echo "setup.sh: ready (.venv, mode $mode)"
