@@ -23,6 +23,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from gtd.geometry import fov_maps
@@ -57,12 +58,18 @@ class GazeTargetPipelineConfig:
         the S of the scene image, head mask and depth map; a pose + depth gaze module must
         have the same ``image_size`` since it reads the same depth map.
     fov_alpha: exponent of the sharpened FoV map ``V^alpha`` (3 in GFIE and the paper).
+    fov_prior: add ``V^alpha``, area-resized to the heatmap size, to the decoder's output, so
+        the decoder predicts a correction to the field of view instead of a heatmap from
+        scratch. Not in the paper (False in the paper presets); the ``_cpu`` presets turn it
+        on because their few hundred training steps from random initialisation are otherwise
+        spent escaping the all-zero heatmap.
     """
 
     arch: str = "GazeTargetPipeline"
     gaze: PoseDepthGazeConfig | HeadCropGazeConfig = field(default_factory=PoseDepthGazeConfig)
     heatmap: HeatmapEncoderDecoderConfig = field(default_factory=HeatmapEncoderDecoderConfig)
     fov_alpha: float = 3.0
+    fov_prior: bool = False
 
     def __post_init__(self) -> None:
         if self.arch != "GazeTargetPipeline":
@@ -97,6 +104,7 @@ class GazeTargetPipeline(nn.Module):
         gaze_module: a :class:`PoseDepthGaze` or :class:`HeadCropGaze`.
         heatmap_module: a :class:`HeatmapEncoderDecoder`.
         fov_alpha: exponent of ``V^alpha``.
+        fov_prior: add the resized ``V^alpha`` to the heatmap (see the config).
 
     Raises:
         TypeError: modules of the wrong kind.
@@ -106,7 +114,7 @@ class GazeTargetPipeline(nn.Module):
     config_cls = GazeTargetPipelineConfig
 
     def __init__(self, gaze_module: nn.Module, heatmap_module: HeatmapEncoderDecoder,
-                 *, fov_alpha: float = 3.0) -> None:
+                 *, fov_alpha: float = 3.0, fov_prior: bool = False) -> None:
         super().__init__()
         if not isinstance(gaze_module, tuple(_GAZE_CLASSES.values())):
             raise TypeError(f"gaze_module must be one of {sorted(_GAZE_CLASSES)}, "
@@ -115,7 +123,8 @@ class GazeTargetPipeline(nn.Module):
             raise TypeError(
                 f"heatmap_module must be a HeatmapEncoderDecoder, got {type(heatmap_module).__name__}")
         self.config = GazeTargetPipelineConfig(
-            gaze=gaze_module.config, heatmap=heatmap_module.config, fov_alpha=fov_alpha)
+            gaze=gaze_module.config, heatmap=heatmap_module.config, fov_alpha=fov_alpha,
+            fov_prior=fov_prior)
         self.gaze = gaze_module
         self.heatmap = heatmap_module
 
@@ -125,7 +134,7 @@ class GazeTargetPipeline(nn.Module):
         """Build both modules from ``config`` (backbones initialised as it says when ``load_pretrained``)."""
         gaze = _GAZE_CLASSES[config.gaze.arch](config.gaze, load_pretrained=load_pretrained)
         heatmap = HeatmapEncoderDecoder(config.heatmap, load_pretrained=load_pretrained)
-        return cls(gaze, heatmap, fov_alpha=config.fov_alpha)
+        return cls(gaze, heatmap, fov_alpha=config.fov_alpha, fov_prior=config.fov_prior)
 
     @property
     def inputs(self) -> tuple[str, ...]:
@@ -173,6 +182,8 @@ class GazeTargetPipeline(nn.Module):
         fov = fov_maps(depth, eye, fov_gaze, intrinsics, full_size,
                        alpha=self.config.fov_alpha)  # (B, 2, S, S)
         heatmap = self.heatmap(image, head_mask, fov)  # (B, 1, Hm, Hm)
+        if self.config.fov_prior:
+            heatmap = heatmap + F.interpolate(fov[:, 1:2], size=heatmap.shape[-2:], mode="area")
         return {"gaze": gaze, "heatmap": heatmap, "fov": fov}
 
 
@@ -196,13 +207,14 @@ def pipeline_config(
     over = dict(overrides)
     gaze_nested = dict(over.pop("gaze", None) or {})
     heat_nested = dict(over.pop("heatmap", None) or {})
-    top = {k: over.pop(k) for k in ("arch", "fov_alpha") if k in over}
+    top = {k: over.pop(k) for k in ("arch", "fov_alpha", "fov_prior") if k in over}
     gaze_fields = {f.name for f in dataclasses.fields(gaze_config_cls)} - {"arch"}
     heat_fields = {f.name for f in dataclasses.fields(HeatmapEncoderDecoderConfig)} - {"arch"}
     unknown = sorted(k for k in over if k not in gaze_fields | heat_fields)
     if unknown:
         raise ValueError(
-            f"unknown pipeline override(s) {unknown}; valid: arch, fov_alpha, gaze={{...}}, heatmap={{...}}, "
+            f"unknown pipeline override(s) {unknown}; valid: arch, fov_alpha, fov_prior, gaze={{...}}, "
+            f"heatmap={{...}}, "
             f"and the fields of {gaze_config_cls.__name__} {sorted(gaze_fields)} or of "
             f"HeatmapEncoderDecoderConfig {sorted(heat_fields)}")
     gaze_flat = {k: v for k, v in over.items() if k in gaze_fields}
@@ -250,16 +262,17 @@ def gtd_headcrop_r50(**overrides: Any) -> GazeTargetPipeline:
 @register_model
 def gtd_posedepth_r50_cpu(**overrides: Any) -> GazeTargetPipeline:
     """CPU preset of :func:`gtd_posedepth_r50`: ResNet-18s, S = 64, heatmap 32x32, 13 joints."""
-    return _build(PoseDepthGazeConfig, POSEDEPTH_CPU, HEATMAP_CPU, overrides)
+    return _build(PoseDepthGazeConfig, POSEDEPTH_CPU, HEATMAP_CPU, {"fov_prior": True, **overrides})
 
 
 @register_model
 def gtd_posedepth_r50_full_cpu(**overrides: Any) -> GazeTargetPipeline:
     """CPU preset of :func:`gtd_posedepth_r50_full`: ResNet-18s, S = 64, heatmap 32x32, 17 joints."""
-    return _build(PoseDepthGazeConfig, {**POSEDEPTH_CPU, "joints": "full"}, HEATMAP_CPU, overrides)
+    return _build(PoseDepthGazeConfig, {**POSEDEPTH_CPU, "joints": "full"}, HEATMAP_CPU,
+                  {"fov_prior": True, **overrides})
 
 
 @register_model
 def gtd_headcrop_r50_cpu(**overrides: Any) -> GazeTargetPipeline:
     """CPU preset of :func:`gtd_headcrop_r50`: ResNet-18s, head crop 64x64, S = 64, heatmap 32x32."""
-    return _build(HeadCropGazeConfig, HEADCROP_CPU, HEATMAP_CPU, overrides)
+    return _build(HeadCropGazeConfig, HEADCROP_CPU, HEATMAP_CPU, {"fov_prior": True, **overrides})

@@ -357,3 +357,17 @@ def test_input_specs_describe_preprocessing() -> None:
     assert base.joints is None and base.head_crop_size == 64 and "keypoints" not in base.inputs
     full = create_model("gaze_posedepth_r50_full_cpu", pretrained="none").input_spec
     assert full.joints == "full" and full.heatmap_size is None
+
+
+def test_fov_prior_adds_the_resized_sharpened_fov_map() -> None:
+    torch.manual_seed(0)
+    prior = create_model("gtd_posedepth_r50_cpu", pretrained="none").eval()
+    assert prior.config.fov_prior and not create_model("gtd_posedepth_r50", pretrained="none").config.fov_prior
+    batch = random_batch(prior, 2)
+    with torch.no_grad():
+        out = prior(batch)
+        bare = prior.heatmap(batch["image"], batch["head_mask"], out["fov"])
+    expect = bare + F.interpolate(out["fov"][:, 1:2], size=bare.shape[-2:], mode="area")
+    assert torch.allclose(out["heatmap"], expect, atol=1e-6)
+    rebuilt = build_from_config(dataclasses.asdict(prior.config))
+    assert rebuilt.config.fov_prior
