@@ -60,7 +60,8 @@ class GazeTargetPipelineConfig:
     fov_alpha: exponent of the sharpened FoV map ``V^alpha`` (3 in GFIE and the paper).
     fov_prior: add ``V^alpha``, area-resized to the heatmap size, to the decoder's output, so
         the decoder predicts a correction to the field of view instead of a heatmap from
-        scratch. Not in the paper (False in the paper presets); the ``_cpu`` presets turn it
+        scratch; the prior is detached from the gaze (the FoV maps fed to the encoder are
+        not). Not in the paper (False in the paper presets); the ``_cpu`` presets turn it
         on because their few hundred training steps from random initialisation are otherwise
         spent escaping the all-zero heatmap.
     """
@@ -183,7 +184,10 @@ class GazeTargetPipeline(nn.Module):
                        alpha=self.config.fov_alpha)  # (B, 2, S, S)
         heatmap = self.heatmap(image, head_mask, fov)  # (B, 1, Hm, Hm)
         if self.config.fov_prior:
-            heatmap = heatmap + F.interpolate(fov[:, 1:2], size=heatmap.shape[-2:], mode="area")
+            # detached: the heatmap loss must not turn the gaze away from every point to
+            # empty the prior (the FoV maps fed to the encoder keep their gradient)
+            prior = F.interpolate(fov[:, 1:2].detach(), size=heatmap.shape[-2:], mode="area")
+            heatmap = heatmap + prior
         return {"gaze": gaze, "heatmap": heatmap, "fov": fov}
 
 
