@@ -64,6 +64,11 @@ class GazeTargetPipelineConfig:
         not). Not in the paper (False in the paper presets); the ``_cpu`` presets turn it
         on because their few hundred training steps from random initialisation are otherwise
         spent escaping the all-zero heatmap.
+    heatmap_trains_gaze: let the heatmap loss reach the gaze module through the FoV maps
+        (the paper's end-to-end coupling, True in the paper presets). The ``_cpu`` presets
+        set it False: in a few hundred steps the 10000-weighted heatmap loss otherwise
+        undoes the gaze module (measured: a 31 deg gaze module drifted to 68 deg), so there
+        the gaze module learns from the cosine loss alone, in the same run.
     """
 
     arch: str = "GazeTargetPipeline"
@@ -71,6 +76,7 @@ class GazeTargetPipelineConfig:
     heatmap: HeatmapEncoderDecoderConfig = field(default_factory=HeatmapEncoderDecoderConfig)
     fov_alpha: float = 3.0
     fov_prior: bool = False
+    heatmap_trains_gaze: bool = True
 
     def __post_init__(self) -> None:
         if self.arch != "GazeTargetPipeline":
@@ -106,6 +112,7 @@ class GazeTargetPipeline(nn.Module):
         heatmap_module: a :class:`HeatmapEncoderDecoder`.
         fov_alpha: exponent of ``V^alpha``.
         fov_prior: add the resized ``V^alpha`` to the heatmap (see the config).
+        heatmap_trains_gaze: let the heatmap loss reach the gaze module (see the config).
 
     Raises:
         TypeError: modules of the wrong kind.
@@ -115,7 +122,8 @@ class GazeTargetPipeline(nn.Module):
     config_cls = GazeTargetPipelineConfig
 
     def __init__(self, gaze_module: nn.Module, heatmap_module: HeatmapEncoderDecoder,
-                 *, fov_alpha: float = 3.0, fov_prior: bool = False) -> None:
+                 *, fov_alpha: float = 3.0, fov_prior: bool = False,
+                 heatmap_trains_gaze: bool = True) -> None:
         super().__init__()
         if not isinstance(gaze_module, tuple(_GAZE_CLASSES.values())):
             raise TypeError(f"gaze_module must be one of {sorted(_GAZE_CLASSES)}, "
@@ -125,7 +133,7 @@ class GazeTargetPipeline(nn.Module):
                 f"heatmap_module must be a HeatmapEncoderDecoder, got {type(heatmap_module).__name__}")
         self.config = GazeTargetPipelineConfig(
             gaze=gaze_module.config, heatmap=heatmap_module.config, fov_alpha=fov_alpha,
-            fov_prior=fov_prior)
+            fov_prior=fov_prior, heatmap_trains_gaze=heatmap_trains_gaze)
         self.gaze = gaze_module
         self.heatmap = heatmap_module
 
@@ -135,7 +143,8 @@ class GazeTargetPipeline(nn.Module):
         """Build both modules from ``config`` (backbones initialised as it says when ``load_pretrained``)."""
         gaze = _GAZE_CLASSES[config.gaze.arch](config.gaze, load_pretrained=load_pretrained)
         heatmap = HeatmapEncoderDecoder(config.heatmap, load_pretrained=load_pretrained)
-        return cls(gaze, heatmap, fov_alpha=config.fov_alpha, fov_prior=config.fov_prior)
+        return cls(gaze, heatmap, fov_alpha=config.fov_alpha, fov_prior=config.fov_prior,
+                   heatmap_trains_gaze=config.heatmap_trains_gaze)
 
     @property
     def inputs(self) -> tuple[str, ...]:
@@ -180,6 +189,8 @@ class GazeTargetPipeline(nn.Module):
             raise ValueError(f"{name}: the gaze module's inputs have batch size {gaze.shape[0]}, "
                              f"the image {b}")
         fov_gaze = get_input(batch, "gaze_vec", (b, 3), name) if oracle_gaze else gaze
+        if not self.config.heatmap_trains_gaze:
+            fov_gaze = fov_gaze.detach()
         fov = fov_maps(depth, eye, fov_gaze, intrinsics, full_size,
                        alpha=self.config.fov_alpha)  # (B, 2, S, S)
         heatmap = self.heatmap(image, head_mask, fov)  # (B, 1, Hm, Hm)
@@ -211,7 +222,7 @@ def pipeline_config(
     over = dict(overrides)
     gaze_nested = dict(over.pop("gaze", None) or {})
     heat_nested = dict(over.pop("heatmap", None) or {})
-    top = {k: over.pop(k) for k in ("arch", "fov_alpha", "fov_prior") if k in over}
+    top = {k: over.pop(k) for k in ("arch", "fov_alpha", "fov_prior", "heatmap_trains_gaze") if k in over}
     gaze_fields = {f.name for f in dataclasses.fields(gaze_config_cls)} - {"arch"}
     heat_fields = {f.name for f in dataclasses.fields(HeatmapEncoderDecoderConfig)} - {"arch"}
     unknown = sorted(k for k in over if k not in gaze_fields | heat_fields)
@@ -235,6 +246,8 @@ def pipeline_config(
 
 HEATMAP_R50: dict[str, Any] = {"backbone": "resnet50", "image_size": 224, "heatmap_size": 64}
 HEATMAP_CPU: dict[str, Any] = {"backbone": "resnet18", "image_size": 64, "heatmap_size": 32}
+# Pipeline settings of the CPU presets (see GazeTargetPipelineConfig for why).
+CPU_PIPELINE: dict[str, Any] = {"fov_prior": True, "heatmap_trains_gaze": False}
 
 
 def _build(gaze_cls: type, gaze_defaults: Mapping[str, Any], heatmap_defaults: Mapping[str, Any],
@@ -266,17 +279,17 @@ def gtd_headcrop_r50(**overrides: Any) -> GazeTargetPipeline:
 @register_model
 def gtd_posedepth_r50_cpu(**overrides: Any) -> GazeTargetPipeline:
     """CPU preset of :func:`gtd_posedepth_r50`: ResNet-18s, S = 64, heatmap 32x32, 13 joints."""
-    return _build(PoseDepthGazeConfig, POSEDEPTH_CPU, HEATMAP_CPU, {"fov_prior": True, **overrides})
+    return _build(PoseDepthGazeConfig, POSEDEPTH_CPU, HEATMAP_CPU, {**CPU_PIPELINE, **overrides})
 
 
 @register_model
 def gtd_posedepth_r50_full_cpu(**overrides: Any) -> GazeTargetPipeline:
     """CPU preset of :func:`gtd_posedepth_r50_full`: ResNet-18s, S = 64, heatmap 32x32, 17 joints."""
     return _build(PoseDepthGazeConfig, {**POSEDEPTH_CPU, "joints": "full"}, HEATMAP_CPU,
-                  {"fov_prior": True, **overrides})
+                  {**CPU_PIPELINE, **overrides})
 
 
 @register_model
 def gtd_headcrop_r50_cpu(**overrides: Any) -> GazeTargetPipeline:
     """CPU preset of :func:`gtd_headcrop_r50`: ResNet-18s, head crop 64x64, S = 64, heatmap 32x32."""
-    return _build(HeadCropGazeConfig, HEADCROP_CPU, HEATMAP_CPU, {"fov_prior": True, **overrides})
+    return _build(HeadCropGazeConfig, HEADCROP_CPU, HEATMAP_CPU, {**CPU_PIPELINE, **overrides})

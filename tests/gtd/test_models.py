@@ -305,11 +305,16 @@ def test_pipeline_fov_uses_predicted_or_oracle_gaze() -> None:
 
 def test_pipeline_heatmap_loss_reaches_gaze_module_only_without_oracle() -> None:
     torch.manual_seed(8)
-    model = create_model("gtd_posedepth_r50_cpu", pretrained="none").train()
+    model = create_model("gtd_posedepth_r50_cpu", pretrained="none", heatmap_trains_gaze=True).train()
     batch = random_batch(model)
     model(batch)["heatmap"].pow(2).mean().backward()
     grad = model.gaze.head[-1].weight.grad
     assert grad is not None and grad.abs().sum() > 0
+    # the CPU preset's default: the gaze module learns from its own loss only
+    cpu = create_model("gtd_posedepth_r50_cpu", pretrained="none").train()
+    assert not cpu.config.heatmap_trains_gaze
+    cpu(random_batch(cpu))["heatmap"].pow(2).mean().backward()
+    assert cpu.gaze.head[-1].weight.grad is None and cpu.heatmap.encoder.conv1.weight.grad is not None
     model.zero_grad(set_to_none=True)
     model(batch, oracle_gaze=True)["heatmap"].pow(2).mean().backward()
     assert model.gaze.head[-1].weight.grad is None
