@@ -73,7 +73,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=20, help="timed calls per fast measurement")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--sizes", nargs="+", default=["1920x1080", "640x360"], help="image sizes as WxH (default: %(default)s)"
+        "--sizes", nargs="+", default=["1920x1080", "640x360"],
+        help="image sizes as WxH (default: %(default)s)",
     )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")

@@ -87,8 +87,12 @@ def main() -> int:
     # inputs of the shapes the backbones saw in a real step (captured by hooks)
     nets = [m for m in model.modules() if type(m).__name__ == "ResNetFeatures"]
     shapes: dict[int, torch.Size] = {}
-    hooks = [net.register_forward_pre_hook(lambda mod, args, i=i: shapes.setdefault(i, args[0].shape))
-             for i, net in enumerate(nets)]
+    def recorder(i: int):
+        def hook(module: torch.nn.Module, args: tuple) -> None:  # returns None: inputs unchanged
+            shapes.setdefault(i, args[0].shape)
+        return hook
+
+    hooks = [net.register_forward_pre_hook(recorder(i)) for i, net in enumerate(nets)]
     step(batches[0])
     for h in hooks:
         h.remove()
@@ -114,7 +118,8 @@ def main() -> int:
                                rng.random(2))
         ev_t.append(time.perf_counter() - t1)
 
-    print(f"model {a.model}, batch {a.batch_size}, {a.threads} torch threads, {a.num_workers} loader workers, "
+    print(f"model {a.model}, batch {a.batch_size}, {a.threads} torch threads, "
+          f"{a.num_workers} loader workers, "
           f"image {s}px, dataset {a.root} ({len(ds)} rows)")
     print(f"{'training loop (loader + step)':<42}{loop:8.1f} samples/s")
     print(f"{'model step, batches in memory':<42}{mem:8.1f} samples/s")

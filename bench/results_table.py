@@ -34,7 +34,8 @@ ROWS = [  # (label, modalities, privacy-preserving, gaze stage run or None, full
     ("Ours, end-to-end", "UP, D, S (blurred)", "yes", None, ["--variant", "posedepth"]),
     ("Ablation: full body (17 joints), multi-stage", "P, D, S (blurred)", "yes", "gaze_full",
      ["--variant", "posedepth_full"]),
-    ("Ablation: no blur, multi-stage", "UP, D, S", "no", "gaze_upper", ["--variant", "posedepth", "--no-blur"]),
+    ("Ablation: no blur, multi-stage", "UP, D, S", "no", "gaze_upper",
+     ["--variant", "posedepth", "--no-blur"]),
     ("Oracle (true gaze and heatmap)", "-", "-", None, "oracle"),
 ]
 GAZE_RUNS = {"gaze_upper": ["--variant", "posedepth"], "gaze_full": ["--variant", "posedepth_full"]}
@@ -102,7 +103,8 @@ def main() -> int:
         m = json.loads(metrics_path.read_text())
         results.append({"method": label, "modalities": modalities, "privacy": private, **m})
 
-    lines = ["| Method | Modalities | Privacy | 3D dist. (m) | Angle (deg) | AUC | 2D dist. | gaze-module angle (deg) |",
+    lines = ["| Method | Modalities | Privacy | 3D dist. (m) | Angle (deg) | AUC | 2D dist. "
+             "| gaze-module angle (deg) |",
              "|---|---|---|---|---|---|---|---|"]
     for r in results:
         raw = f"{r['gaze_angle_deg']:.1f}" if "gaze_angle_deg" in r else "-"

@@ -41,7 +41,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                         "cannot be loaded), none, or a .pth file; default: the preset's")
     p.add_argument("--keypoints", default="detected", choices=("detected", "exact"),
                    help="which 2D key points to read from the extras (default: detector-like)")
-    p.add_argument("--no-blur", action="store_true", help="do not blur the head in the scene image (ablation)")
+    p.add_argument("--no-blur", action="store_true",
+                   help="do not blur the head in the scene image (ablation)")
     p.add_argument("--no-augment", action="store_true", help="no crop/flip/colour/head-box augmentation")
     p.add_argument("--max-train", type=int, default=0, help="train on at most this many rows (0 = all)")
     p.add_argument("--max-val", type=int, default=0, help="validate on at most this many rows (0 = all)")

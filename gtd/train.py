@@ -108,11 +108,12 @@ class TrainConfig:
         if self.keypoints not in ("detected", "exact"):
             raise TrainError(f"--keypoints must be 'detected' or 'exact', got {self.keypoints!r}")
         p = PRESETS[self.preset]
-        model = self.model or f"{'gaze' if self.stage == 'gaze' else 'gtd'}_{VARIANTS[self.variant]}{p.suffix}"
+        kind = "gaze" if self.stage == "gaze" else "gtd"
+        model = self.model or f"{kind}_{VARIANTS[self.variant]}{p.suffix}"
         cfg = dataclasses.replace(
             self, model=model, epochs=self.epochs or p.epochs[self.stage],
-            batch_size=self.batch_size or p.batch_size[self.stage], pretrained=self.pretrained or p.pretrained,
-            lr=self.lr or p.lr)
+            batch_size=self.batch_size or p.batch_size[self.stage],
+            pretrained=self.pretrained or p.pretrained, lr=self.lr or p.lr)
         for name in ("epochs", "batch_size"):
             if getattr(cfg, name) < 1:
                 raise TrainError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(cfg, name)}")

@@ -61,7 +61,8 @@ class Intrinsics:
     def from_gfie(cls, values: np.ndarray, width: int, height: int) -> Intrinsics:
         v = np.asarray(values, dtype=np.float64).reshape(-1)
         if v.size != 4 or not np.all(np.isfinite(v)) or v[0] <= 0 or v[1] <= 0:
-            raise ValueError(f"CameraKinect.npy must hold 4 finite numbers [fx, fy, cx, cy], got {v.tolist()}")
+            raise ValueError(
+                f"CameraKinect.npy must hold 4 finite numbers [fx, fy, cx, cy], got {v.tolist()}")
         return cls(float(v[0]), float(v[1]), float(v[2]), float(v[3]), int(width), int(height))
 
     @property

@@ -367,7 +367,8 @@ def test_input_specs_describe_preprocessing() -> None:
 def test_fov_prior_adds_the_resized_sharpened_fov_map() -> None:
     torch.manual_seed(0)
     prior = create_model("gtd_posedepth_r50_cpu", pretrained="none").eval()
-    assert prior.config.fov_prior and not create_model("gtd_posedepth_r50", pretrained="none").config.fov_prior
+    paper = create_model("gtd_posedepth_r50", pretrained="none")
+    assert prior.config.fov_prior and not paper.config.fov_prior
     batch = random_batch(prior, 2)
     with torch.no_grad():
         out = prior(batch)
