@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import PurePath
 from typing import Any
 
 import numpy as np
@@ -71,16 +72,16 @@ class FrameLabels:
 # --------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------
-def _jsonable(value: Any) -> Any:
-    """NumPy scalars/arrays and tuples -> plain JSON types; non-finite floats -> None."""
+def to_jsonable(value: Any) -> Any:
+    """NumPy scalars/arrays, tuples and paths -> plain JSON types; non-finite floats -> None."""
     if type(value) is float:  # the common case first
         return value if math.isfinite(value) else None
     if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): to_jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [to_jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
+        return to_jsonable(value.tolist())
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     if isinstance(value, (int, np.integer)):
@@ -90,7 +91,9 @@ def _jsonable(value: Any) -> Any:
         return f if math.isfinite(f) else None
     if value is None or isinstance(value, str):
         return value
-    raise TypeError(f"label value of type {type(value).__name__} is not JSON-serialisable: {value!r}")
+    if isinstance(value, PurePath):
+        return value.as_posix()
+    raise TypeError(f"cannot write {type(value).__name__} to JSON: {value!r}")
 
 
 def _pixel(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -280,7 +283,7 @@ def make_labels(frame: Frame, result: RenderResult, sensed_depth: np.ndarray,
         "factors": dict(frame.factors),
         "persons": persons,
     }
-    return FrameLabels(rows=rows, extras=_jsonable(extras), mask=mask)
+    return FrameLabels(rows=rows, extras=to_jsonable(extras), mask=mask)
 
 
 # --------------------------------------------------------------------------------------

@@ -16,7 +16,6 @@ import csv
 import io
 import json
 import logging
-import math
 import os
 import re
 import shutil
@@ -29,7 +28,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from synthgaze.labels import EXTRA_COLUMNS, GFIE_COLUMNS
+from synthgaze.labels import EXTRA_COLUMNS, GFIE_COLUMNS, to_jsonable
 from synthgaze.options import FORMAT_VERSION, ConfigError
 from synthgaze.seeding import SPLITS
 
@@ -172,28 +171,6 @@ def _encode_png(image: np.ndarray, level: int = 3) -> bytes:
     if not ok:
         raise RuntimeError("OpenCV failed to encode a PNG")
     return buf.tobytes()
-
-
-def to_jsonable(value: Any) -> Any:
-    """NumPy scalars/arrays, tuples and paths -> plain JSON types; non-finite floats -> None."""
-    if isinstance(value, dict):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return to_jsonable(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    if value is None or isinstance(value, str):
-        return value
-    if isinstance(value, Path):
-        return value.as_posix()
-    raise TypeError(f"cannot write {type(value).__name__} to JSON: {value!r}")
 
 
 def encode_json(obj: Any, indent: int | None = None) -> bytes:
