@@ -24,20 +24,18 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from synthgaze.mannequin import (
+from synthgaze.kinematics import (
     JOINT_INDEX,
-    Mannequin,
     Pose,
     chain_transform,
     eye_centers_world,
     forward_kinematics,
     head_point,
-    rot_x,
-    rot_y,
-    rot_z,
     yaw_pitch_of,
     yaw_pitch_rotation,
 )
+from synthgaze.mannequin import Mannequin
+from synthgaze.meshes import rot_x, rot_y, rot_z
 
 ACTIVITIES = ("idle", "pointing", "touching", "reaching", "holding", "typing")
 IDLE_VARIANTS = ("arms_down", "hands_front", "hands_on_hips")

@@ -1,79 +1,32 @@
-"""Articulated mannequins: identities, skeletons, forward kinematics and primitive meshes.
+"""Mannequin identities: bodies drawn per identity, and the meshes and landmarks built from them.
 
-A mannequin is a kinematic tree of 17 joints (:data:`JOINTS`) with one rigid mesh part per
-bone (:data:`PARTS`), built from surfaces of revolution (capsules, ellipsoids) and boxes,
-coloured with per-face colours (skin, clothing with stripes or checks, hair, eyes with
-dark pupils). Nothing here draws or imports a renderer.
+A :class:`Mannequin` is one identity ready to be posed: its :class:`Body` (drawn from
+``seeding.identity_rng(seed, person_id)`` only, so it looks the same in every frame), the
+rest offsets of the skeleton of :mod:`synthgaze.kinematics`, one rigid mesh part per bone
+(:data:`~synthgaze.kinematics.PARTS`), built from surfaces of revolution (capsules,
+ellipsoids) and boxes of :mod:`synthgaze.meshes`, coloured with per-face colours (skin,
+clothing with stripes or checks, hair, eyes with dark pupils), and its head landmarks.
+Nothing here draws or imports a renderer.
 
-Frames and conventions (world: metres, z up, floor at z = 0):
-
-- The person frame: x = the person's right, y = forward (the facing direction), z = up.
-  The person's own left is therefore -x: ``shoulder_left`` sits at negative x.
-- Rest pose (every local rotation the identity): standing upright, arms hanging, head and
-  eyes looking straight ahead (+y). Limbs hang along their joint frame's -z axis.
-- Joint ``j``'s world transform: ``T[j] = T[parent] @ translate(offset[j]) @ R[j]``; the
-  root is ``translate(root) @ Rz(yaw) @ R[pelvis]``. ``yaw`` = 0 faces world +y; a
-  positive yaw turns the person to their left (counter-clockwise seen from above).
-- Elementary rotations: ``Rx(+a)`` swings a hanging limb forward (hip/shoulder flexion) and
-  tilts a forward-looking head up; ``Rz(+a)`` turns to the left.
-
-The head carries the face landmarks: COCO-17 ``nose``, ``left_eye``/``right_eye`` (the
-front of each eyeball in the rest pose), ``left_ear``/``right_ear``, and ``bridge``, the
-point between the eyes on the face surface, which is the person's eye position as GFIE
-annotates it (:attr:`Mannequin.eye_local`).
+Parts are built in their joint's frame (metres; see :mod:`synthgaze.kinematics` for the
+person frame: x right, y forward, z up). The head carries the face landmarks: COCO-17
+``nose``, ``left_eye``/``right_eye`` (the front of each eyeball in the rest pose),
+``left_ear``/``right_ear``, and ``bridge``, the point between the eyes on the face
+surface, which is the person's eye position as GFIE annotates it
+(:attr:`Mannequin.eye_local`).
 """
 
 from __future__ import annotations
 
 import functools
-import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import trimesh
 
-from synthgaze.frame import COCO17
-
-# fmt: off
-JOINTS = (
-    "pelvis", "spine", "chest", "neck", "head",
-    "shoulder_left", "elbow_left", "wrist_left",
-    "shoulder_right", "elbow_right", "wrist_right",
-    "hip_left", "knee_left", "ankle_left",
-    "hip_right", "knee_right", "ankle_right",
-)
-PARENTS = (-1, 0, 1, 2, 3, 2, 5, 6, 2, 8, 9, 0, 11, 12, 0, 14, 15)  # index of each joint's parent
-# fmt: on
-JOINT_INDEX = {name: i for i, name in enumerate(JOINTS)}
-N_JOINTS = len(JOINTS)
-
-# Mesh parts and the joint each one rides on.
-# fmt: off
-PARTS = (
-    ("head", "head"), ("neck", "neck"), ("torso", "chest"), ("abdomen", "spine"), ("pelvis", "pelvis"),
-    ("upper_arm_left", "shoulder_left"), ("forearm_left", "elbow_left"), ("hand_left", "wrist_left"),
-    ("upper_arm_right", "shoulder_right"), ("forearm_right", "elbow_right"), ("hand_right", "wrist_right"),
-    ("thigh_left", "hip_left"), ("shin_left", "knee_left"), ("foot_left", "ankle_left"),
-    ("thigh_right", "hip_right"), ("shin_right", "knee_right"), ("foot_right", "ankle_right"),
-)
-# fmt: on
-HEAD_LANDMARKS = ("nose", "left_eye", "right_eye", "left_ear", "right_ear")
-# COCO-17 joints that are skeleton joints (the rest are head landmarks).
-_COCO_FROM_JOINT = {
-    "left_shoulder": "shoulder_left",
-    "right_shoulder": "shoulder_right",
-    "left_elbow": "elbow_left",
-    "right_elbow": "elbow_right",
-    "left_wrist": "wrist_left",
-    "right_wrist": "wrist_right",
-    "left_hip": "hip_left",
-    "right_hip": "hip_right",
-    "left_knee": "knee_left",
-    "right_knee": "knee_right",
-    "left_ankle": "ankle_left",
-    "right_ankle": "ankle_right",
-}
+from synthgaze.kinematics import JOINT_INDEX, N_JOINTS, PARTS
+from synthgaze.meshes import MeshParts, box, capsule_profile, ellipsoid, revolve, revolve_cells, rgba8, rot_x
 
 SKIN_TONES = (
     (0.98, 0.87, 0.77),
@@ -108,37 +61,6 @@ BOTTOM_COLORS = (
 )
 HAIR_STYLES = ("short", "long", "bald", "bun")
 TOP_PATTERNS = ("plain", "stripes", "checks", "two_tone")
-
-
-def rot_x(a: float) -> np.ndarray:
-    """(3, 3) rotation about x by ``a`` radians."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    """(3, 3) rotation about y by ``a`` radians."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    """(3, 3) rotation about z by ``a`` radians."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def yaw_pitch_rotation(yaw: float, pitch: float) -> np.ndarray:
-    """``Rz(yaw) @ Rx(pitch)``: turns the forward axis +y to the direction with that yaw
-    (positive to the left) and pitch (positive up), without roll."""
-    return rot_z(yaw) @ rot_x(pitch)
-
-
-def yaw_pitch_of(direction: np.ndarray) -> tuple[float, float]:
-    """Yaw (left positive) and pitch (up positive), radians, of a (3,) direction in a frame
-    whose forward is +y and up +z; inverse of ``yaw_pitch_rotation(...) @ [0, 1, 0]``."""
-    x, y, z = np.asarray(direction, dtype=np.float64)
-    return float(np.arctan2(-x, y)), float(np.arctan2(z, np.hypot(x, y)))
 
 
 # --------------------------------------------------------------------------- identity
@@ -238,157 +160,6 @@ def sample_body(rng: np.random.Generator) -> Body:
     )
 
 
-# --------------------------------------------------------------------------- meshes
-
-
-def _rgba(color: tuple[float, ...]) -> np.ndarray:
-    return np.array([*(round(255 * float(np.clip(c, 0, 1))) for c in color[:3]), 255], dtype=np.uint8)
-
-
-def revolve(
-    z: np.ndarray,
-    r: np.ndarray,
-    segments: int,
-    sx: float = 1.0,
-    sy: float = 1.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Closed surface of revolution about the local z axis, faces wound outwards.
-
-    z, r: (n,) profile (metres) from one end to the other; r = 0 closes a pole. sx, sy scale
-    the x and y axes (elliptic cross-sections). Returns vertices (V, 3) float64 and faces
-    (F, 3) int64 (see :func:`revolve_cells` for each face's ring and segment).
-    """
-    v, f, _ = revolve_cells(z, r, segments, sx, sy)
-    return v, f
-
-
-def revolve_cells(
-    z: np.ndarray,
-    r: np.ndarray,
-    segments: int,
-    sx: float = 1.0,
-    sy: float = 1.0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`revolve` plus (F, 2) int64 cells: for each face, the index of the profile
-    interval it spans (counted from the lower end) and of its angular segment; the two
-    triangles of a quad share a cell, so patterns drawn by cell follow the quads."""
-    z = np.asarray(z, dtype=np.float64)
-    r = np.asarray(r, dtype=np.float64)
-    if z.ndim != 1 or z.shape != r.shape or z.size < 2:
-        raise ValueError(
-            f"revolve needs two equal-length 1-D profiles of >= 2 points, got {z.shape}, {r.shape}"
-        )
-    if z[-1] < z[0]:
-        z, r = z[::-1], r[::-1]
-    th = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
-    verts: list[np.ndarray] = []
-    rings: list[np.ndarray] = []  # vertex indices of each profile point (1 for a pole)
-    n = 0
-    for zi, ri in zip(z, r):
-        if ri <= 1e-9:
-            verts.append(np.array([[0.0, 0.0, zi]]))
-            rings.append(np.array([n]))
-            n += 1
-        else:
-            verts.append(np.stack([sx * ri * np.cos(th), sy * ri * np.sin(th), np.full(segments, zi)], 1))
-            rings.append(np.arange(n, n + segments))
-            n += segments
-    faces: list[np.ndarray] = []
-    cells: list[np.ndarray] = []
-    k = np.arange(segments)
-    k1 = (k + 1) % segments
-    for i, (a, b) in enumerate(itertools.pairwise(rings)):
-        if a.size == 1 and b.size == 1:
-            continue
-        if a.size == 1:  # bottom pole fan
-            faces.append(np.stack([np.full(segments, a[0]), b[k1], b[k]], 1))
-            cells.append(np.stack([np.full(segments, i), k], 1))
-        elif b.size == 1:  # top pole fan
-            faces.append(np.stack([a[k], a[k1], np.full(segments, b[0])], 1))
-            cells.append(np.stack([np.full(segments, i), k], 1))
-        else:
-            faces.append(np.stack([a[k], a[k1], b[k1]], 1))
-            faces.append(np.stack([a[k], b[k1], b[k]], 1))
-            cells += [np.stack([np.full(segments, i), k], 1)] * 2
-    return (
-        np.concatenate(verts),
-        np.concatenate(faces).astype(np.int64),
-        np.concatenate(cells).astype(np.int64),
-    )
-
-
-def ellipsoid(
-    radii: tuple[float, float, float], rings: int = 8, segments: int = 12
-) -> tuple[np.ndarray, np.ndarray]:
-    """Ellipsoid centred at the origin with semi-axes ``radii`` (x, y, z) metres."""
-    phi = np.linspace(np.pi, 0.0, rings + 1)
-    v, f = revolve(radii[2] * np.cos(phi), np.sin(phi), segments, radii[0], radii[1])
-    return v, f
-
-
-def capsule_profile(
-    length: float, r_top: float, r_bottom: float, cap_steps: int = 3, body_steps: int = 4
-) -> tuple[np.ndarray, np.ndarray]:
-    """Profile (z, r) of a tapered capsule hanging from z = 0 down to z = -length, with
-    rounded ends of radius r_top (above z = 0) and r_bottom (below z = -length)."""
-    a = np.linspace(0.0, np.pi / 2, cap_steps + 1)
-    top_z, top_r = r_top * np.sin(a[::-1]), r_top * np.cos(a[::-1])
-    mid = np.linspace(0.0, 1.0, body_steps + 1)[1:-1]
-    mid_z, mid_r = -length * mid, r_top + (r_bottom - r_top) * mid
-    bot_z, bot_r = -length - r_bottom * np.sin(a), r_bottom * np.cos(a)
-    return np.concatenate([top_z, mid_z, bot_z]), np.concatenate([top_r, mid_r, bot_r])
-
-
-def box(
-    extents: tuple[float, float, float], center: tuple[float, float, float] = (0.0, 0.0, 0.0)
-) -> tuple[np.ndarray, np.ndarray]:
-    """Axis-aligned box with the given full extents (metres) around ``center``."""
-    b = _unit_box()
-    return b[0] * np.asarray(extents, dtype=np.float64) + np.asarray(center, dtype=np.float64), b[1]
-
-
-@functools.lru_cache(maxsize=1)
-def _unit_box() -> tuple[np.ndarray, np.ndarray]:
-    m = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
-    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
-
-
-@dataclass
-class MeshParts:
-    """Accumulates coloured pieces into one mesh: vertices (V, 3) float64 metres, faces
-    (F, 3) int64, face colours (F, 4) uint8 RGBA."""
-
-    vertices: list[np.ndarray] = field(default_factory=list)
-    faces: list[np.ndarray] = field(default_factory=list)
-    colors: list[np.ndarray] = field(default_factory=list)
-    count: int = 0
-
-    def add(self, v: np.ndarray, f: np.ndarray, color: Any, transform: np.ndarray | None = None) -> None:
-        """Append vertices ``v`` (V, 3) / faces ``f`` (F, 3); ``color``: one sRGB triple in
-        [0, 1] or (F, 4) uint8; ``transform``: optional (4, 4) applied to ``v``."""
-        v = np.asarray(v, dtype=np.float64)
-        if transform is not None:
-            v = v @ transform[:3, :3].T + transform[:3, 3]
-        c = np.asarray(color)
-        if c.ndim == 1:
-            c = np.tile(_rgba(tuple(c)), (len(f), 1))
-        self.vertices.append(v)
-        self.faces.append(np.asarray(f, dtype=np.int64) + self.count)
-        self.colors.append(c.astype(np.uint8))
-        self.count += len(v)
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if not self.vertices:
-            return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros((0, 4), dtype=np.uint8)
-        return np.concatenate(self.vertices), np.concatenate(self.faces), np.concatenate(self.colors)
-
-
-def to_trimesh(vertices: np.ndarray, faces: np.ndarray, face_colors: np.ndarray) -> trimesh.Trimesh:
-    """A :class:`trimesh.Trimesh` with per-face colours, without trimesh's processing (the
-    arrays are used as given)."""
-    return trimesh.Trimesh(vertices=vertices, faces=faces, face_colors=face_colors, process=False)
-
-
 @dataclass(frozen=True)
 class PartTemplate:
     """One body part in its joint's frame: vertices (V, 3) float64 metres, faces (F, 3)
@@ -412,7 +183,7 @@ class Mannequin:
     limbs by name (``thigh``, ``upper_arm``, ...), metres. parts: the rigid parts except
     the eyeballs, in :data:`PARTS` order. eyeball: (vertices (E, 3), faces, face_colors) of
     one eyeball centred at its own origin, pupil along +y. eye_centers: (2, 3) left/right
-    eyeball centres, head frame. landmarks: head-frame (3,) points: :data:`HEAD_LANDMARKS`
+    eyeball centres, head frame. landmarks: head-frame (3,) points: :data:`~synthgaze.kinematics.HEAD_LANDMARKS`
     plus ``bridge`` and ``head_center``. eye_local: the ``bridge`` landmark (Person.eye).
     head_points: (K, 3) points on the head surface, head frame. face_points: (M, 3) points of
     the face (eyes, brows, nose, mouth region), head frame.
@@ -446,7 +217,7 @@ def _pattern_colors(
     """(F, 4) uint8 face colours of a clothing part from its faces' (ring, segment) cells
     (:func:`revolve_cells`; rings one half pattern period apart): stripes alternate by
     ring, checks by ring and groups of ``sectors`` segments, two_tone splits at mid height."""
-    a, b = _rgba(base), _rgba(body.top2)
+    a, b = rgba8(base), rgba8(body.top2)
     n = len(cells)
     if pattern == "plain":
         return np.tile(a, (n, 1))
@@ -469,6 +240,27 @@ def _profile(z0: float, z1: float, step: float) -> np.ndarray:
 
 def _face_centroids(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return v[f].mean(axis=1)
+
+
+def _add_hair(body: Body, hs: float, c: np.ndarray, axes: tuple[float, float, float], mp: MeshParts) -> None:
+    """Add ``body``'s hair to the head mesh ``mp`` (head frame, metres): a slightly larger
+    shell of the skull ellipsoid (centre ``c`` (3,), semi-axes ``axes``), kept above a
+    hairline tilted from the forehead to the nape, and a bun for that style."""
+    ax, ay, az = axes
+    sv, sf = ellipsoid((ax * 1.07, ay * 1.07, az * 1.06), rings=10, segments=16)
+    sv = sv + c
+    cen = _face_centroids(sv, sf) - c
+    low = {"short": -0.25, "long": -1.0, "bun": -0.3}[body.hair_style]
+    hairline = np.where(cen[:, 1] > 0, 0.42 * az * cen[:, 1] / ay, low * az * (-cen[:, 1] / ay))
+    hairline = np.maximum(hairline, 0.25 * az * np.clip(cen[:, 1] / ay, 0, 1))
+    keep = cen[:, 2] > hairline
+    if body.hair_style == "long":  # no hair over the face
+        keep &= ~((cen[:, 1] > 0.3 * ay) & (cen[:, 2] < 0.42 * az))
+    used, inv = np.unique(sf[keep], return_inverse=True)
+    mp.add(sv[used], inv.reshape(-1, 3), body.hair)
+    if body.hair_style == "bun":
+        bv, bf = ellipsoid((0.04 * hs, 0.035 * hs, 0.035 * hs), rings=4, segments=8)
+        mp.add(bv + c + [0.0, -0.95 * ay, 0.55 * az], bf, body.hair)
 
 
 def _build_head(
@@ -499,9 +291,9 @@ def _build_head(
     ev, ef = revolve(re * np.cos(phi), re * np.sin(phi), 12)
     ev = ev @ rot_x(-np.pi / 2).T  # +z pole -> +y
     ang = np.degrees(np.arccos(np.clip(_face_centroids(ev, ef)[:, 1] / (re * 0.999), -1, 1)))
-    ecol = np.tile(_rgba((0.95, 0.95, 0.93)), (len(ef), 1))
-    ecol[ang < 30] = _rgba(body.iris)
-    ecol[ang < 14] = _rgba((0.02, 0.02, 0.02))
+    ecol = np.tile(rgba8((0.95, 0.95, 0.93)), (len(ef), 1))
+    ecol[ang < 30] = rgba8(body.iris)
+    ecol[ang < 14] = rgba8((0.02, 0.02, 0.02))
     eyeball = (ev, ef, ecol)
     bridge = np.array([0.0, y_surface(0.0, ze), ze])
     # nose: a wedge from the bridge down to the tip
@@ -537,22 +329,8 @@ def _build_head(
         ctr = np.array([sx * ax * 0.97, c[1] - 0.12 * ay, ze - 0.15 * az])
         mp.add(ev2 + ctr, ef2, tuple(0.95 * x for x in skin))
         ear_pts.append(ctr + [sx * 0.011 * hs, 0.0, 0.0])
-    # hair: a slightly larger shell, kept above a hairline tilted from the forehead to the nape
     if body.hair_style != "bald":
-        sv, sf = ellipsoid((ax * 1.07, ay * 1.07, az * 1.06), rings=10, segments=16)
-        sv = sv + c
-        cen = _face_centroids(sv, sf) - c
-        low = {"short": -0.25, "long": -1.0, "bun": -0.3}[body.hair_style]
-        hairline = np.where(cen[:, 1] > 0, 0.42 * az * cen[:, 1] / ay, low * az * (-cen[:, 1] / ay))
-        hairline = np.maximum(hairline, 0.25 * az * np.clip(cen[:, 1] / ay, 0, 1))
-        keep = cen[:, 2] > hairline
-        if body.hair_style == "long":  # no hair over the face
-            keep &= ~((cen[:, 1] > 0.3 * ay) & (cen[:, 2] < 0.42 * az))
-        used, inv = np.unique(sf[keep], return_inverse=True)
-        mp.add(sv[used], inv.reshape(-1, 3), body.hair)
-        if body.hair_style == "bun":
-            bv, bf = ellipsoid((0.04 * hs, 0.035 * hs, 0.035 * hs), rings=4, segments=8)
-            mp.add(bv + c + [0.0, -0.95 * ay, 0.55 * az], bf, body.hair)
+        _add_hair(body, hs, c, (ax, ay, az), mp)
     landmarks = {
         "nose": tip,
         "left_eye": eye_centers[0] + [0.0, re, 0.0],
@@ -572,8 +350,13 @@ def _build_head(
     return landmarks, head_points, face_points, eyeball, eye_centers
 
 
-def build_mannequin(body: Body) -> Mannequin:
-    """Skeleton and meshes of ``body`` (deterministic: no randomness)."""
+# A part before it becomes a PartTemplate: (part name, joint name, vertices (V, 3), faces (F, 3),
+# colours: one sRGB triple or (F, 4) uint8), in its joint's frame.
+_RawPart = tuple[str, str, np.ndarray, np.ndarray, Any]
+
+
+def _dimensions(body: Body) -> tuple[dict[str, float], dict[str, float]]:
+    """Bone lengths and limb radii of ``body`` by name, metres (see :class:`Mannequin`)."""
     H = body.height
     s = H / 1.72
     g = body.girth * s
@@ -603,6 +386,12 @@ def build_mannequin(body: Body) -> Mannequin:
         "neck": 0.054 * g,
         "waist": 0.13 * g,
     }
+    return L, R
+
+
+def _offsets(body: Body, L: dict[str, float]) -> tuple[np.ndarray, float]:
+    """(17, 3) rest offset of each joint from its parent (metres, parent frame), and the
+    pelvis joint's height above the floor when standing at rest (metres)."""
     sw, hw = body.shoulder_width, body.hip_width
     off = np.zeros((N_JOINTS, 3))
     J = JOINT_INDEX
@@ -617,29 +406,20 @@ def build_mannequin(body: Body) -> Mannequin:
         off[J[f"knee_{side}"]] = (0, 0, -L["thigh"])
         off[J[f"ankle_{side}"]] = (0, 0, -L["shin"])
     root_height = L["ankle_height"] + L["shin"] + L["thigh"] + L["hip_drop"]
+    return off, root_height
 
+
+def _trunk_parts(body: Body, L: dict[str, float], R: dict[str, float], step: float) -> list[_RawPart]:
+    """The neck, torso (chest frame), abdomen (spine frame) and pelvis (pelvis frame); the
+    clothing's rings are ``step`` metres apart (half a pattern period)."""
     top, bottom = body.top, body.bottom
-    parts: list[PartTemplate] = []
-
-    def part(name: str, joint: str, v: np.ndarray, f: np.ndarray, colors: Any) -> None:
-        c = np.asarray(colors)
-        if c.ndim == 1:
-            c = np.tile(_rgba(tuple(c)), (len(f), 1))
-        parts.append(PartTemplate(name, J[joint], v, f, c.astype(np.uint8)))
-
-    # head
-    mp = MeshParts()
-    landmarks, head_points, face_points, eyeball, eye_centers = _build_head(body, body.head_scale, mp)
-    part("head", "head", *mp.arrays())
-    # neck
+    sw, hw = body.shoulder_width, body.hip_width
     nv, nf = revolve(
         np.array([-0.02, -0.02, L["neck"] + 0.03, L["neck"] + 0.03]),
         np.array([0.0, R["neck"], R["neck"] * 0.95, 0.0]),
         10,
     )
-    part("neck", "neck", nv, nf, body.skin)
-    # torso (chest frame) and abdomen (spine frame): rings half a pattern period apart
-    step = 0.5 * body.pattern_period if body.top_pattern != "plain" else 0.03
+    parts: list[_RawPart] = [("neck", "neck", nv, nf, body.skin)]
     chest_half = 0.5 * sw + 0.3 * R["upper_arm"]
     zt = _profile(-0.03, L["chest"] + 0.02, step)
     rt = np.interp(
@@ -654,7 +434,7 @@ def build_mannequin(body: Body) -> Mannequin:
         1.0,
         body.torso_depth,
     )
-    part("torso", "chest", tv, tf, _pattern_colors(tc, body, top, body.top_pattern))
+    parts.append(("torso", "chest", tv, tf, _pattern_colors(tc, body, top, body.top_pattern)))
     za = _profile(-0.01, L["spine"] + 0.02, step)
     ra = np.interp(za, [-0.01, L["spine"] + 0.02], [R["waist"] * 1.08, R["waist"] * 1.02])
     av, af, ac = revolve_cells(
@@ -664,14 +444,8 @@ def build_mannequin(body: Body) -> Mannequin:
         1.0,
         body.torso_depth * 1.1,
     )
-    part(
-        "abdomen",
-        "spine",
-        av,
-        af,
-        _pattern_colors(ac, body, top, body.top_pattern if body.top_pattern != "two_tone" else "plain"),
-    )
-    # pelvis (pelvis frame)
+    abdomen_pattern = body.top_pattern if body.top_pattern != "two_tone" else "plain"
+    parts.append(("abdomen", "spine", av, af, _pattern_colors(ac, body, top, abdomen_pattern)))
     ph = 0.5 * hw + 0.8 * R["thigh"]
     zp = np.array(
         [-L["hip_drop"] - 0.9 * R["thigh"], -L["hip_drop"] - 0.6 * R["thigh"], -L["hip_drop"], 0.0, 0.05]
@@ -680,33 +454,65 @@ def build_mannequin(body: Body) -> Mannequin:
     pv, pf = revolve(
         np.concatenate([zp, [0.05]]), np.concatenate([rp, [0.0]]), 14, 1.0, body.torso_depth * 1.15
     )
-    part("pelvis", "pelvis", pv, pf, bottom)
+    parts.append(("pelvis", "pelvis", pv, pf, bottom))
+    return parts
+
+
+def _limb_parts(
+    body: Body, L: dict[str, float], R: dict[str, float], step: float, side: str
+) -> list[_RawPart]:
+    """The arm (upper arm, forearm, hand) and leg (thigh, shin, foot) of one ``side``, each in
+    its joint's frame; sleeve stripes are ``step`` metres apart."""
+    s = body.height / 1.72
+    g = body.girth * s
+    top, bottom = body.top, body.bottom
     sleeve_long = body.sleeves == "long"
-    for side, sx in (("left", -1.0), ("right", 1.0)):
-        steps = max(3, round(L["upper_arm"] / step))
-        z, r = capsule_profile(L["upper_arm"], R["upper_arm"], R["elbow"], 2, steps)
-        v, f, cells = revolve_cells(z, r, 10)
-        cols = _pattern_colors(cells, body, top, "stripes" if body.top_pattern == "stripes" else "plain")
-        if not sleeve_long:
-            cols[_face_centroids(v, f)[:, 2] < -0.45 * L["upper_arm"]] = _rgba(body.skin)
-        part(f"upper_arm_{side}", f"shoulder_{side}", v, f, cols)
-        z, r = capsule_profile(L["forearm"], R["forearm"], R["wrist"], 2, 3)
-        v, f = revolve(z, r, 10)
-        part(f"forearm_{side}", f"elbow_{side}", v, f, top if sleeve_long else body.skin)
-        hv, hf = ellipsoid((0.016 * g, 0.042 * s, 0.5 * L["hand"]), rings=5, segments=8)
-        part(f"hand_{side}", f"wrist_{side}", hv + [0.0, 0.005, -0.48 * L["hand"]], hf, body.skin)
-        z, r = capsule_profile(L["thigh"], R["thigh"], R["knee"], 2, 4)
-        v, f = revolve(z, r, 10, 1.0, 1.05)
-        part(f"thigh_{side}", f"hip_{side}", v, f, bottom)
-        z, r = capsule_profile(L["shin"], R["knee"], R["ankle"], 2, 4)
-        v, f = revolve(z, r, 10)
-        part(f"shin_{side}", f"knee_{side}", v, f, bottom)
-        fl = L["foot_length"]
-        fv, ff = box(
-            (0.09 * s, fl, L["ankle_height"] + 0.012),
-            (0.0, 0.36 * fl - 0.05 * s, -0.5 * L["ankle_height"] + 0.006),
-        )
-        part(f"foot_{side}", f"ankle_{side}", fv, ff, body.shoes)
+    steps = max(3, round(L["upper_arm"] / step))
+    z, r = capsule_profile(L["upper_arm"], R["upper_arm"], R["elbow"], 2, steps)
+    v, f, cells = revolve_cells(z, r, 10)
+    cols = _pattern_colors(cells, body, top, "stripes" if body.top_pattern == "stripes" else "plain")
+    if not sleeve_long:
+        cols[_face_centroids(v, f)[:, 2] < -0.45 * L["upper_arm"]] = rgba8(body.skin)
+    parts: list[_RawPart] = [(f"upper_arm_{side}", f"shoulder_{side}", v, f, cols)]
+    z, r = capsule_profile(L["forearm"], R["forearm"], R["wrist"], 2, 3)
+    v, f = revolve(z, r, 10)
+    parts.append((f"forearm_{side}", f"elbow_{side}", v, f, top if sleeve_long else body.skin))
+    hv, hf = ellipsoid((0.016 * g, 0.042 * s, 0.5 * L["hand"]), rings=5, segments=8)
+    parts.append((f"hand_{side}", f"wrist_{side}", hv + [0.0, 0.005, -0.48 * L["hand"]], hf, body.skin))
+    z, r = capsule_profile(L["thigh"], R["thigh"], R["knee"], 2, 4)
+    v, f = revolve(z, r, 10, 1.0, 1.05)
+    parts.append((f"thigh_{side}", f"hip_{side}", v, f, bottom))
+    z, r = capsule_profile(L["shin"], R["knee"], R["ankle"], 2, 4)
+    v, f = revolve(z, r, 10)
+    parts.append((f"shin_{side}", f"knee_{side}", v, f, bottom))
+    fl = L["foot_length"]
+    fv, ff = box(
+        (0.09 * s, fl, L["ankle_height"] + 0.012),
+        (0.0, 0.36 * fl - 0.05 * s, -0.5 * L["ankle_height"] + 0.006),
+    )
+    parts.append((f"foot_{side}", f"ankle_{side}", fv, ff, body.shoes))
+    return parts
+
+
+def build_mannequin(body: Body) -> Mannequin:
+    """The posable :class:`Mannequin` of ``body``: skeleton offsets, part meshes in their
+    joints' frames (metres), head landmarks (deterministic: no randomness)."""
+    L, R = _dimensions(body)
+    off, root_height = _offsets(body, L)
+    mp = MeshParts()
+    landmarks, head_points, face_points, eyeball, eye_centers = _build_head(body, body.head_scale, mp)
+    raw: list[_RawPart] = [("head", "head", *mp.arrays())]
+    # clothing rings half a pattern period apart
+    step = 0.5 * body.pattern_period if body.top_pattern != "plain" else 0.03
+    raw += _trunk_parts(body, L, R, step)
+    for side in ("left", "right"):
+        raw += _limb_parts(body, L, R, step, side)
+    parts = []
+    for name, joint, v, f, colors in raw:
+        c = np.asarray(colors)
+        if c.ndim == 1:
+            c = np.tile(rgba8(tuple(c)), (len(f), 1))
+        parts.append(PartTemplate(name, JOINT_INDEX[joint], v, f, c.astype(np.uint8)))
     order = {name: i for i, (name, _) in enumerate(PARTS)}
     parts.sort(key=lambda p: order[p.name])
     return Mannequin(
@@ -731,122 +537,3 @@ def mannequin_for(seed: int, person_id: int) -> Mannequin:
     from synthgaze.seeding import identity_rng
 
     return build_mannequin(sample_body(identity_rng(seed, person_id)))
-
-
-# --------------------------------------------------------------------------- pose & kinematics
-
-
-@dataclass(frozen=True)
-class Pose:
-    """A mannequin's pose. root: (3,) world position of the pelvis joint, metres; yaw:
-    heading about world z, radians (0 faces +y, positive turns left); rotations: (17, 3, 3)
-    local joint rotations in :data:`JOINTS` order; eye_rotations: (2, 3, 3) left/right
-    eyeball rotations in the head frame (identity looks straight ahead)."""
-
-    root: np.ndarray
-    yaw: float
-    rotations: np.ndarray
-    eye_rotations: np.ndarray
-
-    @classmethod
-    def rest(cls, root: np.ndarray, yaw: float = 0.0) -> Pose:
-        return cls(
-            np.asarray(root, dtype=np.float64),
-            float(yaw),
-            np.tile(np.eye(3), (N_JOINTS, 1, 1)),
-            np.tile(np.eye(3), (2, 1, 1)),
-        )
-
-    def with_rotation(self, joint: str, R: np.ndarray) -> Pose:
-        rots = self.rotations.copy()
-        rots[JOINT_INDEX[joint]] = R
-        return Pose(self.root, self.yaw, rots, self.eye_rotations)
-
-
-def forward_kinematics(model: Mannequin, pose: Pose) -> np.ndarray:
-    """World transforms of every joint: (17, 4, 4) float64, :data:`JOINTS` order."""
-    rots = pose.rotations
-    if rots.shape != (N_JOINTS, 3, 3):
-        raise ValueError(f"pose.rotations must be ({N_JOINTS}, 3, 3), got {rots.shape}")
-    R: list[np.ndarray] = [rot_z(pose.yaw) @ rots[0]] * N_JOINTS
-    t: list[np.ndarray] = [np.asarray(pose.root, dtype=np.float64)] * N_JOINTS
-    off = model.offsets
-    for j in range(1, N_JOINTS):
-        p = PARENTS[j]
-        Rp = R[p]
-        t[j] = t[p] + Rp @ off[j]
-        R[j] = Rp @ rots[j]
-    T = np.zeros((N_JOINTS, 4, 4))
-    T[:, :3, :3] = R
-    T[:, :3, 3] = t
-    T[:, 3, 3] = 1.0
-    return T
-
-
-def chain_transform(model: Mannequin, pose: Pose, joint: str) -> np.ndarray:
-    """(4, 4) world transform of one joint, computing only its chain from the root (cheaper
-    than :func:`forward_kinematics` when one joint is needed)."""
-    chain = []
-    j = JOINT_INDEX[joint]
-    while j >= 0:
-        chain.append(j)
-        j = PARENTS[j]
-    R = rot_z(pose.yaw) @ pose.rotations[0]
-    t = np.asarray(pose.root, dtype=np.float64)
-    for j in reversed(chain[:-1]):
-        t = t + R @ model.offsets[j]
-        R = R @ pose.rotations[j]
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    return T
-
-
-def head_point(T: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """Head-frame point(s) (..., 3) -> world (..., 3), given FK transforms ``T`` (17, 4, 4)."""
-    h = T[JOINT_INDEX["head"]]
-    return np.asarray(local) @ h[:3, :3].T + h[:3, 3]
-
-
-def coco17(model: Mannequin, T: np.ndarray) -> np.ndarray:
-    """(17, 3) float64 world COCO-17 keypoints (:data:`synthgaze.frame.COCO17` order) from FK
-    transforms ``T``; face keypoints are head landmarks, the others joint centres."""
-    out = np.empty((17, 3))
-    for i, name in enumerate(COCO17):
-        if name in _COCO_FROM_JOINT:
-            out[i] = T[JOINT_INDEX[_COCO_FROM_JOINT[name]], :3, 3]
-        else:
-            out[i] = head_point(T, model.landmarks[name])
-    return out
-
-
-def eye_centers_world(model: Mannequin, T: np.ndarray) -> np.ndarray:
-    """(2, 3) world centres of the left and right eyeballs."""
-    return head_point(T, model.eye_centers)
-
-
-def posed_parts(
-    model: Mannequin, T: np.ndarray, eye_rotations: np.ndarray
-) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
-    """World-space meshes of every part: ``[(part, vertices (V, 3), faces (F, 3), face_colors
-    (F, 4) uint8)]`` in :data:`PARTS` order. The eyeballs, turned by ``eye_rotations``
-    (2, 3, 3, head frame), are merged into the ``head`` part."""
-    if np.shape(eye_rotations) != (2, 3, 3):
-        raise ValueError(f"eye_rotations must be (2, 3, 3), got {np.shape(eye_rotations)}")
-    out = []
-    ev, ef, ec = model.eyeball
-    for p in model.parts:
-        Tj = T[p.joint]
-        R, t = Tj[:3, :3], Tj[:3, 3]
-        if p.name == "head":
-            vs, fs, cs = [p.vertices], [p.faces], [p.face_colors]
-            n = len(p.vertices)
-            for i in range(2):
-                vs.append(ev @ eye_rotations[i].T + model.eye_centers[i])
-                fs.append(ef + n)
-                cs.append(ec)
-                n += len(ev)
-            v = np.concatenate(vs) @ R.T + t
-            out.append((p.name, v, np.concatenate(fs), np.concatenate(cs)))
-        else:
-            out.append((p.name, p.vertices @ R.T + t, p.faces, p.face_colors))
-    return out

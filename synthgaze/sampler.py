@@ -46,24 +46,16 @@ from synthgaze import behaviour
 from synthgaze.camera import Intrinsics, camera_to_world, look_at, project, world_to_camera
 from synthgaze.config import FURNITURE_KINDS, OBJECT_KINDS, ItemSpec, SceneSpec
 from synthgaze.frame import Camera, Frame, Light, Person, SceneObject
-from synthgaze.mannequin import (
+from synthgaze.kinematics import (
     JOINT_INDEX,
-    Mannequin,
-    MeshParts,
-    box,
     chain_transform,
     coco17,
-    ellipsoid,
     forward_kinematics,
     head_point,
-    mannequin_for,
     posed_parts,
-    revolve,
-    rot_x,
-    rot_y,
-    rot_z,
-    to_trimesh,
 )
+from synthgaze.mannequin import Mannequin, mannequin_for
+from synthgaze.meshes import MeshParts, box, ellipsoid, revolve, rot_x, rot_y, rot_z, to_trimesh
 from synthgaze.seeding import Slot, frame_rng, identity_pool, scene_rng
 
 log = logging.getLogger(__name__)

@@ -6,17 +6,18 @@ import numpy as np
 import pytest
 
 from synthgaze import behaviour as B
-from synthgaze import mannequin as M
+from synthgaze import kinematics as K
+from synthgaze.mannequin import Mannequin, mannequin_for
 
-J = M.JOINT_INDEX
+J = K.JOINT_INDEX
 
 
 @pytest.fixture(scope="module")
-def model() -> M.Mannequin:
-    return M.mannequin_for(0, 6)
+def model() -> Mannequin:
+    return mannequin_for(0, 6)
 
 
-def _standing(model: M.Mannequin, yaw: float = 0.0, seed: int = 0) -> M.Pose:
+def _standing(model: Mannequin, yaw: float = 0.0, seed: int = 0) -> K.Pose:
     return B.standing_pose(model, np.array([0.0, 0.0]), yaw, np.random.default_rng(seed))[0]
 
 
@@ -25,7 +26,7 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def test_eyes_point_exactly_at_the_target(model: M.Mannequin) -> None:
+def test_eyes_point_exactly_at_the_target(model: Mannequin) -> None:
     rng = np.random.default_rng(0)
     for i in range(40):
         pose = _standing(model, float(rng.uniform(-np.pi, np.pi)), i)
@@ -36,33 +37,33 @@ def test_eyes_point_exactly_at_the_target(model: M.Mannequin) -> None:
         T = res.transforms
         Rh = T[J["head"], :3, :3]
         # each eyeball: head rotation composed with the eye rotation points its pupil axis at the target
-        for centre, R_eye in zip(M.eye_centers_world(model, T), res.pose.eye_rotations):
+        for centre, R_eye in zip(K.eye_centers_world(model, T), res.pose.eye_rotations):
             assert _angle_deg(Rh @ R_eye @ [0.0, 1.0, 0.0], target - centre) < 0.1
         # the gaze label is exactly unit(target - eye) and its line passes through the target
         assert np.allclose(res.gaze, (target - res.eye) / np.linalg.norm(target - res.eye), atol=1e-12)
         t = (target - res.eye) @ res.gaze
         assert np.linalg.norm(res.eye + t * res.gaze - target) < 1e-9
-        assert np.allclose(res.eye, M.head_point(T, model.eye_local))
+        assert np.allclose(res.eye, K.head_point(T, model.eye_local))
 
 
-def test_head_takes_its_share_of_a_small_gaze_shift(model: M.Mannequin) -> None:
+def test_head_takes_its_share_of_a_small_gaze_shift(model: Mannequin) -> None:
     pose = _standing(model)
     for ratio in (0.3, 0.6, 0.9):
         params = B.GazeParams(head_eye_ratio=ratio, eye_limit_deg=40.0)
         for target in ([1.0, 3.0, 1.3], [-0.8, 2.5, 2.0], [0.2, 2.0, 0.9]):
             res = B.look_at(model, pose, np.array(target), params, iterations=6)
             Rc = res.transforms[J["chest"], :3, :3]
-            yaw, pitch = np.degrees(M.yaw_pitch_of(Rc.T @ res.gaze))
+            yaw, pitch = np.degrees(K.yaw_pitch_of(Rc.T @ res.gaze))
             assert res.head_yaw_deg == pytest.approx(ratio * yaw, abs=0.3)
             assert res.head_pitch_deg == pytest.approx(ratio * pitch, abs=0.3)
             # the head's actual orientation relative to the chest is Rz(yaw) Rx(pitch)
             Rh = res.transforms[J["head"], :3, :3]
-            want = M.yaw_pitch_rotation(np.deg2rad(res.head_yaw_deg), np.deg2rad(res.head_pitch_deg))
+            want = K.yaw_pitch_rotation(np.deg2rad(res.head_yaw_deg), np.deg2rad(res.head_pitch_deg))
             assert np.allclose(Rc.T @ Rh, want, atol=1e-9)
             assert res.within_limits
 
 
-def test_eyes_stay_within_their_limit(model: M.Mannequin) -> None:
+def test_eyes_stay_within_their_limit(model: Mannequin) -> None:
     pose = _standing(model)
     params = B.GazeParams(head_eye_ratio=0.1, eye_limit_deg=30.0)
     res = B.look_at(model, pose, np.array([-3.0, 1.0, 1.5]), params)  # far to the left
@@ -70,7 +71,7 @@ def test_eyes_stay_within_their_limit(model: M.Mannequin) -> None:
     assert res.head_yaw_deg > 30.0  # the head turned beyond its 10% share
 
 
-def test_torso_follows_large_turns(model: M.Mannequin) -> None:
+def test_torso_follows_large_turns(model: Mannequin) -> None:
     pose = _standing(model)
     params = B.GazeParams(head_eye_ratio=0.5, eye_limit_deg=35.0, torso_follow_deg=45.0)
     behind = np.array([0.3, -3.0, 1.5])
@@ -91,7 +92,7 @@ def test_torso_follows_large_turns(model: M.Mannequin) -> None:
         B.follow_torso(model, pose, behind, params, "spin")
 
 
-def test_torso_leans_for_low_targets(model: M.Mannequin) -> None:
+def test_torso_leans_for_low_targets(model: Mannequin) -> None:
     pose = _standing(model)
     params = B.GazeParams(head_eye_ratio=0.5, eye_limit_deg=30.0, head_pitch_down_deg=40.0)
     _, f = B.follow_torso(model, pose, np.array([0.0, 0.4, 0.1]), params, "body")  # at the feet
@@ -115,25 +116,25 @@ def test_two_bone_ik_known_answers() -> None:
 
 
 @pytest.mark.parametrize("side", ["left", "right"])
-def test_arm_reaches_its_goal(model: M.Mannequin, side: str) -> None:
+def test_arm_reaches_its_goal(model: Mannequin, side: str) -> None:
     pose = _standing(model)
-    T = M.forward_kinematics(model, pose)
+    T = K.forward_kinematics(model, pose)
     S = T[J[f"shoulder_{side}"], :3, 3]
     goal = S + np.array([0.1 if side == "right" else -0.1, 0.35, -0.2])
     out, ok = B._set_arm(model, pose, side, goal, np.array([0.0, -0.3, -1.0]))
     assert ok
-    T2 = M.forward_kinematics(model, out)
+    T2 = K.forward_kinematics(model, out)
     assert np.allclose(T2[J[f"wrist_{side}"], :3, 3], goal, atol=1e-9)
     elbow = T2[J[f"elbow_{side}"], :3, :3]
     assert np.allclose(elbow @ elbow.T, np.eye(3))
 
 
-def test_activities(model: M.Mannequin) -> None:
+def test_activities(model: Mannequin) -> None:
     rng = np.random.default_rng(3)
     pose = _standing(model)
     target = np.array([1.5, 2.5, 1.2])
     out, info = B.set_arms(model, pose, "pointing", rng, target)
-    T = M.forward_kinematics(model, out)
+    T = K.forward_kinematics(model, out)
     side = info["active_arm"]
     assert side == "right"  # the target is on the person's right (+x when facing +y)
     S, W = T[J[f"shoulder_{side}"], :3, 3], T[J[f"wrist_{side}"], :3, 3]
@@ -142,7 +143,7 @@ def test_activities(model: M.Mannequin) -> None:
     near = np.array([0.25, 0.45, 1.1])
     out, info = B.set_arms(model, pose, "touching", rng, near, normal=np.array([0.0, -1.0, 0.0]))
     assert info["reached"]
-    T = M.forward_kinematics(model, out)
+    T = K.forward_kinematics(model, out)
     W = T[J[f"wrist_{info['active_arm']}"]]
     tip = W[:3, 3] + W[:3, :3] @ [0.0, 0.0, -0.85 * model.lengths["hand"]]
     assert 0.03 < np.linalg.norm(tip - near) < 0.12
@@ -151,7 +152,7 @@ def test_activities(model: M.Mannequin) -> None:
     seated, _ = B.sitting_pose(model, np.array([0.0, 0.0]), 0.0, 0.47, rng)
     out, info = B.set_arms(model, seated, "typing", rng, desk=(front, into, 0.74))
     assert info["reached"] and info["active_arm"] == "both"
-    T = M.forward_kinematics(model, out)
+    T = K.forward_kinematics(model, out)
     for s in ("left", "right"):
         assert T[J[f"wrist_{s}"], 2, 3] == pytest.approx(0.74 + 0.035, abs=1e-6)
     for variant in B.IDLE_VARIANTS:
@@ -163,15 +164,15 @@ def test_activities(model: M.Mannequin) -> None:
         B.set_arms(model, pose, "typing", rng)
 
 
-def test_postures_touch_floor_and_seat(model: M.Mannequin) -> None:
+def test_postures_touch_floor_and_seat(model: Mannequin) -> None:
     rng = np.random.default_rng(5)
-    T = M.forward_kinematics(model, _standing(model))
+    T = K.forward_kinematics(model, _standing(model))
     assert min(T[J["ankle_left"], 2, 3], T[J["ankle_right"], 2, 3]) == pytest.approx(
         model.lengths["ankle_height"]
     )
     for seat in (0.42, 0.47):
         pose, _ = B.sitting_pose(model, np.array([1.0, 1.0]), 0.4, seat, rng)
-        T = M.forward_kinematics(model, pose)
+        T = K.forward_kinematics(model, pose)
         hips = T[[J["hip_left"], J["hip_right"]], 2, 3]
         assert np.all(np.abs(hips - (seat + 0.9 * model.radii["thigh"])) < 0.03)
         ankles = T[[J["ankle_left"], J["ankle_right"]], 2, 3]

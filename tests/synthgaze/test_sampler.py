@@ -15,7 +15,8 @@ from synthgaze import sampler as S
 from synthgaze.camera import Intrinsics, project, world_to_camera
 from synthgaze.config import FURNITURE_KINDS, OBJECT_KINDS, load_scene_spec, parse_scene_spec, scene_names
 from synthgaze.frame import COCO17, Frame
-from synthgaze.mannequin import PARTS, mannequin_for
+from synthgaze.kinematics import PARTS
+from synthgaze.mannequin import mannequin_for
 from synthgaze.seeding import SPLITS, Slot, identity_pool, split_schedule
 
 K = Intrinsics.kinect(640, 360)
