@@ -59,6 +59,8 @@ class Intrinsics:
 
     @classmethod
     def from_gfie(cls, values: np.ndarray, width: int, height: int) -> Intrinsics:
+        """Inverse of :meth:`as_gfie`: ``[fx, fy, cx, cy]`` (pixels) and the image size.
+        Raises ValueError unless ``values`` are 4 finite numbers with positive focal lengths."""
         v = np.asarray(values, dtype=np.float64).reshape(-1)
         if v.size != 4 or not np.all(np.isfinite(v)) or v[0] <= 0 or v[1] <= 0:
             raise ValueError(

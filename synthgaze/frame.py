@@ -1,6 +1,7 @@
-"""Plain-data description of one frame: what the sampler builds and the renderer draws.
+"""Plain-data description of one frame: what the sampler builds, the renderer draws and returns.
 
-Nothing here imports a renderer. World frame: metres, z up, floor at z = 0 (internal
+Nothing here imports a renderer (:class:`RenderResult` is the renderer's output container,
+kept here so that the labels and the writer can use it without loading OpenGL). World frame: metres, z up, floor at z = 0 (internal
 only: every label that leaves the generator is in the OpenCV camera frame, see
 :mod:`synthgaze.camera`).
 """
@@ -137,7 +138,23 @@ class Frame:
     factors: dict[str, Any] = field(default_factory=dict)
 
     def object_by_name(self, name: str) -> SceneObject:
+        """The object called ``name``; KeyError if there is none."""
         for o in self.objects:
             if o.name == name:
                 return o
         raise KeyError(name)
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """One rendered frame (what :meth:`synthgaze.render.Renderer.render` returns).
+
+    rgb: (H, W, 3) uint8, sRGB colour.
+    depth: (H, W) float32 metres, planar z (OpenCV camera frame) of the surface at each
+        pixel centre, NaN where nothing was hit.
+    instance: (H, W) int32, ``SceneObject.instance_id`` of that surface, 0 = nothing.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    instance: np.ndarray

@@ -21,9 +21,8 @@ from typing import Any
 import numpy as np
 
 from synthgaze.camera import Intrinsics, project, world_to_camera
-from synthgaze.frame import COCO17, Frame
+from synthgaze.frame import COCO17, Frame, RenderResult
 from synthgaze.options import FORMAT_VERSION
-from synthgaze.render import RenderResult
 from synthgaze.sensor import detect_keypoints
 
 GFIE_COLUMNS = (

@@ -203,6 +203,7 @@ class Mannequin:
 
     @property
     def eye_local(self) -> np.ndarray:
+        """(3,) the eye point (``bridge`` landmark), head frame, metres."""
         return self.landmarks["bridge"]
 
     @property

@@ -68,6 +68,7 @@ def split_schedule(n: int, shares: tuple[float, float, float] = DEFAULT_SHARES,
 
 
 def seed_sequence(seed: int, *key: int) -> np.random.SeedSequence:
+    """The ``SeedSequence`` of stream ``key`` (stream number, then its indices) under ``seed`` (>= 0)."""
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
     return np.random.SeedSequence(int(seed), spawn_key=tuple(int(k) for k in key))
@@ -79,6 +80,7 @@ def frame_rng(seed: int, index: int, attempt: int = 0) -> np.random.Generator:
 
 
 def sensor_rng(seed: int, index: int, attempt: int = 0) -> np.random.Generator:
+    """Sensor generator of frame ``index`` (depth and RGB noise, detector-like keypoints)."""
     return np.random.default_rng(seed_sequence(seed, STREAM_SENSOR, index, attempt))
 
 
