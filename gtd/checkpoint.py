@@ -23,6 +23,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from synthgaze.gfie import atomic_open
+
 FORMAT = "gtd-checkpoint"
 VERSION = 1
 
@@ -32,11 +34,10 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
-    """Write ``payload`` atomically (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save({"format": FORMAT, "version": VERSION, **payload}, tmp)
-    os.replace(tmp, path)
+    """Write ``payload`` atomically and durably (:func:`synthgaze.gfie.atomic_open`): a kill or a
+    failed save leaves the previous file (or none) and no temporary file."""
+    with atomic_open(path, durable=True) as f:
+        torch.save({"format": FORMAT, "version": VERSION, **payload}, f)
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:

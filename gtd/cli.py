@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import sys
-from pathlib import Path
+
+from synthgaze.gfie import atomic_write, write_csv
 
 PROG = "python -m gtd"
 
@@ -83,28 +83,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _write_json(path: str, obj: dict) -> None:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, p)
-
-
-def _write_rows(path: str, rows: list[dict]) -> None:
-    import csv
-
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, p)
-
-
 def _run_train(a: argparse.Namespace) -> int:
     from gtd.train import TrainConfig, train
 
@@ -151,9 +129,9 @@ def _run_evaluate(a: argparse.Namespace) -> int:
                 "epoch": ckpt.get("epoch")}
     summary = {**summarize(rows), **info, "split": a.split, "root": str(a.root)}
     if a.out:
-        _write_json(a.out, summary)
+        atomic_write(a.out, json.dumps(summary, indent=2) + "\n")
     if a.per_sample:
-        _write_rows(a.per_sample, rows)
+        write_csv(a.per_sample, rows)
     print(json.dumps(summary))
     return 0
 

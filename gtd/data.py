@@ -28,8 +28,6 @@ which copy the dataset and therefore see the new epoch.
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
 import os
 from collections import OrderedDict
@@ -44,17 +42,24 @@ from torch.utils.data import DataLoader, Dataset
 
 from gtd import transforms as T
 from gtd.geometry import POSE_JOINTS, normalize_pose
+from synthgaze.gfie import (  # noqa: F401  (re-exported: gtd's readers are the format module's)
+    CAMERA_FILE,
+    GFIE_COLUMNS,
+    INTEGER_COLUMNS,
+    KEYPOINT_KEYS,
+    SPLITS,
+    DatasetError,
+    annotation_rows,
+    frame_file,
+    person_keypoints,
+    read_annotations,
+    read_depth,
+    read_extras,
+    read_intrinsics,
+)
 
 log = logging.getLogger(__name__)
 
-# GFIE's 16 annotation columns, in GFIE's order (used only when a file has no header row).
-GFIE_COLUMNS = (
-    "scene_id", "frame_id", "h_x_min", "h_y_min", "h_x_max", "h_y_max", "eye_u", "eye_v",
-    "eye_X", "eye_Y", "eye_Z", "gaze_u", "gaze_v", "gaze_X", "gaze_Y", "gaze_Z",
-)
-INTEGER_COLUMNS = ("scene_id", "frame_id", "person_index", "person_id", "frame_index")
-SPLITS = ("train", "valid", "test")
-KEYPOINT_KEYS = {"detected": "keypoints_2d_detected", "exact": "keypoints_2d"}
 # spawn_key stream of the augmentation generators (apart from any other use of the seed).
 AUGMENT_STREAM = 7
 # JPEG decoding scales tried (libjpeg decodes at 1/2, 1/4, 1/8 for a fraction of the cost).
@@ -69,10 +74,6 @@ KEYPOINTS_HOWTO = (
     '{"persons": [{"keypoints_2d_detected": [[u, v, conf] x 17]}]} (see docs/format.md, '
     '"Keypoints for the real GFIE"), or use keypoints=None for a model that needs none'
 )
-
-
-class DatasetError(ValueError):
-    """A dataset folder or file that does not follow the GFIE layout (message says how to fix)."""
 
 
 @dataclass(frozen=True)
@@ -138,130 +139,6 @@ class DataConfig:
 
 # ---------------------------------------------------------------------------------------
 # Files
-
-
-def _is_number(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
-
-
-def read_annotations(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read a GFIE ``*_annotation.txt`` by column name.
-
-    Comma-separated with a header row; any extra columns and any column order are allowed;
-    a header without rows is an empty split.
-    A file without a header row is accepted only with exactly GFIE's 16 columns, in GFIE's
-    order. Returns ``{column: (N,) array}``: float64 for numbers, int64 for the integer
-    columns (:data:`INTEGER_COLUMNS`), str for non-numeric extra columns.
-
-    Raises DatasetError for a missing/empty file, ragged rows, missing GFIE columns (naming
-    them), or non-numeric / non-finite values in GFIE's columns.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"annotation file {path} does not exist")
-    with open(path, newline="") as f:
-        lines = [row for row in csv.reader(f) if row and any(c.strip() for c in row)]
-    if not lines:
-        raise DatasetError(f"annotation file {path} is empty")
-    header = [c.strip() for c in lines[0]]
-    if all(_is_number(c) for c in header):
-        if len(header) != len(GFIE_COLUMNS):
-            raise DatasetError(f"{path} has no header row and {len(header)} columns; a header naming the "
-                               f"columns is required (GFIE's are: {', '.join(GFIE_COLUMNS)})")
-        log.warning("%s has no header row: assuming GFIE's 16 columns in GFIE's order", path)
-        header, body = list(GFIE_COLUMNS), lines
-    else:
-        body = lines[1:]
-    missing = [c for c in GFIE_COLUMNS if c not in header]
-    if missing:
-        raise DatasetError(f"{path} lacks the GFIE column(s) {', '.join(missing)} "
-                           f"(found: {', '.join(header)})")
-    for k, row in enumerate(body):
-        if len(row) != len(header):
-            raise DatasetError(f"{path} line {k + 2}: {len(row)} fields, the header has {len(header)}")
-    table = np.array(body, dtype=str).reshape(len(body), len(header))  # (N, C); N = 0: header only
-    out: dict[str, np.ndarray] = {}
-    for j, name in enumerate(header):
-        if not name:
-            name = f"column{j}"
-        col = np.char.strip(table[:, j])
-        try:
-            values = col.astype(np.float64)
-        except ValueError:
-            if name in GFIE_COLUMNS or name in INTEGER_COLUMNS:
-                bad = next(k for k, c in enumerate(col) if not _is_number(c))
-                raise DatasetError(f"{path} line {bad + 2}: column {name} holds {col[bad]!r}, "
-                                   f"not a number") from None
-            out[name] = col
-            continue
-        if name in GFIE_COLUMNS and not np.all(np.isfinite(values)):
-            bad = int(np.flatnonzero(~np.isfinite(values))[0])
-            raise DatasetError(f"{path} line {bad + 2}: column {name} is not finite ({col[bad]!r})")
-        if name in INTEGER_COLUMNS:
-            if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
-                raise DatasetError(f"{path}: column {name} must hold integers")
-            values = values.astype(np.int64)
-        out[name] = values
-    return out
-
-
-def read_intrinsics(path: str | os.PathLike) -> np.ndarray:
-    """``CameraKinect.npy`` -> (4,) float64 ``[fx, fy, cx, cy]`` pixels (a 3x3 K is accepted too)."""
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"{path} does not exist: a GFIE folder holds the camera intrinsics "
-                           f"[fx, fy, cx, cy] in CameraKinect.npy")
-    try:
-        v = np.asarray(np.load(path, allow_pickle=False), dtype=np.float64)
-    except (ValueError, OSError) as e:
-        raise DatasetError(f"cannot read {path} as a NumPy array: {e}") from e
-    if v.shape == (3, 3):
-        v = np.array([v[0, 0], v[1, 1], v[0, 2], v[1, 2]])
-    v = v.reshape(-1)
-    if v.size != 4 or not np.all(np.isfinite(v)) or v[0] <= 0 or v[1] <= 0:
-        raise DatasetError(f"{path} must hold 4 finite numbers [fx, fy, cx, cy] with fx, fy > 0, "
-                           f"got {v.tolist()}")
-    return v
-
-
-def read_depth(path: str | os.PathLike, mmap: bool = False) -> np.ndarray:
-    """Read one depth map: ``.npy`` float metres or synthgaze's png16 ``.png`` (uint16
-    millimetres, decoded by :func:`synthgaze.writer.png16_to_depth`).
-
-    Returns (H, W) metres with invalid pixels as NaN (NaN, and values <= 0, as
-    :func:`synthgaze.writer.read_depth`): float32, or with ``mmap=True`` and a ``.npy`` file a
-    read-only memory map in the file's dtype whose values <= 0 are left as they are (every
-    consumer here treats them as invalid) so that only the pixels used are read.
-    """
-    path = Path(path)
-    if path.suffix == ".npy":
-        try:
-            d = np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
-        except (ValueError, OSError) as e:
-            raise DatasetError(f"cannot read depth {path}: {e}") from e
-        if d.ndim == 2 and not mmap:
-            d = d.astype(np.float32, copy=True)
-            with np.errstate(invalid="ignore"):
-                d[~(d > 0)] = np.nan
-    elif path.suffix == ".png":
-        from synthgaze.writer import png16_to_depth  # imported here: it brings the generator's modules
-
-        mm = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if mm is None:
-            raise DatasetError(f"cannot read depth {path}")
-        if mm.ndim != 2 or mm.dtype != np.uint16:
-            raise DatasetError(f"depth PNG {path} must be single-channel uint16 millimetres, got "
-                               f"{mm.dtype} of shape {mm.shape}")
-        d = png16_to_depth(mm)
-    else:
-        raise DatasetError(f"unknown depth file type {path.suffix!r} ({path}); expected .npy or .png")
-    if d.ndim != 2:
-        raise DatasetError(f"depth {path} must be an (H, W) map, got shape {d.shape}")
-    return d
 
 
 def decode_scale(width: int, height: int, config: DataConfig) -> int:
@@ -353,7 +230,7 @@ class GFIEDataset(Dataset):
                                f"found: {', '.join(found) or 'none'}")
         self.columns = read_annotations(ann)
         self._n = len(self.columns["scene_id"])
-        self._intrinsics = read_intrinsics(self.root / "CameraKinect.npy")
+        self._intrinsics = read_intrinsics(self.root / CAMERA_FILE)
         c = self.columns
         self._person_index = c["person_index"] if "person_index" in c else np.zeros(self._n, np.int64)
         gaze = np.stack([c["gaze_X"] - c["eye_X"], c["gaze_Y"] - c["eye_Y"], c["gaze_Z"] - c["eye_Z"]], 1)
@@ -393,14 +270,10 @@ class GFIEDataset(Dataset):
             raise DatasetError(f"no image for the first row of {ann.name}: expected "
                                f"{self._path('rgb', 0, '.jpg')}")
         if config.keypoints is not None:
-            key = KEYPOINT_KEYS[config.keypoints]
             if not self.has_extras:
                 raise DatasetError(f"DataConfig.keypoints={config.keypoints!r} needs key points, but "
                                    f"{self.root / 'extras' / self.split} does not exist. {KEYPOINTS_HOWTO}")
-            person = self._person_extras(0)
-            if key not in person:
-                raise DatasetError(f"{self._path('extras', 0, '.json')} has no {key!r} for person "
-                                   f"{self._person_index[0]}. {KEYPOINTS_HOWTO}")
+            self._keypoints(0)
         depth0 = read_depth(self._path("depth", 0, self._depth_ext), mmap=True)
         self.image_size = (int(depth0.shape[1]), int(depth0.shape[0]))
         log.info("GFIE %s split of %s: %d rows, %dx%d, depth %s, extras %s, train=%s", self.split, self.root,
@@ -421,9 +294,7 @@ class GFIEDataset(Dataset):
     def rows(self) -> list[dict[str, Any]]:
         """The annotation table as one dict per row (column -> Python scalar), for reports."""
         if self._rows is None:
-            names = list(self.columns)
-            cols = [self.columns[n].tolist() for n in names]
-            self._rows = [dict(zip(names, vals, strict=True)) for vals in zip(*cols, strict=True)]
+            self._rows = annotation_rows(self.columns)
         return self._rows
 
     def rng(self, index: int) -> np.random.Generator:
@@ -438,8 +309,8 @@ class GFIEDataset(Dataset):
         return i % self._n
 
     def _path(self, kind: str, i: int, ext: str) -> Path:
-        s, f = int(self.columns["scene_id"][i]), int(self.columns["frame_id"][i])
-        return self.root / kind / self.split / f"scene{s}" / f"{f:04d}{ext}"
+        return frame_file(self.root, kind, self.split, self.columns["scene_id"][i], self.columns["frame_id"][i],
+                          ext)
 
     def _depth_path(self, i: int) -> Path:
         p = self._path("depth", i, self._depth_ext)
@@ -451,38 +322,19 @@ class GFIEDataset(Dataset):
         raise DatasetError(f"missing depth file {p} (row {i})")
 
     def _extras(self, i: int) -> dict | None:
-        """Parsed extras JSON of row ``i``'s frame, None when the split has no extras."""
+        """Parsed extras JSON of row ``i``'s frame; None when the split has no extras or the
+        frame has no extras file."""
         if not self.has_extras:
             return None
         p = self._path("extras", i, ".json")
         if p in self._extras_cache:
             self._extras_cache.move_to_end(p)
             return self._extras_cache[p]
-        if p.is_file():
-            try:
-                with open(p) as f:
-                    data = json.load(f)
-            except (OSError, json.JSONDecodeError) as e:
-                raise DatasetError(f"cannot read extras {p}: {e}") from e
-            if not isinstance(data, dict):
-                raise DatasetError(f"extras {p} must hold a JSON object")
-        else:
-            data = None
+        data = read_extras(p) if p.is_file() else None
         self._extras_cache[p] = data
         if len(self._extras_cache) > _EXTRAS_CACHE:
             self._extras_cache.popitem(last=False)
         return data
-
-    def _person_extras(self, i: int) -> dict:
-        ex = self._extras(i)
-        p = self._path("extras", i, ".json")
-        if ex is None:
-            raise DatasetError(f"missing extras file {p} (row {i}). {KEYPOINTS_HOWTO}")
-        persons = ex.get("persons")
-        k = int(self._person_index[i])
-        if not isinstance(persons, list) or not 0 <= k < len(persons):
-            raise DatasetError(f"{p} has no persons[{k}] (row {i}, person_index {k})")
-        return persons[k]
 
     def _frame_intrinsics(self, i: int) -> np.ndarray:
         ex = self._extras(i)
@@ -495,20 +347,15 @@ class GFIEDataset(Dataset):
 
     def _keypoints(self, i: int) -> np.ndarray:
         """(17, 3) float64 [u, v, conf] pixels of row ``i``'s person, NaN where missing."""
-        key = KEYPOINT_KEYS[self.config.keypoints]
-        person = self._person_extras(i)
-        if key not in person:
-            raise DatasetError(f"{self._path('extras', i, '.json')} has no {key!r} for person "
-                               f"{self._person_index[i]}. {KEYPOINTS_HOWTO}")
+        p = self._path("extras", i, ".json")
+        ex = self._extras(i)
+        if ex is None:
+            raise DatasetError(f"missing extras file {p} (row {i}). {KEYPOINTS_HOWTO}")
         try:
-            kp = np.array([[np.nan if v is None else float(v) for v in j] for j in person[key]],
-                          dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise DatasetError(f"{self._path('extras', i, '.json')}: {key} must be 17 [u, v, conf]") from e
-        if kp.shape != (17, 3):
-            raise DatasetError(f"{self._path('extras', i, '.json')}: {key} must be 17 [u, v, conf], "
-                               f"got shape {kp.shape}")
-        return kp
+            return person_keypoints(ex, int(self._person_index[i]), KEYPOINT_KEYS[self.config.keypoints],
+                                    where=f"{p} (row {i})")
+        except DatasetError as e:
+            raise DatasetError(f"{e}. {KEYPOINTS_HOWTO}") from None
 
     def geometry(self, i: int, size: tuple[int, int] | None = None) -> T.Geometry:
         """Labels of row ``i`` in full-resolution pixels, before augmentation.

@@ -22,18 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from gtd.retrieval import argmax_2d, argmax_cell, check_heatmap, retrieve_target  # noqa: F401
+
 METRIC_KEYS = ("dist_3d", "angle_deg", "auc", "dist_2d")
-
-
-def _check_heatmap(heatmap: np.ndarray) -> np.ndarray:
-    hm = np.asarray(heatmap)
-    if hm.ndim != 2 or hm.size == 0:
-        raise ValueError(f"heatmap must be a non-empty (h, w) array, got shape {hm.shape}")
-    if not np.issubdtype(hm.dtype, np.floating) and not np.issubdtype(hm.dtype, np.integer):
-        raise ValueError(f"heatmap must be a real-valued array, got dtype {hm.dtype}")
-    if not np.all(np.isfinite(hm)):
-        raise ValueError("heatmap contains NaN or inf values; the GFIE metrics are undefined for them")
-    return hm
 
 
 def _check_uv(target_uv: np.ndarray) -> np.ndarray:
@@ -41,24 +32,6 @@ def _check_uv(target_uv: np.ndarray) -> np.ndarray:
     if uv.size != 2 or not np.all(np.isfinite(uv)):
         raise ValueError(f"target_uv must be 2 finite numbers (u / W, v / H), got {uv.tolist()}")
     return uv
-
-
-def argmax_cell(heatmap: np.ndarray) -> tuple[int, int]:
-    """``(row, col)`` of the first maximum of an (h, w) heatmap in row-major order (GFIE's argmax)."""
-    hm = _check_heatmap(heatmap)
-    row, col = np.unravel_index(int(np.argmax(hm)), hm.shape)
-    return int(row), int(col)
-
-
-def argmax_2d(heatmap: np.ndarray) -> np.ndarray:
-    """GFIE's 2D prediction: the first row-major maximum of the heatmap, normalised.
-
-    heatmap: (h, w) float. Returns (2,) float64 ``(col / w, row / h)`` in [0, 1), no half-cell
-    offset (as GFIE).
-    """
-    row, col = argmax_cell(heatmap)
-    h, w = np.shape(heatmap)
-    return np.array([col / w, row / h], dtype=np.float64)
 
 
 def dist_2d(heatmap: np.ndarray, target_uv: np.ndarray) -> float:
@@ -133,7 +106,7 @@ def auc(heatmap: np.ndarray, target_uv: np.ndarray, image_size: tuple[int, int])
     Returns:
         AUC in [0, 1]; 0.5 for a constant heatmap.
     """
-    hm = _check_heatmap(heatmap).astype(np.float32)
+    hm = check_heatmap(heatmap).astype(np.float32)
     big_h, big_w = _check_image_size(image_size)
     x, y = _gt_pixel(target_uv, big_h, big_w)
     h, w = hm.shape
@@ -154,7 +127,7 @@ def auc_naive(heatmap: np.ndarray, target_uv: np.ndarray, image_size: tuple[int,
     from PIL import Image
     from sklearn.metrics import roc_auc_score
 
-    hm = _check_heatmap(heatmap).astype(np.float32)
+    hm = check_heatmap(heatmap).astype(np.float32)
     big_h, big_w = _check_image_size(image_size)
     x, y = _gt_pixel(target_uv, big_h, big_w)
     pred = np.asarray(Image.fromarray(hm).resize((big_w, big_h), resample=Image.NEAREST))
@@ -216,8 +189,6 @@ def sample_metrics(
         ``dist_3d`` (m), ``angle_deg``, ``dist_2d`` (floats), ``auc`` (float, only with
         ``with_auc``), and ``point`` (3,) / ``direction`` (3,) from the retrieval.
     """
-    from gtd.retrieval import retrieve_target  # gtd.retrieval imports this module
-
     ret = retrieve_target(heatmap, depth, intrinsics, eye_xyz, gaze_pred)
     eye = np.asarray(eye_xyz, dtype=np.float64)
     target = np.asarray(gaze_xyz, dtype=np.float64)

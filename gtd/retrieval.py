@@ -7,6 +7,9 @@ the image), every window pixel is unprojected from the full-resolution depth map
 pixel whose direction from the (ground-truth) eye best agrees with the predicted gaze is
 the 3D target. The direction there is the predicted gaze direction that the angle error
 is measured on. Pure numpy, one sample per call (:func:`retrieve_targets` loops a batch).
+
+The heatmap decoding it starts from (GFIE's argmax, :func:`argmax_cell`, :func:`argmax_2d`)
+lives here too; :mod:`gtd.metrics` builds on this module, never the other way round.
 """
 
 from __future__ import annotations
@@ -15,7 +18,35 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gtd.metrics import argmax_cell
+
+def check_heatmap(heatmap: np.ndarray) -> np.ndarray:
+    """``heatmap`` as an array, checked to be a non-empty, finite, real (h, w) map (ValueError if not)."""
+    hm = np.asarray(heatmap)
+    if hm.ndim != 2 or hm.size == 0:
+        raise ValueError(f"heatmap must be a non-empty (h, w) array, got shape {hm.shape}")
+    if not np.issubdtype(hm.dtype, np.floating) and not np.issubdtype(hm.dtype, np.integer):
+        raise ValueError(f"heatmap must be a real-valued array, got dtype {hm.dtype}")
+    if not np.all(np.isfinite(hm)):
+        raise ValueError("heatmap contains NaN or inf values; the GFIE metrics are undefined for them")
+    return hm
+
+
+def argmax_cell(heatmap: np.ndarray) -> tuple[int, int]:
+    """``(row, col)`` of the first maximum of an (h, w) heatmap in row-major order (GFIE's argmax)."""
+    hm = check_heatmap(heatmap)
+    row, col = np.unravel_index(int(np.argmax(hm)), hm.shape)
+    return int(row), int(col)
+
+
+def argmax_2d(heatmap: np.ndarray) -> np.ndarray:
+    """GFIE's 2D prediction: the first row-major maximum of the heatmap, normalised.
+
+    heatmap: (h, w) float. Returns (2,) float64 ``(col / w, row / h)`` in [0, 1), no half-cell
+    offset (as GFIE).
+    """
+    row, col = argmax_cell(heatmap)
+    h, w = np.shape(heatmap)
+    return np.array([col / w, row / h], dtype=np.float64)
 
 
 def _window_bounds(center: float, size: int, window: float) -> tuple[int, int]:

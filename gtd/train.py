@@ -17,11 +17,9 @@ same command), ``model.pt`` (best validation score), ``metrics.csv`` and ``curve
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import logging
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +35,7 @@ from gtd.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from gtd.data import DataConfig, GFIEDataset, make_loader
 from gtd.evaluate import evaluate_model, summarize
 from gtd.models import create_model
+from synthgaze.gfie import atomic_open, write_csv
 
 log = logging.getLogger(__name__)
 
@@ -282,13 +281,7 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True) -> d
 
 def _write_log(out: Path, history: list[dict[str, Any]]) -> None:
     """metrics.csv (one row per epoch) and curves.png, both written atomically."""
-    keys = list(dict.fromkeys(k for rec in history for k in rec))
-    tmp = out / f".metrics.csv.tmp{os.getpid()}"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(history)
-    os.replace(tmp, out / "metrics.csv")
+    write_csv(out / "metrics.csv", history)
     plot_curves(history, out / "curves.png")
 
 
@@ -309,10 +302,11 @@ def plot_curves(history: list[dict[str, Any]], path: Path) -> None:
         ax.set_xlabel("epoch")
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic_open(path) as f:
+            fig.savefig(f, format="png", dpi=100)
+    finally:
+        plt.close(fig)
 
 
 __all__ = ["PRESETS", "STAGES", "VARIANTS", "TrainConfig", "TrainError", "CheckpointError", "train",

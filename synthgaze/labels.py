@@ -22,14 +22,11 @@ import numpy as np
 
 from synthgaze.camera import Intrinsics, project, world_to_camera
 from synthgaze.frame import COCO17, Frame
+from synthgaze.gfie import GFIE_COLUMNS
 from synthgaze.options import FORMAT_VERSION
 from synthgaze.render import RenderResult
 from synthgaze.sensor import detect_keypoints
 
-GFIE_COLUMNS = (
-    "scene_id", "frame_id", "h_x_min", "h_y_min", "h_x_max", "h_y_max", "eye_u", "eye_v",
-    "eye_X", "eye_Y", "eye_Z", "gaze_u", "gaze_v", "gaze_X", "gaze_Y", "gaze_Z",
-)
 EXTRA_COLUMNS = ("person_index", "person_id", "frame_index")
 WARNING_PREFIX = "warning: "
 HEAD_PARTS = ("head",)  # SceneObject.part values that make up a person's head

@@ -23,6 +23,7 @@ import numpy as np
 
 from synthgaze import writer
 from synthgaze.frame import COCO17_BONES
+from synthgaze.gfie import DatasetError
 from synthgaze.seeding import SPLITS
 
 log = logging.getLogger(__name__)
@@ -133,7 +134,7 @@ def render_tile(root: Path, split: str, scene_id: int, frame_id: int, rows: Sequ
             _draw_person(img, s, box, [r["eye_u"], r["eye_v"]], [r["gaze_u"], r["gaze_v"]], None)
     try:
         depth = writer.read_depth(writer.find_depth(root, split, scene_id, frame_id))
-    except FileNotFoundError:
+    except DatasetError:  # no or unreadable depth: the tile has no depth inset
         depth = None
     if depth is not None:
         ih, iw = img.shape[0] // 4, width // 4

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SPLITS = ("train", "valid", "test")
+from synthgaze.gfie import SPLITS
+
 DEFAULT_SHARES = (0.825, 0.0875, 0.0875)  # GFIE: 59,217 / 6,281 / 6,281
 
 # spawn_key streams: one per kind of randomness, so adding draws to one never shifts another.

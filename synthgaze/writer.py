@@ -12,8 +12,6 @@ See docs/format.md for every file, column and unit.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import logging
 import os
@@ -28,6 +26,23 @@ from typing import Any
 import cv2
 import numpy as np
 
+from synthgaze.gfie import (  # noqa: F401  (re-exported: the format's readers and writer)
+    CAMERA_FILE,
+    PNG16_SCALE,
+    TMP_SUFFIX,
+    annotation_file,
+    annotation_rows,
+    atomic_write,
+    depth_to_png16,
+    find_depth,
+    npy_bytes,
+    png16_to_depth,
+    read_annotations,
+    read_depth,
+    read_extras,
+    read_mask,
+    read_rgb,
+)
 from synthgaze.labels import EXTRA_COLUMNS, GFIE_COLUMNS, to_jsonable
 from synthgaze.options import FORMAT_VERSION, ConfigError
 from synthgaze.seeding import SPLITS
@@ -37,23 +52,15 @@ log = logging.getLogger(__name__)
 # GFIE's 16 annotation columns (GFIE's order and spelling), then synthgaze's extra columns.
 ANNOTATION_COLUMNS = GFIE_COLUMNS + EXTRA_COLUMNS
 
-CAMERA_FILE = "CameraKinect.npy"
 MANIFEST_FILE = "manifest.json"
 PREVIEW_FILE = "preview.png"
 LOCK_FILE = ".synthgaze.lock"
 FRAME_DIRS = ("rgb", "depth", "mask", "extras")
 JPEG_QUALITY = 95
-PNG16_SCALE = 1000.0  # png16 depth: uint16 millimetres
-_TMP_SUFFIX = ".tmp"
 
 
 class OutputError(ConfigError):
     """The output folder cannot be used as asked (a file, unwritable, another dataset, ...)."""
-
-
-def annotation_file(split: str) -> str:
-    """``"train"`` -> ``"train_annotation.txt"``."""
-    return f"{split}_annotation.txt"
 
 
 # --------------------------------------------------------------------------- paths
@@ -91,16 +98,6 @@ def frame_paths(out: Path, split: str, scene_id: int, frame_id: int, depth_forma
     )
 
 
-def find_depth(out: Path, split: str, scene_id: int, frame_id: int) -> Path:
-    """The depth file of a frame in whichever format exists (.npy first). Raises FileNotFoundError."""
-    base = Path(out) / "depth" / split / f"scene{int(scene_id)}" / f"{int(frame_id):04d}"
-    for ext in (".npy", ".png"):
-        p = base.with_suffix(ext)
-        if p.exists():
-            return p
-    raise FileNotFoundError(f"no depth file {base}.npy or {base}.png")
-
-
 # --------------------------------------------------------------------------- encoding
 
 
@@ -116,40 +113,13 @@ def encode_rgb(rgb: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def depth_to_png16(depth: np.ndarray) -> np.ndarray:
-    """depth: (H, W) float metres, NaN/<=0 invalid -> (H, W) uint16 millimetres, 0 invalid.
-
-    Values are rounded to the nearest millimetre; depth beyond 65.535 m is invalid (0).
-    """
-    mm = np.array(depth, dtype=np.float64)  # a copy, worked on in place
-    if mm.ndim != 2:
-        raise ValueError(f"depth must be (H, W), got shape {mm.shape}")
-    mm *= PNG16_SCALE
-    np.rint(mm, out=mm)
-    with np.errstate(invalid="ignore"):
-        mm[~((mm > 0) & (mm <= np.iinfo(np.uint16).max))] = 0  # NaN compares False: invalid too
-    return mm.astype(np.uint16)
-
-
-def png16_to_depth(mm: np.ndarray) -> np.ndarray:
-    """(H, W) uint16 millimetres, 0 invalid -> (H, W) float32 metres, NaN invalid."""
-    mm = np.asarray(mm)
-    if mm.ndim != 2 or mm.dtype != np.uint16:
-        raise ValueError(f"png16 depth must be (H, W) uint16, got {mm.shape} {mm.dtype}")
-    d = mm.astype(np.float32) / np.float32(PNG16_SCALE)
-    d[mm == 0] = np.nan
-    return d
-
-
 def encode_depth(depth: np.ndarray, depth_format: str) -> bytes:
     """depth: (H, W) float32 metres, NaN invalid -> .npy bytes (float32) or 16-bit PNG bytes (mm)."""
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise ValueError(f"depth must be (H, W), got shape {depth.shape}")
     if depth_format == "npy":
-        buf = io.BytesIO()
-        np.save(buf, np.ascontiguousarray(depth, dtype=np.float32), allow_pickle=False)
-        return buf.getvalue()
+        return npy_bytes(np.ascontiguousarray(depth, dtype=np.float32))
     if depth_format == "png16":
         return _encode_png(depth_to_png16(depth))
     raise ValueError(f"depth_format must be 'npy' or 'png16', got {depth_format!r}")
@@ -225,20 +195,6 @@ def encode_frame(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, extras: d
 # --------------------------------------------------------------------------- writing
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}{_TMP_SUFFIX}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def write_frame(out: Path, frame: EncodedFrame) -> FramePaths:
     """Write one encoded frame under ``out``: rgb, depth and mask first, the extras JSON last."""
     paths = frame_paths(out, frame.split, frame.scene_id, frame.frame_id, frame.depth_format)
@@ -266,60 +222,16 @@ def remove_stale_temporaries(out: Path) -> int:
     out = Path(out)
     n = 0
     roots = [out / d for d in FRAME_DIRS if (out / d).is_dir()]
-    candidates = [p for r in roots for p in r.rglob(f".*{_TMP_SUFFIX}")]
-    candidates += list(out.glob(f".*{_TMP_SUFFIX}"))
+    candidates = [p for r in roots for p in r.rglob(f".*{TMP_SUFFIX}")]
+    candidates += list(out.glob(f".*{TMP_SUFFIX}"))
     for p in candidates:
-        if p.is_file() and re.fullmatch(rf"\..+\.\d+{re.escape(_TMP_SUFFIX)}", p.name):
+        if p.is_file() and re.fullmatch(rf"\..+\.\d+{re.escape(TMP_SUFFIX)}", p.name):
             p.unlink()
             n += 1
     return n
 
 
 # --------------------------------------------------------------------------- reading
-
-
-def read_rgb(path: Path) -> np.ndarray:
-    """JPEG/PNG -> (H, W, 3) uint8 RGB."""
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise FileNotFoundError(f"cannot read image {path}")
-    return np.ascontiguousarray(img[:, :, ::-1])
-
-
-def read_depth(path: Path) -> np.ndarray:
-    """A depth file -> (H, W) float32 metres, NaN invalid.
-
-    ``.npy``: GFIE's float metres (zeros are also treated as invalid); ``.png``: synthgaze's
-    png16, uint16 millimetres with 0 invalid.
-    """
-    path = Path(path)
-    if path.suffix == ".npy":
-        d = np.load(path, allow_pickle=False)
-        if d.ndim != 2:
-            raise ValueError(f"{path}: depth must be a 2D array, got shape {d.shape}")
-        d = d.astype(np.float32, copy=True)
-        d[~(d > 0)] = np.nan
-        return d
-    if path.suffix == ".png":
-        mm = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if mm is None:
-            raise FileNotFoundError(f"cannot read depth image {path}")
-        return png16_to_depth(mm)
-    raise ValueError(f"unknown depth file type {path.suffix!r} ({path}); expected .npy or .png")
-
-
-def read_mask(path: Path) -> np.ndarray:
-    """Mask PNG -> (H, W) uint8 (0 = no person, p + 1 = person p)."""
-    m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if m is None:
-        raise FileNotFoundError(f"cannot read mask {path}")
-    return m
-
-
-def read_extras(path: Path) -> dict[str, Any]:
-    """A per-frame extras JSON -> dict."""
-    with open(path, encoding="utf-8") as f:
-        return json.load(f)
 
 
 def rows_from_extras(extras: dict[str, Any]) -> list[dict[str, Any]]:
@@ -366,35 +278,16 @@ def annotation_text(rows: Sequence[dict[str, Any]], columns: Sequence[str] = ANN
     return "\n".join(lines) + "\n"
 
 
-def read_annotation(path: Path) -> tuple[list[str], list[dict[str, float]]]:
-    """Read any GFIE-style annotation file by column name.
+def read_annotation(path: Path) -> tuple[list[str], list[dict[str, Any]]]:
+    """Read any GFIE-style annotation file by column name (:func:`synthgaze.gfie.read_annotations`).
 
-    Returns (columns, rows); each row maps column -> float (int columns hold integral floats).
-    An unnamed leading index column (as pandas writes) is dropped. Raises ValueError when the
-    header lacks a GFIE column or a value is not a number.
+    Returns (columns, rows); each row maps column -> number. Unnamed columns (a pandas index)
+    are dropped. Raises :class:`synthgaze.gfie.DatasetError` (a ValueError) when the header
+    lacks a GFIE column or a value is not a finite number.
     """
-    path = Path(path)
-    with open(path, newline="", encoding="utf-8") as f:
-        reader = csv.reader(f)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise ValueError(f"{path} is empty (expected a header row with GFIE's columns)") from None
-        missing = [c for c in GFIE_COLUMNS if c not in header]
-        if missing:
-            raise ValueError(f"{path}: header lacks GFIE column(s) {', '.join(missing)}")
-        keep = [(i, h) for i, h in enumerate(header) if h]
-        rows = []
-        for lineno, rec in enumerate(reader, start=2):
-            if not rec or all(not x.strip() for x in rec):
-                continue
-            if len(rec) != len(header):
-                raise ValueError(f"{path}:{lineno}: {len(rec)} values for {len(header)} columns")
-            try:
-                rows.append({h: float(rec[i]) for i, h in keep})
-            except ValueError:
-                raise ValueError(f"{path}:{lineno}: a value is not a number: {rec}") from None
-    return [h for _, h in keep], rows
+    table = read_annotations(path)
+    keep = [c for c in table if not re.fullmatch(r"column\d+", c)]
+    return keep, annotation_rows({c: table[c] for c in keep})
 
 
 # --------------------------------------------------------------------------- dataset level
@@ -458,9 +351,7 @@ def write_camera(out: Path, intrinsics: np.ndarray) -> None:
     k = np.asarray(intrinsics, dtype=np.float64).reshape(-1)
     if k.shape != (4,):
         raise ValueError(f"intrinsics must be 4 numbers [fx, fy, cx, cy], got shape {k.shape}")
-    buf = io.BytesIO()
-    np.save(buf, k, allow_pickle=False)
-    atomic_write(Path(out) / CAMERA_FILE, buf.getvalue())
+    atomic_write(Path(out) / CAMERA_FILE, npy_bytes(k))
 
 
 def manifest_dict(identity: dict[str, Any], intrinsics: np.ndarray, versions: dict[str, str],

@@ -148,7 +148,7 @@ def test_annotation_round_trip_by_column_name(tmp_path):
     assert "gaze_Z" in cols and back[0]["gaze_Z"] == 1.5 and back[0]["eye_u"] == 10.25
     bad = tmp_path / "bad.txt"
     bad.write_text("scene_id,frame_id\n1,2\n")
-    with pytest.raises(ValueError, match="lacks GFIE column"):
+    with pytest.raises(ValueError, match="lacks the GFIE column"):
         writer.read_annotation(bad)
 
 

@@ -1,0 +1,430 @@
+"""The GFIE on-disk format, shared by the generator (``synthgaze``) and the detector (``gtd``).
+
+GFIE (Hu et al., CVPR 2023) stores one dataset as::
+
+    rgb/{split}/scene{N}/{FFFF}.jpg        depth/{split}/scene{N}/{FFFF}.npy
+    CameraKinect.npy                       {split}_annotation.txt
+
+plus, in synthgaze folders (and for the real GFIE once a pose estimator has run),
+``extras/{split}/scene{N}/{FFFF}.json``; synthgaze also writes ``mask/`` and may write depth
+as 16-bit PNG (``.png``, millimetres). ``docs/format.md`` documents every file, column and
+unit; this module is the one place that reads them and the one atomic file writer.
+
+It imports only NumPy and OpenCV: reading a dataset never loads the renderer.
+
+Conventions: OpenCV camera frame (x right, y down, z forward), metres, planar depth,
+invalid depth = NaN once read; pixel coordinates with integer values at pixel centres.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+import cv2
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "CAMERA_FILE",
+    "DEPTH_EXTENSIONS",
+    "GFIE_COLUMNS",
+    "INTEGER_COLUMNS",
+    "KEYPOINT_KEYS",
+    "PNG16_SCALE",
+    "SPLITS",
+    "TMP_SUFFIX",
+    "DatasetError",
+    "annotation_file",
+    "annotation_rows",
+    "atomic_open",
+    "atomic_write",
+    "depth_to_png16",
+    "find_depth",
+    "frame_file",
+    "npy_bytes",
+    "person_keypoints",
+    "png16_to_depth",
+    "read_annotations",
+    "read_depth",
+    "read_extras",
+    "read_intrinsics",
+    "read_mask",
+    "read_rgb",
+    "write_csv",
+]
+
+SPLITS = ("train", "valid", "test")
+# GFIE's 16 annotation columns, in GFIE's order and spelling.
+GFIE_COLUMNS = (
+    "scene_id", "frame_id", "h_x_min", "h_y_min", "h_x_max", "h_y_max", "eye_u", "eye_v",
+    "eye_X", "eye_Y", "eye_Z", "gaze_u", "gaze_v", "gaze_X", "gaze_Y", "gaze_Z",
+)
+# Columns read as int64 (GFIE's scene/frame ids and synthgaze's extra columns).
+INTEGER_COLUMNS = ("scene_id", "frame_id", "person_index", "person_id", "frame_index")
+CAMERA_FILE = "CameraKinect.npy"
+DEPTH_EXTENSIONS = (".npy", ".png")  # float metres; png16 uint16 millimetres
+PNG16_SCALE = 1000.0  # png16 depth: value = round(metres * 1000), 0 = invalid
+# The extras schema: which per-person key holds which 2D key points ([u, v, conf] x 17, px).
+KEYPOINT_KEYS = {"detected": "keypoints_2d_detected", "exact": "keypoints_2d"}
+TMP_SUFFIX = ".tmp"
+
+
+class DatasetError(ValueError):
+    """A dataset folder or file that does not follow the GFIE layout (the message says how to fix it)."""
+
+
+# --------------------------------------------------------------------------- paths
+
+
+def annotation_file(split: str) -> str:
+    """``"train"`` -> ``"train_annotation.txt"``."""
+    return f"{split}_annotation.txt"
+
+
+def frame_file(root: str | os.PathLike, kind: str, split: str, scene_id: int, frame_id: int, ext: str) -> Path:
+    """``root/kind/split/scene{N}/{FFFF}{ext}``: GFIE's scene number is not padded, the frame is (4 digits)."""
+    return Path(root) / kind / split / f"scene{int(scene_id)}" / f"{int(frame_id):04d}{ext}"
+
+
+def find_depth(root: str | os.PathLike, split: str, scene_id: int, frame_id: int) -> Path:
+    """The depth file of a frame in whichever format exists (``.npy`` first).
+
+    Raises:
+        DatasetError: neither ``.npy`` nor ``.png`` exists.
+    """
+    for ext in DEPTH_EXTENSIONS:
+        p = frame_file(root, "depth", split, scene_id, frame_id, ext)
+        if p.is_file():
+            return p
+    base = frame_file(root, "depth", split, scene_id, frame_id, "")
+    raise DatasetError(f"no depth file {base}.npy or {base}.png")
+
+
+# --------------------------------------------------------------------------- annotations
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def read_annotations(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a GFIE ``*_annotation.txt`` by column name.
+
+    Comma-separated with a header row (a UTF-8 byte-order mark is allowed); any extra
+    columns and any column order are allowed; a header without rows is an empty split. A
+    file without a header row is accepted only with exactly GFIE's 16 columns, in GFIE's
+    order. An unnamed column (a pandas index) is kept as ``column{j}``.
+
+    Returns:
+        ``{column: (N,) array}``: float64 for numbers, int64 for :data:`INTEGER_COLUMNS`,
+        str for non-numeric extra columns.
+
+    Raises:
+        DatasetError: a missing, unreadable or empty file, ragged rows, missing GFIE columns
+            (named), non-numeric or non-finite values in GFIE's columns, non-integers in the
+            integer columns.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"annotation file {path} does not exist")
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            lines = [row for row in csv.reader(f) if row and any(c.strip() for c in row)]
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise DatasetError(f"cannot read annotation file {path}: {e}") from None
+    if not lines:
+        raise DatasetError(f"annotation file {path} is empty (expected a header row with GFIE's columns)")
+    header = [c.strip() for c in lines[0]]
+    if all(_is_number(c) for c in header):
+        if len(header) != len(GFIE_COLUMNS):
+            raise DatasetError(f"{path} has no header row and {len(header)} columns; a header naming the "
+                               f"columns is required (GFIE's are: {', '.join(GFIE_COLUMNS)})")
+        log.warning("%s has no header row: assuming GFIE's 16 columns in GFIE's order", path)
+        header, body = list(GFIE_COLUMNS), lines
+    else:
+        body = lines[1:]
+    missing = [c for c in GFIE_COLUMNS if c not in header]
+    if missing:
+        raise DatasetError(f"{path} lacks the GFIE column(s) {', '.join(missing)} "
+                           f"(found: {', '.join(header)})")
+    for k, row in enumerate(body):
+        if len(row) != len(header):
+            raise DatasetError(f"{path} line {k + 2}: {len(row)} fields, the header has {len(header)}")
+    table = np.array(body, dtype=str).reshape(len(body), len(header))  # (N, C); N = 0: header only
+    out: dict[str, np.ndarray] = {}
+    for j, name in enumerate(header):
+        name = name or f"column{j}"
+        col = np.char.strip(table[:, j])
+        try:
+            values = col.astype(np.float64)
+        except ValueError:
+            if name in GFIE_COLUMNS or name in INTEGER_COLUMNS:
+                bad = next(k for k, c in enumerate(col) if not _is_number(c))
+                raise DatasetError(f"{path} line {bad + 2}: column {name} holds {col[bad]!r}, "
+                                   f"not a number") from None
+            out[name] = col
+            continue
+        if name in GFIE_COLUMNS and not np.all(np.isfinite(values)):
+            bad = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise DatasetError(f"{path} line {bad + 2}: column {name} is not finite ({col[bad]!r})")
+        if name in INTEGER_COLUMNS:
+            if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
+                raise DatasetError(f"{path}: column {name} must hold integers")
+            values = values.astype(np.int64)
+        out[name] = values
+    return out
+
+
+def annotation_rows(table: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    """A table of :func:`read_annotations` as one dict per row (column -> Python scalar)."""
+    names = list(table)
+    cols = [table[n].tolist() for n in names]
+    return [dict(zip(names, vals, strict=True)) for vals in zip(*cols, strict=True)]
+
+
+# --------------------------------------------------------------------------- camera
+
+
+def read_intrinsics(path: str | os.PathLike) -> np.ndarray:
+    """``CameraKinect.npy`` -> (4,) float64 ``[fx, fy, cx, cy]`` pixels (a 3x3 K is accepted too).
+
+    Raises:
+        DatasetError: missing or unreadable file, or not 4 finite numbers with fx, fy > 0.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path} does not exist: a GFIE folder holds the camera intrinsics "
+                           f"[fx, fy, cx, cy] in {CAMERA_FILE}")
+    try:
+        v = np.asarray(np.load(path, allow_pickle=False), dtype=np.float64)
+    except (ValueError, OSError, EOFError, TypeError) as e:
+        raise DatasetError(f"cannot read {path} as a NumPy array: {e}") from None
+    if v.shape == (3, 3):
+        v = np.array([v[0, 0], v[1, 1], v[0, 2], v[1, 2]])
+    v = v.reshape(-1)
+    if v.size != 4 or not np.all(np.isfinite(v)) or v[0] <= 0 or v[1] <= 0:
+        raise DatasetError(f"{path} must hold 4 finite numbers [fx, fy, cx, cy] with fx, fy > 0, "
+                           f"got {v.tolist()}")
+    return v
+
+
+# --------------------------------------------------------------------------- depth
+
+
+def depth_to_png16(depth: np.ndarray) -> np.ndarray:
+    """depth: (H, W) float metres, NaN/<=0 invalid -> (H, W) uint16 millimetres, 0 invalid.
+
+    Values are rounded to the nearest millimetre; depth beyond 65.535 m is invalid (0).
+    """
+    mm = np.array(depth, dtype=np.float64)  # a copy, worked on in place
+    if mm.ndim != 2:
+        raise ValueError(f"depth must be (H, W), got shape {mm.shape}")
+    mm *= PNG16_SCALE
+    np.rint(mm, out=mm)
+    with np.errstate(invalid="ignore"):
+        mm[~((mm > 0) & (mm <= np.iinfo(np.uint16).max))] = 0  # NaN compares False: invalid too
+    return mm.astype(np.uint16)
+
+
+def png16_to_depth(mm: np.ndarray) -> np.ndarray:
+    """(H, W) uint16 millimetres, 0 invalid -> (H, W) float32 metres, NaN invalid."""
+    mm = np.asarray(mm)
+    if mm.ndim != 2 or mm.dtype != np.uint16:
+        raise ValueError(f"png16 depth must be (H, W) uint16, got {mm.shape} {mm.dtype}")
+    d = mm.astype(np.float32) / np.float32(PNG16_SCALE)
+    d[mm == 0] = np.nan
+    return d
+
+
+def read_depth(path: str | os.PathLike, mmap: bool = False) -> np.ndarray:
+    """Read one depth map: ``.npy`` float metres (GFIE) or png16 ``.png`` (uint16 millimetres).
+
+    Returns:
+        (H, W) metres with invalid pixels (NaN, inf, values <= 0; 0 in png16) as NaN, float32.
+        With ``mmap=True`` and a ``.npy`` file: a read-only memory map in the file's dtype whose
+        invalid values are left as they are (every consumer treats them as invalid), so that
+        only the pixels used are read.
+
+    Raises:
+        DatasetError: a missing, empty, truncated or otherwise unreadable file, or not (H, W).
+    """
+    path = Path(path)
+    if path.suffix == ".npy":
+        try:
+            d = np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as e:
+            why = "the file is empty" if path.is_file() and path.stat().st_size == 0 else str(e) or type(e).__name__
+            raise DatasetError(f"cannot read depth {path}: {why}") from None
+        if not isinstance(d, np.ndarray) or not np.issubdtype(d.dtype, np.number):
+            raise DatasetError(f"depth {path} must hold a numeric (H, W) array")
+        if d.ndim == 2 and not mmap:
+            d = d.astype(np.float32, copy=True)
+            with np.errstate(invalid="ignore"):
+                d[~(np.isfinite(d) & (d > 0))] = np.nan
+    elif path.suffix == ".png":
+        mm = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if mm is None:
+            raise DatasetError(f"cannot read depth {path}" + ("" if path.is_file() else " (no such file)"))
+        if mm.ndim != 2 or mm.dtype != np.uint16:
+            raise DatasetError(f"depth PNG {path} must be single-channel uint16 millimetres, got "
+                               f"{mm.dtype} of shape {mm.shape}")
+        d = png16_to_depth(mm)
+    else:
+        raise DatasetError(f"unknown depth file type {path.suffix!r} ({path}); expected .npy or .png")
+    if d.ndim != 2:
+        raise DatasetError(f"depth {path} must be an (H, W) map, got shape {d.shape}")
+    return d
+
+
+# --------------------------------------------------------------------------- images, masks, extras
+
+
+def read_rgb(path: str | os.PathLike) -> np.ndarray:
+    """A JPEG/PNG image -> (H, W, 3) uint8 RGB.
+
+    Raises:
+        DatasetError: missing or undecodable file.
+    """
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetError(f"cannot read image {path}" + ("" if Path(path).is_file() else " (no such file)"))
+    return np.ascontiguousarray(img[:, :, ::-1])
+
+
+def read_mask(path: str | os.PathLike) -> np.ndarray:
+    """A synthgaze person mask PNG -> (H, W) uint8 (0 = no person, p + 1 = person p).
+
+    Raises:
+        DatasetError: missing or undecodable file.
+    """
+    m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if m is None:
+        raise DatasetError(f"cannot read mask {path}" + ("" if Path(path).is_file() else " (no such file)"))
+    return m
+
+
+def read_extras(path: str | os.PathLike) -> dict[str, Any]:
+    """A per-frame extras JSON -> dict (docs/format.md).
+
+    Raises:
+        DatasetError: missing, unreadable or invalid JSON, or not a JSON object.
+    """
+    path = Path(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+    except FileNotFoundError:
+        raise DatasetError(f"missing extras file {path}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DatasetError(f"cannot read extras {path}: {e}") from None
+    if not isinstance(data, dict):
+        raise DatasetError(f"extras {path} must hold a JSON object")
+    return data
+
+
+def person_keypoints(extras: dict[str, Any], person_index: int, key: str, where: str = "extras") -> np.ndarray:
+    """The 2D key points ``extras["persons"][person_index][key]`` -> (17, 3) float64 ``[u, v, conf]``.
+
+    ``u, v`` in pixels of the full-resolution frame, COCO-17 order; JSON ``null`` -> NaN.
+
+    Raises:
+        DatasetError: no such person or key, or not 17 triples of numbers (``where`` names the file).
+    """
+    persons = extras.get("persons")
+    k = int(person_index)
+    if not isinstance(persons, list) or not 0 <= k < len(persons) or not isinstance(persons[k], dict):
+        raise DatasetError(f"{where} has no persons[{k}]")
+    if key not in persons[k]:
+        raise DatasetError(f"{where} has no {key!r} for person {k}")
+    try:
+        kp = np.array([[np.nan if v is None else float(v) for v in j] for j in persons[k][key]],
+                      dtype=np.float64)
+    except (TypeError, ValueError):
+        raise DatasetError(f"{where}: {key} of person {k} must be 17 [u, v, conf]") from None
+    if kp.shape != (17, 3):
+        raise DatasetError(f"{where}: {key} of person {k} must be 17 [u, v, conf], got shape {kp.shape}")
+    return kp
+
+
+# --------------------------------------------------------------------------- atomic writes
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # not supported on this platform or file system
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def atomic_open(path: str | os.PathLike, *, durable: bool = False) -> Iterator[IO[bytes]]:
+    """Open ``path`` for writing (binary) so that it appears whole or not at all.
+
+    Writes go to ``.{name}.{pid}.tmp`` in the same folder (created if needed), which is
+    renamed over ``path`` with :func:`os.replace` when the block ends without an exception;
+    on any exception (a kill signal included) the temporary file is removed and ``path`` is
+    left as it was. With ``durable=True`` the file is flushed to disk (``fsync``) before the
+    rename and the folder after it, so an OS crash or power loss cannot leave an empty or
+    partial ``path`` behind a completed rename.
+
+    Usable with anything that writes to a binary file object: ``f.write(data)``,
+    ``torch.save(obj, f)``, ``fig.savefig(f, format="png")``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
+    try:
+        with open(tmp, "wb") as f:
+            yield f
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    if durable:
+        _fsync_dir(path.parent)
+
+
+def atomic_write(path: str | os.PathLike, data: bytes | str, *, durable: bool = False) -> None:
+    """Write ``data`` (bytes, or str as UTF-8) to ``path`` atomically (see :func:`atomic_open`)."""
+    with atomic_open(path, durable=durable) as f:
+        f.write(data.encode("utf-8") if isinstance(data, str) else data)
+
+
+def npy_bytes(array: np.ndarray) -> bytes:
+    """``np.save`` of ``array`` (no pickle) as bytes."""
+    buf = io.BytesIO()
+    np.save(buf, array, allow_pickle=False)
+    return buf.getvalue()
+
+
+def write_csv(path: str | os.PathLike, rows: list[dict[str, Any]]) -> None:
+    """Write ``rows`` (dicts; the header is the union of their keys, in first-seen order) as a
+    CSV file, atomically."""
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write(path, buf.getvalue())

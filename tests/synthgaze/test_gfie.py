@@ -1,0 +1,84 @@
+"""The shared GFIE format module: readers agree with the writer, atomic writes, clear errors."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from synthgaze import gfie
+
+
+def test_reading_a_dataset_never_loads_the_renderer():
+    code = ("import sys, synthgaze.gfie, gtd.data, gtd.metrics, gtd.retrieval, gtd.geometry; "
+            "bad = [m for m in ('pyrender', 'OpenGL', 'synthgaze.render') if m in sys.modules]; "
+            "print(','.join(bad))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+
+
+def test_png16_round_trip_and_invalid_values():
+    d = np.array([[1.2344, np.nan, 0.0], [-1.0, 70.0, 0.0004]], dtype=np.float32)
+    mm = gfie.depth_to_png16(d)
+    assert mm.dtype == np.uint16 and mm.tolist() == [[1234, 0, 0], [0, 0, 0]]
+    back = gfie.png16_to_depth(mm)
+    assert back[0, 0] == np.float32(1.234) and np.isnan(back[0, 1:]).all() and np.isnan(back[1]).all()
+
+
+def test_read_depth_marks_invalid_and_rejects_broken_files(tmp_path):
+    p = tmp_path / "0000.npy"
+    np.save(p, np.array([[0.0, 2.0], [np.inf, -3.0]]))
+    d = gfie.read_depth(p)
+    assert d.dtype == np.float32 and d[0, 1] == 2.0 and np.isnan(d[[0, 1, 1], [0, 0, 1]]).all()
+    empty = tmp_path / "empty.npy"
+    empty.write_bytes(b"")
+    with pytest.raises(gfie.DatasetError, match="empty"):
+        gfie.read_depth(empty)
+    trunc = tmp_path / "trunc.npy"
+    trunc.write_bytes(p.read_bytes()[:-5])
+    with pytest.raises(gfie.DatasetError, match="cannot read depth"):
+        gfie.read_depth(trunc)
+    with pytest.raises(gfie.DatasetError, match="unknown depth file type"):
+        gfie.read_depth(tmp_path / "x.tiff")
+    np.save(tmp_path / "cube.npy", np.zeros((2, 2, 2)))
+    with pytest.raises(gfie.DatasetError, match=r"\(H, W\)"):
+        gfie.read_depth(tmp_path / "cube.npy")
+
+
+def test_annotations_by_name_with_bom_and_extra_columns(tmp_path):
+    cols = ["extra", *gfie.GFIE_COLUMNS[::-1]]
+    vals = ["x", *[str(float(i)) for i in range(16)][::-1]]
+    p = tmp_path / "test_annotation.txt"
+    p.write_text(",".join(cols) + "\n" + ",".join(vals) + "\n", encoding="utf-8-sig")
+    t = gfie.read_annotations(p)
+    assert t["scene_id"].dtype == np.int64 and t["scene_id"][0] == 0 and t["gaze_Z"][0] == 15.0
+    assert t["extra"][0] == "x"
+    assert gfie.annotation_rows(t)[0]["eye_u"] == 6.0
+    p.write_text("scene_id,frame_id\n1,2\n")
+    with pytest.raises(gfie.DatasetError, match="lacks the GFIE column"):
+        gfie.read_annotations(p)
+
+
+def test_atomic_open_leaves_the_old_file_on_failure(tmp_path):
+    target = tmp_path / "sub" / "f.bin"
+    gfie.atomic_write(target, b"old", durable=True)
+    with pytest.raises(RuntimeError), gfie.atomic_open(target) as f:
+        f.write(b"partial")
+        raise RuntimeError("killed")
+    assert target.read_bytes() == b"old"
+    assert sorted(os.listdir(target.parent)) == ["f.bin"]
+    gfie.write_csv(target.with_suffix(".csv"), [{"a": 1}, {"a": 2, "b": 3}])
+    assert target.with_suffix(".csv").read_text() == "a,b\n1,\n2,3\n"
+
+
+def test_person_keypoints_schema():
+    ex = {"persons": [{"keypoints_2d_detected": [[1.0, 2.0, 0.5]] * 16 + [[None, None, 0.0]]}]}
+    kp = gfie.person_keypoints(ex, 0, "keypoints_2d_detected")
+    assert kp.shape == (17, 3) and np.isnan(kp[16, :2]).all() and kp[0].tolist() == [1.0, 2.0, 0.5]
+    with pytest.raises(gfie.DatasetError, match="no persons\\[1\\]"):
+        gfie.person_keypoints(ex, 1, "keypoints_2d_detected")
+    with pytest.raises(gfie.DatasetError, match="must be 17"):
+        gfie.person_keypoints({"persons": [{"k": [[1, 2, 3]]}]}, 0, "k")
