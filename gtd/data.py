@@ -41,7 +41,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from gtd import transforms as T
-from gtd.geometry import POSE_JOINTS, normalize_pose
+from gtd.geometry import KEYPOINT_MIN_CONF, POSE_JOINTS, normalize_pose
 from synthgaze.gfie import (  # noqa: F401  (re-exported: gtd's readers are the format module's)
     CAMERA_FILE,
     GFIE_COLUMNS,
@@ -91,6 +91,8 @@ class DataConfig:
     keypoints: ``"detected"`` (extras' ``keypoints_2d_detected``), ``"exact"``
         (``keypoints_2d``, whose visibility flag serves as the confidence: 0 = outside the
         image = missing), or None when the model uses no key points.
+    keypoint_min_conf: the confidence a joint needs to count as valid, the same for every
+        source (:data:`gtd.geometry.KEYPOINT_MIN_CONF`, 0.3, by default).
     blur_head: the privacy rule: blur inside head boxes before any model sees the image.
     aug_head_jitter, aug_crop, aug_flip, aug_color: GFIE's augmentations, each applied with
         probability ``aug_prob`` (only for ``train=True`` datasets).
@@ -104,6 +106,7 @@ class DataConfig:
     head_crop_size: int | None = 224
     joints: str = "upper"
     keypoints: str | None = "detected"
+    keypoint_min_conf: float = KEYPOINT_MIN_CONF
     blur_head: bool = True
     aug_head_jitter: bool = True
     aug_crop: bool = True
@@ -128,6 +131,8 @@ class DataConfig:
         if self.keypoints is not None and self.keypoints not in KEYPOINT_KEYS:
             raise ValueError(f"DataConfig.keypoints must be one of {sorted(KEYPOINT_KEYS)} or None, "
                              f"got {self.keypoints!r}")
+        if not 0.0 <= self.keypoint_min_conf <= 1.0:
+            raise ValueError(f"DataConfig.keypoint_min_conf must be in [0, 1], got {self.keypoint_min_conf!r}")
         if not 0.0 <= self.aug_prob <= 1.0:
             raise ValueError(f"DataConfig.aug_prob must be in [0, 1], got {self.aug_prob!r}")
 
@@ -394,7 +399,6 @@ class GFIEDataset(Dataset):
         by one drawn from ``rng`` if given, else not augmented (whatever ``train`` says)."""
         i = self._check_index(i)
         cfg = self.config
-        s = cfg.image_size
         depth_full = read_depth(self._depth_path(i), mmap=True)  # (H, W), NaN invalid
         h_full, w_full = depth_full.shape
         ex = self._extras(i)
@@ -414,60 +418,32 @@ class GFIEDataset(Dataset):
         x0, y0, x1, y1 = aug.crop if aug.crop is not None else (0, 0, w_full, h_full)
         if any(v % scale for v in (x0, y0, x1, y1)):
             scale = 1  # a crop off the decoding grid: decode at full resolution to stay exact
-        w, h = g.size
 
-        # scene image: decode (maybe reduced), cut, resize, flip, blur, jitter
+        # scene image: decode (maybe reduced), cut, resize, flip; blur and jitter in frame_inputs
         bgr = _decode_rgb(self._path("rgb", i, ".jpg"), scale)
         want = (-(-h_full // scale), -(-w_full // scale))
         if bgr.shape[:2] != want:
             raise DatasetError(f"image {self._path('rgb', i, '.jpg')} is {bgr.shape[1] * scale}x"
                                f"{bgr.shape[0] * scale} but its depth map is {w_full}x{h_full}")
-        cut = bgr[y0 // scale:-(-y1 // scale), x0 // scale:-(-x1 // scale)]
-        down = cut.shape[0] > s or cut.shape[1] > s
-        scene = cv2.resize(cut, (s, s), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
-        scene = cv2.cvtColor(scene, cv2.COLOR_BGR2RGB)
-        if aug.flip:
-            scene = np.ascontiguousarray(scene[:, ::-1])
-        norm = np.array([w, h, w, h], dtype=np.float64)
-        box_n = g.head_box / norm
-        scene = scene.astype(np.float32) * np.float32(1.0 / 255.0)
-        if cfg.blur_head:
-            T.blur_boxes(scene, np.vstack([box_n[None], g.other_boxes / norm]))
-        images = [scene]
+        scene = scene_image(bgr[y0 // scale:-(-y1 // scale), x0 // scale:-(-x1 // scale)], cfg.image_size,
+                            aug.flip)
+        head_crop = None
         if cfg.head_crop_size is not None:
             box = T.head_crop_box(g_pre.head_box) + np.array([x0, y0, x0, y0], dtype=np.float64)
             hc = cv2.cvtColor(T.crop_resize(bgr, box, cfg.head_crop_size, scale), cv2.COLOR_BGR2RGB)
             if aug.flip:
                 hc = hc[:, ::-1]
-            images.append(hc.astype(np.float32) * np.float32(1.0 / 255.0))
-        if aug.color is not None:
-            T.color_jitter(images, aug.color)
-
-        # depth: NaN -> 0, cut, resize (invalid-aware), flip
-        depth = T.resize_depth(depth_full[y0:y1, x0:x1], s)
+            head_crop = hc.astype(np.float32) * np.float32(1.0 / 255.0)
+        depth = depth_full[y0:y1, x0:x1]
         if aug.flip:
-            depth = np.ascontiguousarray(depth[:, ::-1])
+            depth = depth[:, ::-1]
+        out = frame_inputs(scene, depth, g, cfg, color=aug.color, head_crop=head_crop)
 
-        size2 = np.array([w, h], dtype=np.float64)
+        size2 = np.array(g.size, dtype=np.float64)
         target_uv = g.target_uv / size2
         gaze = g.target_xyz - g.eye_xyz
-        out = {
-            "image": torch.from_numpy(T.to_chw_normalized(images[0])),
-            "head_mask": torch.from_numpy(T.head_mask(box_n, s)[None]),
-            "depth": torch.from_numpy(depth[None]),
-        }
-        if g.keypoints is not None:
-            kp, valid = normalize_pose(g.keypoints, cfg.joints)
-            out["keypoints"] = torch.from_numpy(kp)
-            out["keypoints_valid"] = torch.from_numpy(valid)
-        if cfg.head_crop_size is not None:
-            out["head_crop"] = torch.from_numpy(T.to_chw_normalized(images[1]))
-        f32 = {
-            "eye_xyz": g.eye_xyz, "target_xyz": g.target_xyz, "gaze_vec": gaze / np.linalg.norm(gaze),
-            "eye_uv": g.eye_uv / size2, "target_uv": target_uv, "head_box": box_n,
-            "intrinsics": g.intrinsics, "full_size": size2,
-        }
-        out.update({k: torch.from_numpy(np.asarray(v, dtype=np.float32)) for k, v in f32.items()})
+        labels = {"target_xyz": g.target_xyz, "gaze_vec": gaze / np.linalg.norm(gaze), "target_uv": target_uv}
+        out.update({k: torch.from_numpy(np.asarray(v, dtype=np.float32)) for k, v in labels.items()})
         out["heatmap"] = torch.from_numpy(T.gaussian_heatmap(target_uv, cfg.heatmap_size, cfg.sigma)[None])
         out["index"] = torch.tensor(i, dtype=torch.int64)
         return out
@@ -497,6 +473,71 @@ class GFIEDataset(Dataset):
             "scene_id": int(self.columns["scene_id"][i]), "frame_id": int(self.columns["frame_id"][i]),
             "person_index": int(self._person_index[i]), "index": i,
         }
+
+
+def scene_image(bgr: np.ndarray, size: int, flip: bool = False) -> np.ndarray:
+    """A (possibly cut) BGR frame -> the (size, size, 3) float32 RGB scene in [0, 1], unblurred.
+
+    Resized with the aspect ratio ignored (GFIE), area-averaged when shrinking; mirrored
+    left-right when ``flip``.
+    """
+    down = bgr.shape[0] > size or bgr.shape[1] > size
+    scene = cv2.resize(bgr, (size, size), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
+    scene = cv2.cvtColor(scene, cv2.COLOR_BGR2RGB)
+    if flip:
+        scene = scene[:, ::-1]
+    return np.ascontiguousarray(scene, dtype=np.float32) * np.float32(1.0 / 255.0)
+
+
+def frame_inputs(scene: np.ndarray, depth: np.ndarray, g: T.Geometry, config: DataConfig,
+                 color: tuple[float, float, float] | None = None,
+                 head_crop: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+    """Everything a model reads about one person in one frame; no ground truth is used.
+
+    The one place where model inputs are made, for training and evaluation samples and for
+    raw frames without annotations (``gtd predict``).
+
+    Args:
+        scene: (S, S, 3) float32 RGB in [0, 1], unblurred (:func:`scene_image`); modified in place.
+        depth: (H, W) float metres of the same (cut, flipped) frame at full resolution; NaN,
+            inf and values <= 0 are invalid; a memory map is fine.
+        g: the person's geometry in that frame's pixels (``target_*`` are not read).
+        config: the data configuration (blur, joints, keypoints, sizes).
+        color: colour-jitter factors applied after the blur (augmentation), or None.
+        head_crop: (Sh, Sh, 3) float32 RGB in [0, 1], the unblurred head crop, or None.
+
+    Returns:
+        ``image`` (3, S, S) ImageNet-normalised (head boxes blurred when ``config.blur_head``),
+        ``head_mask`` (1, S, S), ``depth`` (1, S, S) metres (0 = invalid), ``keypoints`` (J, 2)
+        and ``keypoints_valid`` (J,) when ``g.keypoints`` is given, ``head_crop`` (3, Sh, Sh)
+        when given, and float32 ``eye_xyz`` (3,) metres, ``eye_uv`` (2,) and ``head_box`` (4,)
+        normalised by ``(W, H)``, ``intrinsics`` (4,) px, ``full_size`` (2,) ``[W, H]``.
+    """
+    s = config.image_size
+    w, h = g.size
+    norm = np.array([w, h, w, h], dtype=np.float64)
+    box_n = g.head_box / norm
+    if config.blur_head:
+        T.blur_boxes(scene, np.vstack([box_n[None], g.other_boxes / norm]))
+    images = [scene] if head_crop is None else [scene, head_crop]
+    if color is not None:
+        T.color_jitter(images, color)
+    out = {
+        "image": torch.from_numpy(T.to_chw_normalized(images[0])),
+        "head_mask": torch.from_numpy(T.head_mask(box_n, s)[None]),
+        "depth": torch.from_numpy(T.resize_depth(depth, s)[None]),
+    }
+    if g.keypoints is not None:
+        kp, valid = normalize_pose(g.keypoints, config.joints, config.keypoint_min_conf)
+        out["keypoints"] = torch.from_numpy(kp)
+        out["keypoints_valid"] = torch.from_numpy(valid)
+    if head_crop is not None:
+        out["head_crop"] = torch.from_numpy(T.to_chw_normalized(images[1]))
+    size2 = np.array([w, h], dtype=np.float64)
+    f32 = {"eye_xyz": g.eye_xyz, "eye_uv": g.eye_uv / size2, "head_box": box_n, "intrinsics": g.intrinsics,
+           "full_size": size2}
+    out.update({k: torch.from_numpy(np.asarray(v, dtype=np.float32)) for k, v in f32.items()})
+    return out
 
 
 def _worker_init(worker_id: int) -> None:

@@ -25,6 +25,13 @@ from torch import Tensor
 # COCO-17 indices used by the pose normalisation.
 LEFT_SHOULDER, RIGHT_SHOULDER, LEFT_HIP, RIGHT_HIP = 5, 6, 11, 12
 POSE_JOINTS = {"upper": 13, "full": 17}
+# The one key-point validity rule, for every source (synthgaze's exact and detector-like key
+# points, a real pose estimator's): a joint is valid when its coordinates are finite and its
+# confidence is at least this. 0.3 is the usual cut of top-down COCO estimators (RTMPose's and
+# MMPose's demos); on synthgaze's detector-like key points it drops the joints whose simulated
+# error is beyond about 1.7 times their COCO keypoint sigma, or that are missed; on exact key
+# points (confidence = visibility flag 0/1/2) it keeps every joint inside the image.
+KEYPOINT_MIN_CONF = 0.3
 
 # Fall-back scales of :func:`normalize_pose`, as multiples that approximate the neck-hip
 # distance from average adult proportions (2D, frontal view): the shoulder keypoints are
@@ -122,11 +129,18 @@ def fov_maps(
     return torch.cat([v, v.pow(alpha)], dim=1)
 
 
-def _pose_numpy(kp: np.ndarray, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
+def keypoint_valid(keypoints: np.ndarray, min_conf: float = KEYPOINT_MIN_CONF) -> np.ndarray:
+    """The validity rule: (..., 17, 3) ``[u, v, conf]`` -> (..., 17) bool, finite ``u, v`` and
+    ``conf >= min_conf`` (and > 0; NaN confidence = missing)."""
+    kp = np.asarray(keypoints, dtype=np.float64)
+    conf = np.nan_to_num(kp[..., 2], nan=0.0)
+    return np.isfinite(kp[..., :2]).all(axis=-1) & (conf > 0.0) & (conf >= min_conf)
+
+
+def _pose_numpy(kp: np.ndarray, n_joints: int, min_conf: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`normalize_pose` on a float64 (N, 17, 3) array -> (N, J, 2) float32, (N, J) bool."""
     uv = kp[:, :, :2]
-    conf = kp[:, :, 2]
-    valid_all = np.isfinite(uv).all(axis=-1) & (np.nan_to_num(conf, nan=0.0) > 0.0)  # (N, 17)
+    valid_all = keypoint_valid(kp, min_conf)  # (N, 17)
     uv = np.where(valid_all[..., None], uv, 0.0)
     sel_uv, sel_valid = uv[:, :n_joints], valid_all[:, :n_joints]  # (N, J, 2), (N, J)
     n_valid = sel_valid.sum(axis=1)  # (N,)
@@ -167,20 +181,21 @@ def _pose_numpy(kp: np.ndarray, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @overload
-def normalize_pose(keypoints: Tensor, joints: str = ...) -> tuple[Tensor, Tensor]: ...
+def normalize_pose(keypoints: Tensor, joints: str = ..., min_conf: float = ...) -> tuple[Tensor, Tensor]: ...
 
 
 @overload
-def normalize_pose(keypoints: np.ndarray, joints: str = ...) -> tuple[np.ndarray, np.ndarray]: ...
+def normalize_pose(keypoints: np.ndarray, joints: str = ..., min_conf: float = ...
+                   ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 def normalize_pose(
-    keypoints: np.ndarray | Tensor, joints: str = "upper"
+    keypoints: np.ndarray | Tensor, joints: str = "upper", min_conf: float = KEYPOINT_MIN_CONF
 ) -> tuple[np.ndarray, np.ndarray] | tuple[Tensor, Tensor]:
     """Normalise 2D key points on the neck and the neck-hip distance (the paper's pose input).
 
-    A joint is valid when its ``u`` and ``v`` are finite and its confidence is > 0 (NaN
-    confidence = missing). With ``neck`` the midpoint of the shoulders and ``hip`` the
+    A joint is valid by :func:`keypoint_valid`: finite ``u`` and ``v`` and a confidence of at
+    least ``min_conf`` (:data:`KEYPOINT_MIN_CONF` by default; NaN confidence = missing). With ``neck`` the midpoint of the shoulders and ``hip`` the
     midpoint of the hips, a valid joint ``p`` becomes ``(p - anchor) / scale``; a missing one
     becomes ``(0, 0)`` with ``valid = False``. The exact rule, per skeleton:
 
@@ -201,7 +216,8 @@ def normalize_pose(
 
     Args:
         keypoints: (..., 17, 3) ``[u, v, conf]`` in pixels, COCO-17 order (numpy or torch;
-            any float dtype). Missing joints: NaN coordinates or ``conf <= 0``.
+            any float dtype). Missing joints: NaN coordinates or ``conf < min_conf``.
+        min_conf: the confidence a joint needs to be valid.
         joints: ``"upper"`` for the 13 upper-body joints (the first 13 of COCO-17, hips
             upward, as the paper) or ``"full"`` for all 17.
 
@@ -218,7 +234,7 @@ def normalize_pose(
     if arr.ndim < 2 or arr.shape[-2:] != (17, 3):
         raise ValueError(f"keypoints must have shape (..., 17, 3) [u, v, conf] (COCO-17), got {arr.shape}")
     lead = arr.shape[:-2]
-    out, valid = _pose_numpy(arr.reshape(-1, 17, 3).astype(np.float64), n_joints)
+    out, valid = _pose_numpy(arr.reshape(-1, 17, 3).astype(np.float64), n_joints, min_conf)
     out, valid = out.reshape(*lead, n_joints, 2), valid.reshape(*lead, n_joints)
     if is_torch:
         return torch.from_numpy(out).to(keypoints.device), torch.from_numpy(valid).to(keypoints.device)
