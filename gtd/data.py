@@ -28,8 +28,6 @@ which copy the dataset and therefore see the new epoch.
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
 import os
 from collections import OrderedDict
@@ -43,18 +41,25 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from gtd import transforms as T
-from gtd.geometry import POSE_JOINTS, normalize_pose
+from gtd.geometry import KEYPOINT_MIN_CONF, POSE_JOINTS, normalize_pose
+from synthgaze.gfie import (  # noqa: F401  (re-exported: gtd's readers are the format module's)
+    CAMERA_FILE,
+    GFIE_COLUMNS,
+    INTEGER_COLUMNS,
+    KEYPOINT_KEYS,
+    SPLITS,
+    DatasetError,
+    annotation_rows,
+    frame_file,
+    person_keypoints,
+    read_annotations,
+    read_depth,
+    read_extras,
+    read_intrinsics,
+)
 
 log = logging.getLogger(__name__)
 
-# GFIE's 16 annotation columns, in GFIE's order (used only when a file has no header row).
-GFIE_COLUMNS = (
-    "scene_id", "frame_id", "h_x_min", "h_y_min", "h_x_max", "h_y_max", "eye_u", "eye_v",
-    "eye_X", "eye_Y", "eye_Z", "gaze_u", "gaze_v", "gaze_X", "gaze_Y", "gaze_Z",
-)
-INTEGER_COLUMNS = ("scene_id", "frame_id", "person_index", "person_id", "frame_index")
-SPLITS = ("train", "valid", "test")
-KEYPOINT_KEYS = {"detected": "keypoints_2d_detected", "exact": "keypoints_2d"}
 # spawn_key stream of the augmentation generators (apart from any other use of the seed).
 AUGMENT_STREAM = 7
 # JPEG decoding scales tried (libjpeg decodes at 1/2, 1/4, 1/8 for a fraction of the cost).
@@ -69,10 +74,6 @@ KEYPOINTS_HOWTO = (
     '{"persons": [{"keypoints_2d_detected": [[u, v, conf] x 17]}]} (see docs/format.md, '
     '"Keypoints for the real GFIE"), or use keypoints=None for a model that needs none'
 )
-
-
-class DatasetError(ValueError):
-    """A dataset folder or file that does not follow the GFIE layout (message says how to fix)."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,8 @@ class DataConfig:
     keypoints: ``"detected"`` (extras' ``keypoints_2d_detected``), ``"exact"``
         (``keypoints_2d``, whose visibility flag serves as the confidence: 0 = outside the
         image = missing), or None when the model uses no key points.
+    keypoint_min_conf: the confidence a joint needs to count as valid, the same for every
+        source (:data:`gtd.geometry.KEYPOINT_MIN_CONF`, 0.3, by default).
     blur_head: the privacy rule: blur inside head boxes before any model sees the image.
     aug_head_jitter, aug_crop, aug_flip, aug_color: GFIE's augmentations, each applied with
         probability ``aug_prob`` (only for ``train=True`` datasets).
@@ -103,6 +106,7 @@ class DataConfig:
     head_crop_size: int | None = 224
     joints: str = "upper"
     keypoints: str | None = "detected"
+    keypoint_min_conf: float = KEYPOINT_MIN_CONF
     blur_head: bool = True
     aug_head_jitter: bool = True
     aug_crop: bool = True
@@ -127,6 +131,8 @@ class DataConfig:
         if self.keypoints is not None and self.keypoints not in KEYPOINT_KEYS:
             raise ValueError(f"DataConfig.keypoints must be one of {sorted(KEYPOINT_KEYS)} or None, "
                              f"got {self.keypoints!r}")
+        if not 0.0 <= self.keypoint_min_conf <= 1.0:
+            raise ValueError(f"DataConfig.keypoint_min_conf must be in [0, 1], got {self.keypoint_min_conf!r}")
         if not 0.0 <= self.aug_prob <= 1.0:
             raise ValueError(f"DataConfig.aug_prob must be in [0, 1], got {self.aug_prob!r}")
 
@@ -138,130 +144,6 @@ class DataConfig:
 
 # ---------------------------------------------------------------------------------------
 # Files
-
-
-def _is_number(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
-
-
-def read_annotations(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read a GFIE ``*_annotation.txt`` by column name.
-
-    Comma-separated with a header row; any extra columns and any column order are allowed;
-    a header without rows is an empty split.
-    A file without a header row is accepted only with exactly GFIE's 16 columns, in GFIE's
-    order. Returns ``{column: (N,) array}``: float64 for numbers, int64 for the integer
-    columns (:data:`INTEGER_COLUMNS`), str for non-numeric extra columns.
-
-    Raises DatasetError for a missing/empty file, ragged rows, missing GFIE columns (naming
-    them), or non-numeric / non-finite values in GFIE's columns.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"annotation file {path} does not exist")
-    with open(path, newline="") as f:
-        lines = [row for row in csv.reader(f) if row and any(c.strip() for c in row)]
-    if not lines:
-        raise DatasetError(f"annotation file {path} is empty")
-    header = [c.strip() for c in lines[0]]
-    if all(_is_number(c) for c in header):
-        if len(header) != len(GFIE_COLUMNS):
-            raise DatasetError(f"{path} has no header row and {len(header)} columns; a header naming the "
-                               f"columns is required (GFIE's are: {', '.join(GFIE_COLUMNS)})")
-        log.warning("%s has no header row: assuming GFIE's 16 columns in GFIE's order", path)
-        header, body = list(GFIE_COLUMNS), lines
-    else:
-        body = lines[1:]
-    missing = [c for c in GFIE_COLUMNS if c not in header]
-    if missing:
-        raise DatasetError(f"{path} lacks the GFIE column(s) {', '.join(missing)} "
-                           f"(found: {', '.join(header)})")
-    for k, row in enumerate(body):
-        if len(row) != len(header):
-            raise DatasetError(f"{path} line {k + 2}: {len(row)} fields, the header has {len(header)}")
-    table = np.array(body, dtype=str).reshape(len(body), len(header))  # (N, C); N = 0: header only
-    out: dict[str, np.ndarray] = {}
-    for j, name in enumerate(header):
-        if not name:
-            name = f"column{j}"
-        col = np.char.strip(table[:, j])
-        try:
-            values = col.astype(np.float64)
-        except ValueError:
-            if name in GFIE_COLUMNS or name in INTEGER_COLUMNS:
-                bad = next(k for k, c in enumerate(col) if not _is_number(c))
-                raise DatasetError(f"{path} line {bad + 2}: column {name} holds {col[bad]!r}, "
-                                   f"not a number") from None
-            out[name] = col
-            continue
-        if name in GFIE_COLUMNS and not np.all(np.isfinite(values)):
-            bad = int(np.flatnonzero(~np.isfinite(values))[0])
-            raise DatasetError(f"{path} line {bad + 2}: column {name} is not finite ({col[bad]!r})")
-        if name in INTEGER_COLUMNS:
-            if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
-                raise DatasetError(f"{path}: column {name} must hold integers")
-            values = values.astype(np.int64)
-        out[name] = values
-    return out
-
-
-def read_intrinsics(path: str | os.PathLike) -> np.ndarray:
-    """``CameraKinect.npy`` -> (4,) float64 ``[fx, fy, cx, cy]`` pixels (a 3x3 K is accepted too)."""
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"{path} does not exist: a GFIE folder holds the camera intrinsics "
-                           f"[fx, fy, cx, cy] in CameraKinect.npy")
-    try:
-        v = np.asarray(np.load(path, allow_pickle=False), dtype=np.float64)
-    except (ValueError, OSError) as e:
-        raise DatasetError(f"cannot read {path} as a NumPy array: {e}") from e
-    if v.shape == (3, 3):
-        v = np.array([v[0, 0], v[1, 1], v[0, 2], v[1, 2]])
-    v = v.reshape(-1)
-    if v.size != 4 or not np.all(np.isfinite(v)) or v[0] <= 0 or v[1] <= 0:
-        raise DatasetError(f"{path} must hold 4 finite numbers [fx, fy, cx, cy] with fx, fy > 0, "
-                           f"got {v.tolist()}")
-    return v
-
-
-def read_depth(path: str | os.PathLike, mmap: bool = False) -> np.ndarray:
-    """Read one depth map: ``.npy`` float metres or synthgaze's png16 ``.png`` (uint16
-    millimetres, decoded by :func:`synthgaze.writer.png16_to_depth`).
-
-    Returns (H, W) metres with invalid pixels as NaN (NaN, and values <= 0, as
-    :func:`synthgaze.writer.read_depth`): float32, or with ``mmap=True`` and a ``.npy`` file a
-    read-only memory map in the file's dtype whose values <= 0 are left as they are (every
-    consumer here treats them as invalid) so that only the pixels used are read.
-    """
-    path = Path(path)
-    if path.suffix == ".npy":
-        try:
-            d = np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
-        except (ValueError, OSError) as e:
-            raise DatasetError(f"cannot read depth {path}: {e}") from e
-        if d.ndim == 2 and not mmap:
-            d = d.astype(np.float32, copy=True)
-            with np.errstate(invalid="ignore"):
-                d[~(d > 0)] = np.nan
-    elif path.suffix == ".png":
-        from synthgaze.writer import png16_to_depth  # imported here: it brings the generator's modules
-
-        mm = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if mm is None:
-            raise DatasetError(f"cannot read depth {path}")
-        if mm.ndim != 2 or mm.dtype != np.uint16:
-            raise DatasetError(f"depth PNG {path} must be single-channel uint16 millimetres, got "
-                               f"{mm.dtype} of shape {mm.shape}")
-        d = png16_to_depth(mm)
-    else:
-        raise DatasetError(f"unknown depth file type {path.suffix!r} ({path}); expected .npy or .png")
-    if d.ndim != 2:
-        raise DatasetError(f"depth {path} must be an (H, W) map, got shape {d.shape}")
-    return d
 
 
 def decode_scale(width: int, height: int, config: DataConfig) -> int:
@@ -353,7 +235,7 @@ class GFIEDataset(Dataset):
                                f"found: {', '.join(found) or 'none'}")
         self.columns = read_annotations(ann)
         self._n = len(self.columns["scene_id"])
-        self._intrinsics = read_intrinsics(self.root / "CameraKinect.npy")
+        self._intrinsics = read_intrinsics(self.root / CAMERA_FILE)
         c = self.columns
         self._person_index = c["person_index"] if "person_index" in c else np.zeros(self._n, np.int64)
         gaze = np.stack([c["gaze_X"] - c["eye_X"], c["gaze_Y"] - c["eye_Y"], c["gaze_Z"] - c["eye_Z"]], 1)
@@ -393,14 +275,10 @@ class GFIEDataset(Dataset):
             raise DatasetError(f"no image for the first row of {ann.name}: expected "
                                f"{self._path('rgb', 0, '.jpg')}")
         if config.keypoints is not None:
-            key = KEYPOINT_KEYS[config.keypoints]
             if not self.has_extras:
                 raise DatasetError(f"DataConfig.keypoints={config.keypoints!r} needs key points, but "
                                    f"{self.root / 'extras' / self.split} does not exist. {KEYPOINTS_HOWTO}")
-            person = self._person_extras(0)
-            if key not in person:
-                raise DatasetError(f"{self._path('extras', 0, '.json')} has no {key!r} for person "
-                                   f"{self._person_index[0]}. {KEYPOINTS_HOWTO}")
+            self._keypoints(0)
         depth0 = read_depth(self._path("depth", 0, self._depth_ext), mmap=True)
         self.image_size = (int(depth0.shape[1]), int(depth0.shape[0]))
         log.info("GFIE %s split of %s: %d rows, %dx%d, depth %s, extras %s, train=%s", self.split, self.root,
@@ -421,9 +299,7 @@ class GFIEDataset(Dataset):
     def rows(self) -> list[dict[str, Any]]:
         """The annotation table as one dict per row (column -> Python scalar), for reports."""
         if self._rows is None:
-            names = list(self.columns)
-            cols = [self.columns[n].tolist() for n in names]
-            self._rows = [dict(zip(names, vals, strict=True)) for vals in zip(*cols, strict=True)]
+            self._rows = annotation_rows(self.columns)
         return self._rows
 
     def rng(self, index: int) -> np.random.Generator:
@@ -438,8 +314,8 @@ class GFIEDataset(Dataset):
         return i % self._n
 
     def _path(self, kind: str, i: int, ext: str) -> Path:
-        s, f = int(self.columns["scene_id"][i]), int(self.columns["frame_id"][i])
-        return self.root / kind / self.split / f"scene{s}" / f"{f:04d}{ext}"
+        return frame_file(self.root, kind, self.split, self.columns["scene_id"][i], self.columns["frame_id"][i],
+                          ext)
 
     def _depth_path(self, i: int) -> Path:
         p = self._path("depth", i, self._depth_ext)
@@ -451,38 +327,19 @@ class GFIEDataset(Dataset):
         raise DatasetError(f"missing depth file {p} (row {i})")
 
     def _extras(self, i: int) -> dict | None:
-        """Parsed extras JSON of row ``i``'s frame, None when the split has no extras."""
+        """Parsed extras JSON of row ``i``'s frame; None when the split has no extras or the
+        frame has no extras file."""
         if not self.has_extras:
             return None
         p = self._path("extras", i, ".json")
         if p in self._extras_cache:
             self._extras_cache.move_to_end(p)
             return self._extras_cache[p]
-        if p.is_file():
-            try:
-                with open(p) as f:
-                    data = json.load(f)
-            except (OSError, json.JSONDecodeError) as e:
-                raise DatasetError(f"cannot read extras {p}: {e}") from e
-            if not isinstance(data, dict):
-                raise DatasetError(f"extras {p} must hold a JSON object")
-        else:
-            data = None
+        data = read_extras(p) if p.is_file() else None
         self._extras_cache[p] = data
         if len(self._extras_cache) > _EXTRAS_CACHE:
             self._extras_cache.popitem(last=False)
         return data
-
-    def _person_extras(self, i: int) -> dict:
-        ex = self._extras(i)
-        p = self._path("extras", i, ".json")
-        if ex is None:
-            raise DatasetError(f"missing extras file {p} (row {i}). {KEYPOINTS_HOWTO}")
-        persons = ex.get("persons")
-        k = int(self._person_index[i])
-        if not isinstance(persons, list) or not 0 <= k < len(persons):
-            raise DatasetError(f"{p} has no persons[{k}] (row {i}, person_index {k})")
-        return persons[k]
 
     def _frame_intrinsics(self, i: int) -> np.ndarray:
         ex = self._extras(i)
@@ -495,20 +352,15 @@ class GFIEDataset(Dataset):
 
     def _keypoints(self, i: int) -> np.ndarray:
         """(17, 3) float64 [u, v, conf] pixels of row ``i``'s person, NaN where missing."""
-        key = KEYPOINT_KEYS[self.config.keypoints]
-        person = self._person_extras(i)
-        if key not in person:
-            raise DatasetError(f"{self._path('extras', i, '.json')} has no {key!r} for person "
-                               f"{self._person_index[i]}. {KEYPOINTS_HOWTO}")
+        p = self._path("extras", i, ".json")
+        ex = self._extras(i)
+        if ex is None:
+            raise DatasetError(f"missing extras file {p} (row {i}). {KEYPOINTS_HOWTO}")
         try:
-            kp = np.array([[np.nan if v is None else float(v) for v in j] for j in person[key]],
-                          dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise DatasetError(f"{self._path('extras', i, '.json')}: {key} must be 17 [u, v, conf]") from e
-        if kp.shape != (17, 3):
-            raise DatasetError(f"{self._path('extras', i, '.json')}: {key} must be 17 [u, v, conf], "
-                               f"got shape {kp.shape}")
-        return kp
+            return person_keypoints(ex, int(self._person_index[i]), KEYPOINT_KEYS[self.config.keypoints],
+                                    where=f"{p} (row {i})")
+        except DatasetError as e:
+            raise DatasetError(f"{e}. {KEYPOINTS_HOWTO}") from None
 
     def geometry(self, i: int, size: tuple[int, int] | None = None) -> T.Geometry:
         """Labels of row ``i`` in full-resolution pixels, before augmentation.
@@ -547,7 +399,6 @@ class GFIEDataset(Dataset):
         by one drawn from ``rng`` if given, else not augmented (whatever ``train`` says)."""
         i = self._check_index(i)
         cfg = self.config
-        s = cfg.image_size
         depth_full = read_depth(self._depth_path(i), mmap=True)  # (H, W), NaN invalid
         h_full, w_full = depth_full.shape
         ex = self._extras(i)
@@ -567,60 +418,32 @@ class GFIEDataset(Dataset):
         x0, y0, x1, y1 = aug.crop if aug.crop is not None else (0, 0, w_full, h_full)
         if any(v % scale for v in (x0, y0, x1, y1)):
             scale = 1  # a crop off the decoding grid: decode at full resolution to stay exact
-        w, h = g.size
 
-        # scene image: decode (maybe reduced), cut, resize, flip, blur, jitter
+        # scene image: decode (maybe reduced), cut, resize, flip; blur and jitter in frame_inputs
         bgr = _decode_rgb(self._path("rgb", i, ".jpg"), scale)
         want = (-(-h_full // scale), -(-w_full // scale))
         if bgr.shape[:2] != want:
             raise DatasetError(f"image {self._path('rgb', i, '.jpg')} is {bgr.shape[1] * scale}x"
                                f"{bgr.shape[0] * scale} but its depth map is {w_full}x{h_full}")
-        cut = bgr[y0 // scale:-(-y1 // scale), x0 // scale:-(-x1 // scale)]
-        down = cut.shape[0] > s or cut.shape[1] > s
-        scene = cv2.resize(cut, (s, s), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
-        scene = cv2.cvtColor(scene, cv2.COLOR_BGR2RGB)
-        if aug.flip:
-            scene = np.ascontiguousarray(scene[:, ::-1])
-        norm = np.array([w, h, w, h], dtype=np.float64)
-        box_n = g.head_box / norm
-        scene = scene.astype(np.float32) * np.float32(1.0 / 255.0)
-        if cfg.blur_head:
-            T.blur_boxes(scene, np.vstack([box_n[None], g.other_boxes / norm]))
-        images = [scene]
+        scene = scene_image(bgr[y0 // scale:-(-y1 // scale), x0 // scale:-(-x1 // scale)], cfg.image_size,
+                            aug.flip)
+        head_crop = None
         if cfg.head_crop_size is not None:
             box = T.head_crop_box(g_pre.head_box) + np.array([x0, y0, x0, y0], dtype=np.float64)
             hc = cv2.cvtColor(T.crop_resize(bgr, box, cfg.head_crop_size, scale), cv2.COLOR_BGR2RGB)
             if aug.flip:
                 hc = hc[:, ::-1]
-            images.append(hc.astype(np.float32) * np.float32(1.0 / 255.0))
-        if aug.color is not None:
-            T.color_jitter(images, aug.color)
-
-        # depth: NaN -> 0, cut, resize (invalid-aware), flip
-        depth = T.resize_depth(depth_full[y0:y1, x0:x1], s)
+            head_crop = hc.astype(np.float32) * np.float32(1.0 / 255.0)
+        depth = depth_full[y0:y1, x0:x1]
         if aug.flip:
-            depth = np.ascontiguousarray(depth[:, ::-1])
+            depth = depth[:, ::-1]
+        out = frame_inputs(scene, depth, g, cfg, color=aug.color, head_crop=head_crop)
 
-        size2 = np.array([w, h], dtype=np.float64)
+        size2 = np.array(g.size, dtype=np.float64)
         target_uv = g.target_uv / size2
         gaze = g.target_xyz - g.eye_xyz
-        out = {
-            "image": torch.from_numpy(T.to_chw_normalized(images[0])),
-            "head_mask": torch.from_numpy(T.head_mask(box_n, s)[None]),
-            "depth": torch.from_numpy(depth[None]),
-        }
-        if g.keypoints is not None:
-            kp, valid = normalize_pose(g.keypoints, cfg.joints)
-            out["keypoints"] = torch.from_numpy(kp)
-            out["keypoints_valid"] = torch.from_numpy(valid)
-        if cfg.head_crop_size is not None:
-            out["head_crop"] = torch.from_numpy(T.to_chw_normalized(images[1]))
-        f32 = {
-            "eye_xyz": g.eye_xyz, "target_xyz": g.target_xyz, "gaze_vec": gaze / np.linalg.norm(gaze),
-            "eye_uv": g.eye_uv / size2, "target_uv": target_uv, "head_box": box_n,
-            "intrinsics": g.intrinsics, "full_size": size2,
-        }
-        out.update({k: torch.from_numpy(np.asarray(v, dtype=np.float32)) for k, v in f32.items()})
+        labels = {"target_xyz": g.target_xyz, "gaze_vec": gaze / np.linalg.norm(gaze), "target_uv": target_uv}
+        out.update({k: torch.from_numpy(np.asarray(v, dtype=np.float32)) for k, v in labels.items()})
         out["heatmap"] = torch.from_numpy(T.gaussian_heatmap(target_uv, cfg.heatmap_size, cfg.sigma)[None])
         out["index"] = torch.tensor(i, dtype=torch.int64)
         return out
@@ -650,6 +473,71 @@ class GFIEDataset(Dataset):
             "scene_id": int(self.columns["scene_id"][i]), "frame_id": int(self.columns["frame_id"][i]),
             "person_index": int(self._person_index[i]), "index": i,
         }
+
+
+def scene_image(bgr: np.ndarray, size: int, flip: bool = False) -> np.ndarray:
+    """A (possibly cut) BGR frame -> the (size, size, 3) float32 RGB scene in [0, 1], unblurred.
+
+    Resized with the aspect ratio ignored (GFIE), area-averaged when shrinking; mirrored
+    left-right when ``flip``.
+    """
+    down = bgr.shape[0] > size or bgr.shape[1] > size
+    scene = cv2.resize(bgr, (size, size), interpolation=cv2.INTER_AREA if down else cv2.INTER_LINEAR)
+    scene = cv2.cvtColor(scene, cv2.COLOR_BGR2RGB)
+    if flip:
+        scene = scene[:, ::-1]
+    return np.ascontiguousarray(scene, dtype=np.float32) * np.float32(1.0 / 255.0)
+
+
+def frame_inputs(scene: np.ndarray, depth: np.ndarray, g: T.Geometry, config: DataConfig,
+                 color: tuple[float, float, float] | None = None,
+                 head_crop: np.ndarray | None = None) -> dict[str, torch.Tensor]:
+    """Everything a model reads about one person in one frame; no ground truth is used.
+
+    The one place where model inputs are made, for training and evaluation samples and for
+    raw frames without annotations (``gtd predict``).
+
+    Args:
+        scene: (S, S, 3) float32 RGB in [0, 1], unblurred (:func:`scene_image`); modified in place.
+        depth: (H, W) float metres of the same (cut, flipped) frame at full resolution; NaN,
+            inf and values <= 0 are invalid; a memory map is fine.
+        g: the person's geometry in that frame's pixels (``target_*`` are not read).
+        config: the data configuration (blur, joints, keypoints, sizes).
+        color: colour-jitter factors applied after the blur (augmentation), or None.
+        head_crop: (Sh, Sh, 3) float32 RGB in [0, 1], the unblurred head crop, or None.
+
+    Returns:
+        ``image`` (3, S, S) ImageNet-normalised (head boxes blurred when ``config.blur_head``),
+        ``head_mask`` (1, S, S), ``depth`` (1, S, S) metres (0 = invalid), ``keypoints`` (J, 2)
+        and ``keypoints_valid`` (J,) when ``g.keypoints`` is given, ``head_crop`` (3, Sh, Sh)
+        when given, and float32 ``eye_xyz`` (3,) metres, ``eye_uv`` (2,) and ``head_box`` (4,)
+        normalised by ``(W, H)``, ``intrinsics`` (4,) px, ``full_size`` (2,) ``[W, H]``.
+    """
+    s = config.image_size
+    w, h = g.size
+    norm = np.array([w, h, w, h], dtype=np.float64)
+    box_n = g.head_box / norm
+    if config.blur_head:
+        T.blur_boxes(scene, np.vstack([box_n[None], g.other_boxes / norm]))
+    images = [scene] if head_crop is None else [scene, head_crop]
+    if color is not None:
+        T.color_jitter(images, color)
+    out = {
+        "image": torch.from_numpy(T.to_chw_normalized(images[0])),
+        "head_mask": torch.from_numpy(T.head_mask(box_n, s)[None]),
+        "depth": torch.from_numpy(T.resize_depth(depth, s)[None]),
+    }
+    if g.keypoints is not None:
+        kp, valid = normalize_pose(g.keypoints, config.joints, config.keypoint_min_conf)
+        out["keypoints"] = torch.from_numpy(kp)
+        out["keypoints_valid"] = torch.from_numpy(valid)
+    if head_crop is not None:
+        out["head_crop"] = torch.from_numpy(T.to_chw_normalized(images[1]))
+    size2 = np.array([w, h], dtype=np.float64)
+    f32 = {"eye_xyz": g.eye_xyz, "eye_uv": g.eye_uv / size2, "head_box": box_n, "intrinsics": g.intrinsics,
+           "full_size": size2}
+    out.update({k: torch.from_numpy(np.asarray(v, dtype=np.float32)) for k, v in f32.items()})
+    return out
 
 
 def _worker_init(worker_id: int) -> None:
