@@ -25,56 +25,17 @@ from typing import Any
 
 import yaml
 
+from synthgaze.behaviour import ACTIVITIES
+from synthgaze.props import PROP_KINDS, chair_kinds, furniture_kinds, object_kinds, surface_kinds
+from synthgaze.room import FLOOR_PATTERNS, WALL_PATTERNS
+
 Range = tuple[float, float]
 IntRange = tuple[int, int]
 Color = tuple[float, float, float]
 Weights = tuple[tuple[str, float], ...]
 
-# Furniture stands on the floor, against a wall or free in the room.
-FURNITURE_KINDS = (
-    "armchair",
-    "bench",
-    "cabinet",
-    "chair",
-    "coffee_table",
-    "desk",
-    "floor_lamp",
-    "plant",
-    "shelf",
-    "sofa",
-    "table",
-)
-# Objects go on a furniture surface or on a wall.
-OBJECT_KINDS = (
-    "book",
-    "books",
-    "bottle",
-    "box",
-    "clock",
-    "desk_lamp",
-    "flask",
-    "keyboard",
-    "laptop",
-    "monitor",
-    "mug",
-    "picture",
-    "plant_small",
-    "poster",
-    "robot_arm",
-    "tv",
-    "vase",
-    "whiteboard",
-    "window",
-)
-# Furniture whose top (or shelves) objects can stand on.
-SURFACE_KINDS = ("bench", "cabinet", "coffee_table", "desk", "shelf", "table")
 WALLS = ("back", "left", "right")
-WALL_ONLY_OBJECTS = ("clock", "picture", "poster", "whiteboard", "window")
-SURFACE_ONLY_OBJECTS = tuple(k for k in OBJECT_KINDS if k not in WALL_ONLY_OBJECTS and k != "tv")
-WALL_PATTERNS = ("plain", "stripes", "panels", "tiles")
-FLOOR_PATTERNS = ("plain", "checks", "planks", "carpet")
 POSTURES = ("standing", "sitting")
-ACTIVITIES = ("idle", "pointing", "touching", "reaching", "holding", "typing")
 SPLIT_NAMES = ("train", "valid", "test")
 
 
@@ -178,11 +139,12 @@ class PersonsSpec:
 class ItemSpec:
     """One kind of furniture or object and how many of it a layout gets.
 
-    kind: a :data:`FURNITURE_KINDS` or :data:`OBJECT_KINDS` name; count: (min, max) per
-    layout; where: for furniture, walls of :data:`WALLS` and/or ``"floor"``; for objects,
-    surface kinds of :data:`SURFACE_KINDS` and/or ``"wall"``; colors: palette (empty:
-    the kind's default); target: whether its surface may hold gaze targets; chair: for
-    desks and benches, probability that a chair stands at it.
+    kind: a furniture or object kind of :data:`synthgaze.props.PROP_KINDS`; count: (min,
+    max) per layout; where: for furniture, walls of :data:`WALLS` and/or ``"floor"``; for
+    objects, the surface kinds (``synthgaze.props.surface_kinds()``) it may stand on and/or
+    ``"wall"``, as its kind's mounting allows; colors: palette (empty: the kind's default);
+    target: whether its surface may hold gaze targets; chair: for kinds that take a chair
+    (desks and benches), probability that a chair stands at it.
     """
 
     kind: str
@@ -194,7 +156,8 @@ class ItemSpec:
 
     @property
     def is_furniture(self) -> bool:
-        return self.kind in FURNITURE_KINDS
+        """Whether the kind is furniture (stands on the floor)."""
+        return PROP_KINDS[self.kind].is_furniture
 
 
 @dataclass(frozen=True)
@@ -373,10 +336,10 @@ def _parse_persons(s: _Section) -> PersonsSpec:
 
 
 def _parse_item(s: _Section, furniture: bool) -> ItemSpec:
-    kinds = FURNITURE_KINDS if furniture else OBJECT_KINDS
+    kinds = furniture_kinds() if furniture else object_kinds()
     kind = s.string("kind")
     if kind not in kinds:
-        other = OBJECT_KINDS if furniture else FURNITURE_KINDS
+        other = object_kinds() if furniture else furniture_kinds()
         hint = (
             f" ({kind!r} is listed under {'objects' if furniture else 'furniture'})" if kind in other else ""
         )
@@ -386,18 +349,15 @@ def _parse_item(s: _Section, furniture: bool) -> ItemSpec:
             f"use one of: {', '.join(kinds)}",
         )
     count = s.int_range("count", (1, 1), 0, 30)
+    record = PROP_KINDS[kind]
     if furniture:
         allowed = WALLS + ("floor",)
-    elif kind in WALL_ONLY_OBJECTS:
-        allowed = ("wall",)
-    elif kind in SURFACE_ONLY_OBJECTS:
-        allowed = SURFACE_KINDS
     else:
-        allowed = SURFACE_KINDS + ("wall",)
+        allowed = (surface_kinds() if record.on_surface else ()) + (("wall",) if record.on_wall else ())
     where = s.choices("where", allowed)
     chair = s.number("chair", 0.0, 0.0, 1.0)
-    if chair > 0 and kind not in ("desk", "bench"):
-        s.fail("chair", f"only desks and benches take a chair, not {kind!r}; remove the field")
+    if chair > 0 and not record.takes_chair:
+        s.fail("chair", f"only {' and '.join(chair_kinds())} take a chair, not {kind!r}; remove the field")
     item = ItemSpec(
         kind=kind,
         count=count,

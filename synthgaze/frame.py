@@ -1,9 +1,9 @@
 """Plain-data description of one frame: what the sampler builds, the renderer draws and returns.
 
 Nothing here imports a renderer (:class:`RenderResult` is the renderer's output container,
-kept here so that the labels and the writer can use it without loading OpenGL). World frame: metres, z up, floor at z = 0 (internal
-only: every label that leaves the generator is in the OpenCV camera frame, see
-:mod:`synthgaze.camera`).
+kept here so that the labels and the writer can use it without loading OpenGL). World
+frame: metres, z up, floor at z = 0 (internal only: every label that leaves the generator
+is in the OpenCV camera frame, see :mod:`synthgaze.camera`).
 """
 
 from __future__ import annotations

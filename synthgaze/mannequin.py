@@ -183,7 +183,8 @@ class Mannequin:
     limbs by name (``thigh``, ``upper_arm``, ...), metres. parts: the rigid parts except
     the eyeballs, in :data:`PARTS` order. eyeball: (vertices (E, 3), faces, face_colors) of
     one eyeball centred at its own origin, pupil along +y. eye_centers: (2, 3) left/right
-    eyeball centres, head frame. landmarks: head-frame (3,) points: :data:`~synthgaze.kinematics.HEAD_LANDMARKS`
+    eyeball centres, head frame. landmarks: head-frame (3,) points:
+    :data:`~synthgaze.kinematics.HEAD_LANDMARKS`
     plus ``bridge`` and ``head_center``. eye_local: the ``bridge`` landmark (Person.eye).
     head_points: (K, 3) points on the head surface, head frame. face_points: (M, 3) points of
     the face (eyes, brows, nose, mouth region), head frame.

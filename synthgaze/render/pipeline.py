@@ -98,7 +98,8 @@ class Pipeline:
             GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, ebo)  # recorded in the vertex array
             GL.glBindBuffer(GL.GL_ARRAY_BUFFER, vbo)
             for loc, (offset, size) in enumerate(((0, 3), (3, 3), (6, 3), (9, 2), (11, 2), (13, 1))):
-                GL.glVertexAttribPointer(loc, size, GL.GL_FLOAT, GL.GL_FALSE, stride, ctypes.c_void_p(4 * offset))
+                GL.glVertexAttribPointer(loc, size, GL.GL_FLOAT, GL.GL_FALSE, stride,
+                                         ctypes.c_void_p(4 * offset))
                 GL.glEnableVertexAttribArray(loc)
         GL.glBindVertexArray(0)
         GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
@@ -121,7 +122,8 @@ class Pipeline:
         for key, image in batch.images.items():
             self._texture(key, image)
         pinned = {key for b in self.batches if b is not None for key in b.images}
-        for key in [k for k in self.textures if k not in pinned][:max(0, len(self.textures) - _TEXTURE_CACHE_SIZE)]:
+        unpinned = [k for k in self.textures if k not in pinned]
+        for key in unpinned[:max(0, len(self.textures) - _TEXTURE_CACHE_SIZE)]:
             GL.glDeleteTextures(1, [self.textures.pop(key)])
 
     def _texture(self, key: bytes, image: np.ndarray | None) -> int:

@@ -120,7 +120,8 @@ def light_uniforms(frame: Frame) -> tuple[int, np.ndarray, np.ndarray, np.ndarra
     (L, 4), radiance (L, 3), axis (L, 3), cone (L, 2)), float32, L = :data:`MAX_LIGHTS`."""
     lights = frame.lights
     if len(lights) > MAX_LIGHTS:
-        raise ValueError(f"frame {frame.index} has {len(lights)} lights; the renderer takes at most {MAX_LIGHTS}")
+        raise ValueError(f"frame {frame.index} has {len(lights)} lights; the renderer takes at most "
+                         f"{MAX_LIGHTS}")
     pose = np.asarray(frame.camera.world_from_cam, dtype=np.float64)
     rot = pose[:3, :3] * CV_TO_GL_AXES  # world -> OpenGL camera: v_gl = v_world @ rot
     position = np.zeros((MAX_LIGHTS, 4))

@@ -129,7 +129,7 @@ def test_malformed_yaml_says_where(tmp_path: Path) -> None:
             r"field 'furniture\[0\].where' has 'desk', which is not allowed here",
         ),
         ("furniture.0.count", [1.5, 2], r"field 'furniture\[0\].count' must be an integer"),
-        ("objects.0.chair", 0.5, r"field 'objects\[0\].chair' only desks and benches take a chair"),
+        ("objects.0.chair", 0.5, r"field 'objects\[0\].chair' only desk and bench take a chair"),
         ("name", "my room!", r"field 'name' must contain only letters"),
     ],
 )

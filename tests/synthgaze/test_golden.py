@@ -12,9 +12,9 @@ OpenGL driver and are not pinned here; ``test_runner`` checks their determinism.
 Floats are compared to a relative 1e-9 (absolute 1e-9 near zero; 1.5e-4 inside
 ``factors``, whose numbers the generator rounds to 4 decimals, so that a last-bit
 difference cannot fail the test by flipping a rounding), so the last-bit differences
-between CPUs' vector maths pass and a changed draw does not (it moves values by far more). After an intended change of the
-output, record the file again with ``python -m tests.synthgaze.test_golden`` and say so
-in the commit.
+between CPUs' vector maths pass and a changed draw does not (it moves values by far more).
+After an intended change of the output, record the file again with
+``python -m tests.synthgaze.test_golden`` and say so in the commit.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""The sampler: ray tests with known answers, purity, what is shared by a scene / an identity /
-a split, and the validity of every sampled person and target (checked independently)."""
+"""The sampler: purity, what is shared by an identity / a split, and the validity of every
+sampled person and target (checked independently)."""
 
 from __future__ import annotations
 
@@ -13,10 +13,12 @@ import trimesh
 
 from synthgaze import sampler as S
 from synthgaze.camera import Intrinsics, project, world_to_camera
-from synthgaze.config import FURNITURE_KINDS, OBJECT_KINDS, load_scene_spec, parse_scene_spec, scene_names
+from synthgaze.config import load_scene_spec, parse_scene_spec, scene_names
 from synthgaze.frame import COCO17, Frame
 from synthgaze.kinematics import PARTS
+from synthgaze.layout import IMAGE_MARGIN_PX, MIN_EYE_DEPTH, scene_layout
 from synthgaze.mannequin import mannequin_for
+from synthgaze.occlusion import Occluder, OccluderSet
 from synthgaze.seeding import SPLITS, Slot, identity_pool, split_schedule
 
 K = Intrinsics.kinect(640, 360)
@@ -38,57 +40,6 @@ def frames() -> list[tuple[str, Frame]]:
     return out
 
 
-# --------------------------------------------------------------------------- ray casting
-
-
-def _brute_blocked(tri: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
-    """Segment a-b against triangles by plane intersection and barycentric coordinates."""
-    d = b - a
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    den = n @ d
-    ok = np.abs(den) > 1e-12
-    t = np.einsum("ij,ij->i", n[ok], tri[ok, 0] - a) / den[ok]
-    inside = np.all(trimesh.triangles.points_to_barycentric(tri[ok], a + t[:, None] * d) >= 0, axis=1)
-    return bool(np.any(inside & (t > 1e-6) & (t < 1 - 1e-6)))
-
-
-def test_occluders_known_box() -> None:
-    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))  # centred at the origin
-    occ = S.OccluderSet([S._occluder("box", box.vertices, box.faces)])
-    starts = np.array(
-        [[-3.0, 0.2, 0.1], [-3.0, 0.2, 0.1], [-3.0, 0.7, 0.0], [0.0, 0.0, 3.0], [-3.0, 0.0, 0.0]]
-    )
-    ends = np.array([[3.0, 0.2, 0.1], [-0.6, 0.2, 0.1], [3.0, 0.7, 0.0], [0.0, 0.0, 0.5], [-0.5, 0.0, 0.0]])
-    assert occ.blocked(starts, ends).tolist() == [True, False, False, False, False]
-    # the last segment ends on the box's face: the end tolerance keeps it visible; without it, it hits
-    assert occ.blocked(starts[4:], ends[4:], eps_end=0.0).tolist() == [False]
-    assert occ.blocked(starts[4:], ends[4:] + [0.01, 0, 0]).tolist() == [True]
-    assert occ.blocked(starts[:1], ends[:1], skip=frozenset({"box"})).tolist() == [False]
-    assert occ.blocked(starts[:2], ends[:2], skip=[frozenset({"box"}), frozenset()]).tolist() == [
-        False,
-        False,
-    ]
-    with pytest.raises(ValueError, match="skip must be"):
-        occ.blocked(starts, ends, skip=[frozenset()])
-    with pytest.raises(ValueError, match=r"\(R, 3\)"):
-        occ.blocked(starts, ends[:2])
-
-
-def test_occluders_agree_with_a_brute_force_test() -> None:
-    rng = np.random.default_rng(0)
-    meshes = [
-        trimesh.creation.icosphere(1, radius=rng.uniform(0.2, 0.6)).apply_translation(rng.uniform(-1, 1, 3))
-        for _ in range(4)
-    ]
-    occ = S.OccluderSet(S._occluders([f"m{i}" for i in range(4)], [(m.vertices, m.faces) for m in meshes]))
-    tri = np.concatenate([m.triangles for m in meshes])
-    a, b = rng.uniform(-2.5, 2.5, (300, 3)), rng.uniform(-2.5, 2.5, (300, 3))
-    got = occ.blocked(a, b, eps_start=0.0, eps_end=0.0)
-    want = np.array([_brute_blocked(tri, x, y) for x, y in zip(a, b)])
-    assert 30 < want.sum() < 270  # a meaningful mix
-    assert (got == want).mean() > 0.99  # (rays grazing an edge may differ)
-
-
 # --------------------------------------------------------------------------- purity & sharing
 
 
@@ -106,7 +57,7 @@ def _frame_arrays(f: Frame) -> list[np.ndarray]:
 def test_same_arguments_give_an_identical_frame() -> None:
     spec = load_scene_spec("office")
     a = S.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 0, (1, 3), K)
-    S.scene_layout.cache_clear()  # rebuilt from scratch: still identical
+    scene_layout.cache_clear()  # rebuilt from scratch: still identical
     b = S.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 0, (1, 3), K)
     assert json.dumps(a.factors, sort_keys=True) == json.dumps(b.factors, sort_keys=True)
     assert [o.name for o in a.objects] == [o.name for o in b.objects]
@@ -116,23 +67,6 @@ def test_same_arguments_give_an_identical_frame() -> None:
     c = S.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 1, (1, 3), K)  # another attempt
     assert c.factors["attempt"] == 1 and a.factors["attempt"] == 0
     assert not np.array_equal(a.persons[0].joints, c.persons[0].joints)
-
-
-def test_layout_is_shared_within_a_scene_and_differs_across_scenes() -> None:
-    spec = load_scene_spec("living_room")
-    f1 = S.sample_frame(spec, _slot(0, scene_id=6, frame_id=0), SEED, 0, (1, 2), K)
-    f2 = S.sample_frame(spec, _slot(40, scene_id=6, frame_id=7), SEED, 0, (1, 2), K)
-    other = S.sample_frame(spec, _slot(41, scene_id=9, frame_id=0), SEED, 0, (1, 2), K)
-    assert np.array_equal(f1.camera.world_from_cam, f2.camera.world_from_cam)
-    static1 = [o for o in f1.objects if o.category != "person" and "_p" not in o.name]
-    static2 = [o for o in f2.objects if o.category != "person" and "_p" not in o.name]
-    assert [o.name for o in static1] == [o.name for o in static2]
-    assert all(np.array_equal(a.mesh.vertices, b.mesh.vertices) for a, b in zip(static1, static2))
-    for k in ("room_width", "room_depth", "camera_height", "camera_tilt_deg", "furniture", "wall_color"):
-        assert f1.factors[k] == f2.factors[k]
-    assert not np.array_equal(f1.persons[0].joints, f2.persons[0].joints)  # per-frame draws differ
-    assert not np.array_equal(f1.camera.world_from_cam, other.camera.world_from_cam)
-    assert f1.factors["room_width"] != other.factors["room_width"]
 
 
 def test_identities_are_disjoint_across_splits(frames: list[tuple[str, Frame]]) -> None:
@@ -153,9 +87,9 @@ def test_identities_are_disjoint_across_splits(frames: list[tuple[str, Frame]]) 
 # --------------------------------------------------------------------------- validity
 
 
-def _occluders_of(frame: Frame) -> S.OccluderSet:
+def _occluders_of(frame: Frame) -> OccluderSet:
     """Fresh occluders built from the frame's own meshes (not the sampler's cached proxies)."""
-    return S.OccluderSet([S._occluder(o.name, o.mesh.vertices, o.mesh.faces) for o in frame.objects])
+    return OccluderSet([Occluder(o.name, o.mesh.vertices, o.mesh.faces) for o in frame.objects])
 
 
 def _in_image(uv: np.ndarray, margin: float) -> bool:
@@ -180,7 +114,7 @@ def test_every_target_is_valid(frames: list[tuple[str, Frame]]) -> None:
             assert np.min(np.linalg.norm(closest - person.target, axis=1)) < 1e-6, where
             # inside the image, in front of the camera
             c = world_to_camera(person.target, f.camera.world_from_cam)
-            assert c[2] > 0.1 and _in_image(project(c, K), S.IMAGE_MARGIN_PX - 1e-6), where
+            assert c[2] > 0.1 and _in_image(project(c, K), IMAGE_MARGIN_PX - 1e-6), where
             # visible from the camera (nothing in between, persons included)
             assert not occ.blocked(cam[None], person.target[None], eps_end=0.002)[0], where
             # seen by the person: nothing but their own head (and the acting hand) on the way
@@ -208,8 +142,8 @@ def test_every_person_is_valid(frames: list[tuple[str, Frame]]) -> None:
         for p, person in enumerate(f.persons):
             where = f"{name} frame {f.index} person {p}"
             c = world_to_camera(np.vstack([person.eye[None], person.head_points]), f.camera.world_from_cam)
-            assert c[0, 2] >= S.MIN_EYE_DEPTH and np.all(c[:, 2] > 0), where
-            assert _in_image(project(c, K), S.IMAGE_MARGIN_PX - 1e-6), where
+            assert c[0, 2] >= MIN_EYE_DEPTH and np.all(c[:, 2] > 0), where
+            assert _in_image(project(c, K), IMAGE_MARGIN_PX - 1e-6), where
             assert person.joints.shape == (17, 3) and len(COCO17) == 17
             xy = np.array(person.factors["position"])
             assert 0.0 < xy[0] < W and 0.0 < xy[1] < D, where
@@ -273,18 +207,6 @@ def test_every_builtin_spec_samples_at_a_small_size(name: str) -> None:
         assert 1 <= len(f.persons) <= 2 and f.camera.intrinsics == small
 
 
-def test_every_kind_has_a_builder_with_a_sensible_size() -> None:
-    rng = np.random.default_rng(0)
-    for kind in FURNITURE_KINDS + OBJECT_KINDS:
-        prop = S._BUILDERS[kind](rng, (0.5, 0.5, 0.5))
-        v, f, c = prop.mesh.arrays()
-        assert len(f) > 0 and c.shape == (len(f), 4)
-        w, d, h = prop.size
-        assert 0.0 < w < 3.0 and 0.0 < d < 1.5 and 0.0 < h < 2.5, kind
-        lo, hi = v.min(0), v.max(0)
-        assert np.all(hi - lo < np.array([w, d, h]) + 0.25), kind  # the size bounds the mesh
-
-
 # --------------------------------------------------------------------------- bad input
 
 
@@ -330,7 +252,7 @@ def test_sampling_is_fast() -> None:
     sampling gets a few ms of it. A loose bound (CPU time, shared machines)."""
     spec = load_scene_spec("office")
     slots = [_slot(i, scene_id=12, frame_id=i) for i in range(12)]
-    S.scene_layout(spec, SEED, 12, K)  # built once per scene and identity, then cached
+    scene_layout(spec, SEED, 12, K)  # built once per scene and identity, then cached
     for pid in identity_pool("train", spec.pool_size("train")):
         mannequin_for(SEED, pid)
     t0 = time.process_time()

@@ -51,8 +51,9 @@ def person_at(eye: np.ndarray) -> Person:
                   activity="idle")
 
 
-def reference_rgb(p: np.ndarray, n: np.ndarray, color: tuple[int, int, int], roughness: float, metallic: float,
-                  lights: tuple[Light, ...], ambient: float, exposure: float, max_shininess: float) -> np.ndarray:
+def reference_rgb(p: np.ndarray, n: np.ndarray, color: tuple[int, int, int], roughness: float,
+                  metallic: float, lights: tuple[Light, ...], ambient: float, exposure: float,
+                  max_shininess: float) -> np.ndarray:
     """The shader's lighting model in NumPy: 8-bit sRGB seen at surface points p (P, 3) with unit
     normal n (3,), camera at the origin (any frame works: the model is frame-independent)."""
     base = srgb_to_linear(np.asarray(color) / 255.0)

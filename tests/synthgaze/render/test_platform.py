@@ -24,7 +24,8 @@ out = {}
 for shading in ("vertex", "fragment"):
     with Renderer(W, H, platform=sys.argv[1], shading=shading) as r:
         res = r.render(platform_test_frame())
-    out.update({f"{shading}_rgb": res.rgb, f"{shading}_depth": res.depth, f"{shading}_instance": res.instance})
+    out.update({f"{shading}_rgb": res.rgb, f"{shading}_depth": res.depth,
+                f"{shading}_instance": res.instance})
 with Renderer(W, H, platform=sys.argv[1], antialias=True) as r:
     res = r.render(platform_test_frame())
 out.update(aa_rgb=res.rgb, aa_depth=res.depth, aa_instance=res.instance)

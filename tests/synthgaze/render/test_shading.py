@@ -38,7 +38,8 @@ def test_shading_matches_the_model(renderer: Renderer, fragment_renderer: Render
     res = r.render(frame)
     dx, dy = ray_dirs(K)
     points = np.stack([2.0 * dx, 2.0 * dy, np.full_like(dx, 2.0)], axis=-1).reshape(-1, 3)
-    expected = reference_rgb(points, np.array([0.0, 0.0, -1.0]), color, *material, frame.lights, frame.ambient,
+    expected = reference_rgb(points, np.array([0.0, 0.0, -1.0]), color, *material, frame.lights,
+                             frame.ambient,
                              frame_exposure(frame), render.MAX_SHININESS[shading]).reshape(H, W, 3)
     err = np.abs(res.rgb.astype(int) - expected)
     assert np.all(res.instance == 1)
@@ -57,7 +58,8 @@ def test_vertex_lighting_follows_point_light_falloff_on_big_triangles(renderer: 
     # per-pixel lighting does. The split wall stays watertight: every pixel is the wall, depth exact.
     wall = obj("wall", 3, camera_plane(1.0, -3.0, 3.0, -2.0, 2.0), category="structure")
     frame = make_frame([wall], ambient=0.05, persons=(person_at(np.array([0.0, 0.0, 1.0])),),
-                       lights=(Light("point", np.array([0.1, 0.05, 0.5]), np.zeros(3), (1.0, 1.0, 1.0), 1.0),))
+                       lights=(Light("point", np.array([0.1, 0.05, 0.5]), np.zeros(3), (1.0, 1.0, 1.0),
+                                     1.0),))
     vert, frag = renderer.render(frame), fragment_renderer.render(frame)
     np.testing.assert_array_equal(vert.instance, np.full((H, W), 3))
     np.testing.assert_array_equal(vert.depth, frag.depth)
