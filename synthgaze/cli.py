@@ -69,12 +69,21 @@ def _typed(fn):
     return parse
 
 
+def _depth_model(text: str) -> str:
+    """``--depth-noise``: a key of :data:`synthgaze.sensor.DEPTH_MODELS`."""
+    from synthgaze.sensor import DEPTH_MODELS
+
+    if text not in DEPTH_MODELS:
+        raise argparse.ArgumentTypeError(f"unknown depth noise model {text!r}; choose one of "
+                                         f"{', '.join(DEPTH_MODELS)}")
+    return text
+
+
 def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The generator's argument parser (``--help`` explains every flag)."""
-    try:
-        from synthgaze.sensor import DEPTH_NOISE_MODELS
-    except ImportError:  # the help text only
-        DEPTH_NOISE_MODELS = ("none", "kinect")
+    from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
+
+    models = "; ".join(f"{name}: {m.description}" for name, m in DEPTH_MODELS.items())
     p = _Parser(
         prog=prog,
         description="Generate a synthgaze dataset: RGB-D frames of mannequins looking at known 3D targets, "
@@ -99,9 +108,9 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="people per frame: a count (2) or an inclusive range (1-3) (default: 1)")
     p.add_argument("--resolution", type=_typed(parse_resolution), default=(640, 360), metavar="WxH",
                    help="image size in pixels, even width and height (default: 640x360; GFIE: 1920x1080)")
-    p.add_argument("--depth-noise", default="kinect", metavar="MODEL",
-                   help=f"depth sensor model: {', '.join(DEPTH_NOISE_MODELS)} (default: kinect, an Azure "
-                        "Kinect time-of-flight model: noise, edge holes, dropout, range)")
+    p.add_argument("--depth-noise", type=_depth_model, choices=tuple(DEPTH_MODELS),
+                   default=DEFAULT_DEPTH_MODEL,
+                   help=f"depth sensor model ({models}) (default: {DEFAULT_DEPTH_MODEL})")
     p.add_argument("--depth-format", choices=DEPTH_FORMATS, default="npy",
                    help="npy: float32 metres, NaN invalid, as GFIE (default); png16: uint16 millimetres "
                         "PNG, 0 invalid, about 6x smaller with Kinect noise (readers must convert, see "
@@ -122,6 +131,7 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 
 def build_check_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The ``check`` subcommand's argument parser."""
     p = _Parser(prog=prog, description="Check every annotation row of a GFIE-layout folder (synthgaze's or "
                                        "GFIE's) against its depth map and intrinsics. Exit 1 if any fails.")
     p.add_argument("dir", type=Path, help="dataset folder")
@@ -130,6 +140,7 @@ def build_check_parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 
 def build_preview_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The ``preview`` subcommand's argument parser."""
     p = _Parser(prog=prog, description="Draw a contact sheet of a few frames of a GFIE-layout folder with "
                                        "their labels.")
     p.add_argument("dir", type=Path, help="dataset folder")
@@ -158,6 +169,7 @@ def setup_logging(level: int) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
+    """The :class:`GeneratorConfig` of parsed ``generate`` arguments (not yet validated)."""
     width, height = args.resolution
     return GeneratorConfig(
         n=args.n, out=args.out, seed=args.seed,

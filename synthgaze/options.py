@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from synthgaze.seeding import DEFAULT_SHARES
+from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
 FORMAT_VERSION = 1
 DEPTH_FORMATS = ("npy", "png16")
@@ -92,7 +93,7 @@ class GeneratorConfig:
         a path to a spec file.
     persons: (min, max) people per frame, inclusive.
     width, height: image size in pixels (even, 32..3840 x 32..2160).
-    depth_noise: sensor model name (``synthgaze.sensor.DEPTH_NOISE_MODELS``).
+    depth_noise: sensor model name (a key of ``synthgaze.sensor.DEPTH_MODELS``).
     depth_format: ``"npy"`` (float32 metres, NaN invalid; GFIE's) or ``"png16"`` (uint16 mm, 0 invalid).
     frames_per_scene: frames per scene layout (GFIE scene folder).
     shares: train / valid / test fractions of the split schedule.
@@ -109,7 +110,7 @@ class GeneratorConfig:
     persons: tuple[int, int] = (1, 1)
     width: int = DEFAULT_RESOLUTION[0]
     height: int = DEFAULT_RESOLUTION[1]
-    depth_noise: str = "kinect"
+    depth_noise: str = DEFAULT_DEPTH_MODEL
     depth_format: str = "npy"
     frames_per_scene: int = 25
     shares: tuple[float, float, float] = DEFAULT_SHARES
@@ -120,7 +121,8 @@ class GeneratorConfig:
     def validate(self, depth_noise_models: tuple[str, ...] | None = None) -> None:
         """Raise :class:`ConfigError` naming the first invalid setting.
 
-        depth_noise_models: accepted noise model names (default: the sensor module's).
+        depth_noise_models: accepted noise model names (default: the keys of
+            ``synthgaze.sensor.DEPTH_MODELS``).
         """
         _int_at_least("n (number of frames)", self.n, 1)
         if self.n > MAX_FRAMES:
@@ -144,7 +146,7 @@ class GeneratorConfig:
         if self.width % 2 or self.height % 2:
             raise ConfigError(f"resolution {self.width}x{self.height} must have an even width and height")
         if depth_noise_models is None:
-            from synthgaze.sensor import DEPTH_NOISE_MODELS as depth_noise_models
+            depth_noise_models = tuple(DEPTH_MODELS)
         if self.depth_noise not in depth_noise_models:
             raise ConfigError(f"unknown depth noise model {self.depth_noise!r}; "
                               f"choose one of {', '.join(depth_noise_models)}")

@@ -32,9 +32,10 @@ Invalid depth is NaN, as GFIE stores it.
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Callable
+from dataclasses import dataclass
 
-DEPTH_NOISE_MODELS = ("none", "kinect")
+import numpy as np
 
 # Azure Kinect NFOV 2x2 binned operating range (hardware specification), metres.
 KINECT_RANGE_M = (0.5, 5.46)
@@ -116,21 +117,13 @@ def _pixel_shift(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
-def simulate_depth(depth: np.ndarray, rgb: np.ndarray, model: str, rng: np.random.Generator) -> np.ndarray:
-    """Simulate a depth sensor on an exact depth map.
+def _exact_depth(depth: np.ndarray, rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The "none" model: an exact float32 copy (no draws)."""
+    return depth.astype(np.float32, copy=True)
 
-    depth: (H, W) float metres, planar z, NaN = invalid. rgb: (H, W, 3) uint8, registered
-    (used for dark-surface dropout). model: one of :data:`DEPTH_NOISE_MODELS`; "none"
-    returns an exact float32 copy, "kinect" applies the model of this module's docstring.
-    returns: (H, W) float32 metres, NaN = invalid.
-    """
-    if model not in DEPTH_NOISE_MODELS:
-        raise ValueError(f"unknown depth noise model {model!r}; valid: {', '.join(DEPTH_NOISE_MODELS)}")
-    depth = np.asarray(depth)
-    rgb = np.asarray(rgb)
-    _check_depth_rgb(depth, rgb)
-    if model == "none":
-        return depth.astype(np.float32, copy=True)
+
+def _kinect_depth(depth: np.ndarray, rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The "kinect" model of this module's docstring."""
     import cv2
 
     h, w = depth.shape
@@ -170,6 +163,44 @@ def simulate_depth(depth: np.ndarray, rgb: np.ndarray, model: str, rng: np.rando
     with np.errstate(invalid="ignore"):
         out[(out < KINECT_RANGE_M[0]) | (out > KINECT_RANGE_M[1])] = np.nan
     return out.reshape(h, w)
+
+
+@dataclass(frozen=True)
+class DepthModel:
+    """A depth sensor model. description: what it does, in a few words (``--help`` and the
+    docs show it); simulate: ``(depth (H, W) metres, NaN invalid; rgb (H, W, 3) uint8,
+    registered; rng) -> (H, W) float32 metres, NaN invalid``, never modifying its inputs,
+    drawing only from ``rng``."""
+
+    description: str
+    simulate: Callable[[np.ndarray, np.ndarray, np.random.Generator], np.ndarray]
+
+
+# The depth sensor models by name: ``--depth-noise`` and the generator's configuration accept
+# exactly these keys. A new model is one entry (see docs/extending.md).
+DEPTH_MODELS: dict[str, DepthModel] = {
+    "none": DepthModel("the exact render", _exact_depth),
+    "kinect": DepthModel("an Azure Kinect time-of-flight model: noise, edge holes, dropout, range",
+                         _kinect_depth),
+}
+DEPTH_NOISE_MODELS = tuple(DEPTH_MODELS)  # the names, in table order
+DEFAULT_DEPTH_MODEL = "kinect"
+
+
+def simulate_depth(depth: np.ndarray, rgb: np.ndarray, model: str, rng: np.random.Generator) -> np.ndarray:
+    """Simulate a depth sensor on an exact depth map.
+
+    depth: (H, W) float metres, planar z, NaN = invalid. rgb: (H, W, 3) uint8, registered
+    (used for dark-surface dropout). model: a key of :data:`DEPTH_MODELS`; "none"
+    returns an exact float32 copy, "kinect" applies the model of this module's docstring.
+    returns: (H, W) float32 metres, NaN = invalid.
+    """
+    if model not in DEPTH_MODELS:
+        raise ValueError(f"unknown depth noise model {model!r}; valid: {', '.join(DEPTH_MODELS)}")
+    depth = np.asarray(depth)
+    rgb = np.asarray(rgb)
+    _check_depth_rgb(depth, rgb)
+    return DEPTH_MODELS[model].simulate(depth, rgb, rng)
 
 
 def simulate_rgb(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:

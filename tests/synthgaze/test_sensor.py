@@ -43,6 +43,34 @@ def test_unknown_model_lists_the_valid_ones() -> None:
     assert DEPTH_NOISE_MODELS == ("none", "kinect")
 
 
+def test_the_model_table_drives_the_cli_and_the_config(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A model added to the table is accepted by --depth-noise, the configuration and
+    # simulate_depth, and --help describes it; names not in the table are refused by all three.
+    from synthgaze import cli
+    from synthgaze.options import ConfigError, GeneratorConfig
+
+    def flat_metre(depth: np.ndarray, rgb: np.ndarray, r: np.random.Generator) -> np.ndarray:
+        return np.ones(depth.shape, dtype=np.float32)
+
+    with pytest.raises(cli.UsageError, match="unknown depth noise model 'flat'; choose one of none, kinect"):
+        cli.build_generate_parser().parse_args(["--n", "1", "--depth-noise", "flat"])
+    with pytest.raises(ConfigError, match="unknown depth noise model 'flat'"):
+        GeneratorConfig(n=1, depth_noise="flat").validate()
+    monkeypatch.setitem(sensor.DEPTH_MODELS, "flat", sensor.DepthModel("every pixel 1 m away", flat_metre))
+    parser = cli.build_generate_parser("generate.py")
+    assert parser.parse_args(["--n", "1", "--depth-noise", "flat"]).depth_noise == "flat"
+    assert "flat: every pixel 1 m away" in " ".join(parser.format_help().split())
+    GeneratorConfig(n=1, depth_noise="flat").validate()
+    np.testing.assert_array_equal(simulate_depth(flat(2.0), GREY, "flat", rng()), np.ones((120, 160)))
+
+
+def test_the_docs_list_every_model() -> None:
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    assert f"`--depth-noise {{{','.join(DEPTH_NOISE_MODELS)}}}`" in readme
+
+
 def test_shape_checks() -> None:
     with pytest.raises(ValueError, match=r"\(H, W\)"):
         simulate_depth(np.zeros((4, 4, 1)), GREY, "kinect", rng())
