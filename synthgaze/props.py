@@ -645,8 +645,9 @@ def _held_box(rng: np.random.Generator) -> MeshParts:
 
 # =========================================================================== the table
 
-# One record per kind. The order matters only among holdable kinds: the holding activity
-# draws one by its position in held_kinds() (so add new kinds at the end).
+# One record per kind. The order matters only among held kinds: the holding activity draws
+# one by its position in held_kinds(), so adding, removing or reordering a held kind changes
+# what people hold in frames made before; other kinds can go anywhere.
 PROP_KINDS: dict[str, PropKind] = {
     # furniture
     "desk": PropKind(_build_desk, (FLOOR,), WOOD + OFFICE, surface=True, takes_chair=True),
