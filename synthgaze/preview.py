@@ -57,7 +57,7 @@ def pick_frames(frames: Sequence[tuple[str, int, int]], k: int) -> list[tuple[st
         if q == 1:
             chosen.append(items[0])
         elif q > 1:  # q <= len(items): evenly spaced, distinct
-            chosen.extend(items[int(round(i * (len(items) - 1) / (q - 1)))] for i in range(q))
+            chosen.extend(items[round(i * (len(items) - 1) / (q - 1))] for i in range(q))
     return chosen
 
 
@@ -81,7 +81,7 @@ def _pt(uv: Sequence[float], s: float) -> tuple[int, int] | None:
     u, v = float(uv[0]), float(uv[1])
     if not (math.isfinite(u) and math.isfinite(v)):
         return None
-    return int(round(u * s)), int(round(v * s))
+    return round(u * s), round(v * s)
 
 
 def _draw_person(img: np.ndarray, s: float, box: Sequence[float], eye: Sequence[float],
@@ -122,7 +122,7 @@ def render_tile(root: Path, split: str, scene_id: int, frame_id: int, rows: Sequ
     rgb = writer.read_rgb(paths.rgb)
     h, w = rgb.shape[:2]
     s = width / w
-    img = cv2.resize(np.ascontiguousarray(rgb[:, :, ::-1]), (width, max(1, int(round(h * s)))),
+    img = cv2.resize(np.ascontiguousarray(rgb[:, :, ::-1]), (width, max(1, round(h * s))),
                      interpolation=cv2.INTER_AREA)
     extras = writer.read_extras(paths.extras) if paths.extras.exists() else None
     if extras is not None:

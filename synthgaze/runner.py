@@ -36,7 +36,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -146,11 +146,12 @@ class FrameMaker:
         self.renderer = renderer if renderer is not None else Renderer(config.width, config.height, gl)
 
     def close(self) -> None:
+        """Close the Renderer if this maker made it (idempotent)."""
         if self._own_renderer and self.renderer is not None:
             self.renderer.close()
         self.renderer = None
 
-    def __enter__(self) -> FrameMaker:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -252,7 +253,7 @@ def _init_worker(config: GeneratorConfig, specs: dict[str, Any], log_level: int,
 
         cv2.setNumThreads(1)
         _worker["maker"] = FrameMaker(config, specs)
-    except Exception as e:  # reported by the first task, with its own message (not "broken pool")
+    except Exception as e:  # noqa: BLE001 (reported by the first task, with its own message, not "broken pool")
         _worker["error"] = e
 
 

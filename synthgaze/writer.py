@@ -480,7 +480,7 @@ def locked(out: Path) -> Iterator[None]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / LOCK_FILE
-    f = open(path, "a+b")
+    f = open(path, "a+b")  # noqa: SIM115 (held open, and locked, until the finally below)
     try:
         try:
             import fcntl
@@ -530,8 +530,8 @@ class CheckReport:
     def text(self) -> str:
         """A short human-readable report."""
         per_split = ", ".join(f"{s} {n}" for s, n in self.splits.items())
-        lines = [f"checked {self.rows} rows ({per_split}) in {self.frames} frames: "
-                 f"{self.n_failures} failures, {self.warnings} warnings"]
+        lines = [(f"checked {self.rows} rows ({per_split}) in {self.frames} frames: "
+                  f"{self.n_failures} failures, {self.warnings} warnings")]
         for kind, count in sorted(self.failure_counts.items(), key=lambda kv: -kv[1]):
             lines.append(f"  {count} x {kind}")
             lines.extend(f"      e.g. {ex}" for ex in self.failures[kind])

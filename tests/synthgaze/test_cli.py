@@ -66,7 +66,7 @@ BAD = [
 def test_bad_input_is_one_line_and_writes_nothing(argv, message, bad_files, capsys):
     out = bad_files / "out"
     argv = [a.replace("{dir}", str(bad_files)) for a in argv] + ["--out", str(out)]
-    code, stdout, err = _run(argv, capsys)
+    code, _, err = _run(argv, capsys)
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("generate.py: error: "), err
@@ -109,10 +109,10 @@ def test_no_working_opengl_is_one_line(tmp_path, capsys, monkeypatch):
 
 def test_script_error_has_no_traceback(tmp_path):
     proc = subprocess.run([sys.executable, "generate.py", "--n", "0", "--out", str(tmp_path / "o")], cwd=REPO,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == ["generate.py: error: argument --n: --n must be >= 1, got 0 "
-                                                "(see --help)"]
+    assert proc.stderr.strip().splitlines() == [("generate.py: error: argument --n: --n must be >= 1, got 0 "
+                                                 "(see --help)")]
     assert not (tmp_path / "o").exists()
 
 
@@ -221,6 +221,6 @@ def test_check_and_preview_refuse_a_non_gfie_folder(tmp_path, capsys):
 def test_python_dash_m_preview(tmp_path, tiny_dataset):
     out = tmp_path / "p.png"
     proc = subprocess.run([sys.executable, "-m", "synthgaze", "preview", str(tiny_dataset), "--out", str(out),
-                           "--n", "8"], cwd=REPO, capture_output=True, text=True, timeout=120)
+                           "--n", "8"], cwd=REPO, capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
     assert out.read_bytes() == (tiny_dataset / "preview.png").read_bytes()  # the same sheet, deterministic

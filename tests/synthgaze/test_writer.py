@@ -209,9 +209,8 @@ def test_lock_refuses_a_second_writer(tmp_path):
     with writer.locked(tmp_path):
         assert (tmp_path / writer.LOCK_FILE).exists()
         if os.name == "posix":
-            with pytest.raises(writer.OutputError, match="another synthgaze run"):
-                with writer.locked(tmp_path):
-                    pass
+            with pytest.raises(writer.OutputError, match="another synthgaze run"), writer.locked(tmp_path):
+                pass
     assert not (tmp_path / writer.LOCK_FILE).exists()
 
 
