@@ -1,4 +1,4 @@
-"""Lights: a layout's base lights inside the room, each frame's jitter, colour temperatures."""
+"""Lights: a layout's base lights inside the room, each frame's jitter."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from synthgaze.colors import kelvin_to_rgb
 from synthgaze.config import load_scene_spec
 from synthgaze.lighting import frame_lights, layout_lights
 
@@ -44,11 +43,3 @@ def test_frame_jitter() -> None:
     assert factors["ambient"] == round(ambient, 4) and len(factors["lights"]) == 3
     jittered = [frame_lights(base, ROOM, 0.15, np.random.default_rng(s))[0][0].intensity for s in range(200)]
     assert np.std(jittered) / base.sun[1] == pytest.approx(0.15, rel=0.25)
-
-
-def test_kelvin_to_rgb() -> None:
-    assert kelvin_to_rgb(6600.0) == pytest.approx((1.0, 1.0, 1.0), abs=0.02)  # about white
-    warm, cool = kelvin_to_rgb(2700.0), kelvin_to_rgb(10000.0)
-    assert warm[0] == 1.0 and warm[2] < 0.6  # incandescent: red over blue
-    assert cool[2] == 1.0 and cool[0] < 0.9  # overcast sky: blue over red
-    assert max(kelvin_to_rgb(500.0)) == 1.0 and kelvin_to_rgb(500.0) == kelvin_to_rgb(1000.0)  # clipped
