@@ -76,3 +76,20 @@ def test_the_check_names_the_offender() -> None:
     names = ["synthgaze.labels", "synthgaze.runner", "synthgaze.render.shading"]
     got = import_watch(names, ("synthgaze.render",))
     assert got["offender"] == "synthgaze.render.shading" and got["loaded"] == ["synthgaze.render"]
+
+
+def test_the_former_render_module_names_stay_importable() -> None:
+    # Every public name other code imported from the single render.py module before it became
+    # a package (the CLI, the runner, labels, bench/, the render tests).
+    import synthgaze.frame
+    from synthgaze import render
+
+    names = (
+        "Renderer", "RenderResult", "RenderBackendError", "select_platform", "frame_exposure",
+        "linear_to_srgb", "srgb_to_linear", "tone_map", "projection_matrix", "PLATFORMS", "PLATFORM_ENV",
+        "SHADING_MODES", "MAX_LIGHTS", "MAX_SHININESS", "MAX_INSTANCE_ID", "CREASE_ANGLE_DEG",
+        "TESSELLATE_EDGE_M", "EXPOSURE_KEY", "EXPOSURE_REFERENCE", "EXPOSURE_ADAPTATION", "EXPOSURE_RANGE",
+    )
+    missing = [n for n in names if not hasattr(render, n)]
+    assert not missing and sorted(render.__all__) == sorted(names)
+    assert render.RenderResult is synthgaze.frame.RenderResult
