@@ -1,4 +1,4 @@
-"""Mesh helpers: elementary rotations, primitive triangle meshes and a face-coloured mesh builder.
+"""Mesh building blocks: elementary rotations, primitive triangle meshes and a face-coloured mesh builder.
 
 Plain NumPy (and trimesh for a unit box and the final :class:`trimesh.Trimesh`); nothing
 here draws or imports a renderer. Meshes are ``(vertices (V, 3) float64 metres, faces

@@ -1,4 +1,4 @@
-"""Small helpers for placing things: draws from ranges and weights, plan rectangles and
+"""Small functions for placing things: draws from ranges and weights, plan rectangles and
 circles, headings, image bounds, and :class:`LayoutItem`, a placed mesh.
 
 World frame: metres, z up, floor at z = 0; plan points are (x, y); a heading (yaw, radians)

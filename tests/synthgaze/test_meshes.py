@@ -1,4 +1,4 @@
-"""Mesh helpers: elementary rotations, closed primitives with known volumes, the mesh builder."""
+"""Meshes: elementary rotations, closed primitives with known volumes, the mesh builder."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Placement helpers: plan rectangles and circles, headings, image bounds, draws from ranges
+"""Placement: plan rectangles and circles, headings, image bounds, draws from ranges
 and weights, with known answers."""
 
 from __future__ import annotations

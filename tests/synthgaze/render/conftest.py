@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from synthgaze.render import Renderer
-from tests.synthgaze.render.helpers import H, W
+from tests.synthgaze.render.scenes import H, W
 
 
 @pytest.fixture(scope="module")

@@ -13,13 +13,13 @@ import pytest
 
 from synthgaze.render import RenderBackendError, Renderer, select_platform
 from synthgaze.render import platform as P
-from tests.synthgaze.render.helpers import H, W, platform_test_frame
+from tests.synthgaze.render.scenes import H, W, platform_test_frame
 
 _PLATFORM_SCRIPT = """
 import sys
 import numpy as np
 from synthgaze.render import Renderer
-from tests.synthgaze.render.helpers import W, H, platform_test_frame
+from tests.synthgaze.render.scenes import W, H, platform_test_frame
 out = {}
 for shading in ("vertex", "fragment"):
     with Renderer(W, H, platform=sys.argv[1], shading=shading) as r:

@@ -13,7 +13,7 @@ from synthgaze import render
 from synthgaze.camera import Intrinsics, look_at, project, world_to_camera
 from synthgaze.frame import Light
 from synthgaze.render import Renderer, RenderResult
-from tests.synthgaze.render.helpers import H, K, W, camera_plane, make_frame, obj, quad, ray_dirs
+from tests.synthgaze.render.scenes import H, K, W, camera_plane, make_frame, obj, quad, ray_dirs
 
 
 def test_result_types_and_background(renderer: Renderer) -> None:

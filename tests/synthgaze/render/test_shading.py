@@ -11,7 +11,7 @@ import pytest
 from synthgaze import render
 from synthgaze.frame import Light
 from synthgaze.render import Renderer, frame_exposure, linear_to_srgb, srgb_to_linear, tone_map
-from tests.synthgaze.render.helpers import (
+from tests.synthgaze.render.scenes import (
     H,
     K,
     W,

@@ -6,7 +6,7 @@ import numpy as np
 import trimesh
 
 from synthgaze.render import vertices
-from tests.synthgaze.render.helpers import obj
+from tests.synthgaze.render.scenes import obj
 
 
 def test_tessellation_is_watertight_and_keeps_orientation() -> None:
