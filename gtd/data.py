@@ -426,6 +426,11 @@ class GFIEDataset(Dataset):
             self._rows = [dict(zip(names, vals, strict=True)) for vals in zip(*cols, strict=True)]
         return self._rows
 
+    def frame_extras(self, i: int) -> dict | None:
+        """The parsed extras JSON of row ``i``'s frame (synthgaze's, see docs/format.md), for
+        reports; None when the split has no extras or the frame has no extras file."""
+        return self._extras(self._check_index(i))
+
     def rng(self, index: int) -> np.random.Generator:
         """The augmentation generator of sample ``index`` at the current epoch."""
         ss = np.random.SeedSequence(self.seed, spawn_key=(AUGMENT_STREAM, self.epoch, int(index)))

@@ -17,11 +17,16 @@ retrieved direction, AUC, 2D distance). Predictors:
 
 Besides ``angle_deg`` (the protocol's angle of the retrieved direction), model rows carry
 ``gaze_angle_deg``, the angle of the network's raw gaze vector.
+
+Callers that need more than the metric rows (figures, reports) pass ``on_sample``: a
+:data:`SampleHook` called once per sample with the prediction that was scored, so that
+nothing repeats the prediction loop.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -37,6 +42,13 @@ log = logging.getLogger(__name__)
 
 BASELINES = ("oracle", "center", "random")
 HEATMAP_SIZE = 64  # heatmap side of the reference predictors (GFIE's output size)
+
+# Called once per evaluated sample with a dict: ``index`` (int, dataset row); ``heatmap`` (h, w)
+# float, the predicted heatmap, None for a gaze-only checkpoint; ``gaze`` (3,) float64, the
+# predicted (raw) gaze direction, unit; ``point`` (3,) metres and ``direction`` (3,) unit, the
+# target and direction retrieved by the protocol, None for a gaze-only checkpoint; ``row``:
+# the sample's metric row, as returned.
+SampleHook = Callable[[dict[str, Any]], None]
 
 
 def _baseline_prediction(kind: str, ev: dict[str, Any], rng: np.random.Generator
@@ -68,8 +80,8 @@ def _baseline_prediction(kind: str, ev: dict[str, Any], rng: np.random.Generator
     return heat, (g / n if n > 0 else np.array([0.0, 0.0, 1.0]))
 
 
-def _row(ds: GFIEDataset, i: int, heatmap: np.ndarray, gaze: np.ndarray, with_auc: bool
-         ) -> dict[str, Any]:
+def _row(ds: GFIEDataset, i: int, heatmap: np.ndarray, gaze: np.ndarray, with_auc: bool,
+         on_sample: SampleHook | None = None, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     ev = ds.load_eval(i)
     row = metrics.sample_metrics(heatmap, ev["depth"], ev["intrinsics"], ev["eye_xyz"], gaze,
                                  ev["target_xyz"], ev["target_uv"], with_auc=with_auc)
@@ -78,12 +90,18 @@ def _row(ds: GFIEDataset, i: int, heatmap: np.ndarray, gaze: np.ndarray, with_au
                person_index=ev["person_index"],
                pred_X=float(point[0]), pred_Y=float(point[1]), pred_Z=float(point[2]),
                pred_gx=float(direction[0]), pred_gy=float(direction[1]), pred_gz=float(direction[2]))
+    row.update(extra or {})
+    if on_sample is not None:
+        on_sample({"index": i, "heatmap": heatmap, "gaze": np.asarray(gaze, dtype=np.float64),
+                   "point": point, "direction": direction, "row": row})
     return row
 
 
 def evaluate_baseline(kind: str, ds: GFIEDataset, seed: int = 0, max_samples: int = 0,
-                      with_auc: bool = True, progress: bool = True) -> list[dict[str, Any]]:
-    """Per-sample metric rows of a reference predictor (see the module docstring)."""
+                      with_auc: bool = True, progress: bool = True,
+                      on_sample: SampleHook | None = None) -> list[dict[str, Any]]:
+    """Per-sample metric rows of a reference predictor (see the module docstring);
+    ``on_sample`` sees each prediction (:data:`SampleHook`)."""
     if kind not in BASELINES:
         raise ValueError(f"unknown predictor {kind!r}; use one of {BASELINES} or a checkpoint")
     n = len(ds) if max_samples <= 0 else min(max_samples, len(ds))
@@ -92,15 +110,17 @@ def evaluate_baseline(kind: str, ds: GFIEDataset, seed: int = 0, max_samples: in
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(i,)))
         ev = ds.load_eval(i)
         heat, gaze = _baseline_prediction(kind, ev, rng)
-        out.append(_row(ds, i, heat, gaze, with_auc))
+        out.append(_row(ds, i, heat, gaze, with_auc, on_sample))
     return out
 
 
 @torch.no_grad()
 def evaluate_model(model: nn.Module, ds: GFIEDataset, kind: str, batch_size: int = 32,
                    num_workers: int = 0, max_samples: int = 0, with_auc: bool = True,
-                   progress: bool = True, device: str | torch.device = "cpu") -> list[dict[str, Any]]:
-    """Per-sample metric rows of a model (``kind`` "full": the whole protocol; "gaze": raw angle)."""
+                   progress: bool = True, device: str | torch.device = "cpu",
+                   on_sample: SampleHook | None = None) -> list[dict[str, Any]]:
+    """Per-sample metric rows of a model (``kind`` "full": the whole protocol; "gaze": raw angle);
+    ``on_sample`` sees each prediction (:data:`SampleHook`)."""
     was_training = model.training
     model.eval()
     n = len(ds) if max_samples <= 0 else min(max_samples, len(ds))
@@ -118,11 +138,15 @@ def evaluate_model(model: nn.Module, ds: GFIEDataset, kind: str, batch_size: int
             if kind == "full":
                 heat = out["heatmap"][:, 0].float().cpu().numpy()
                 for j, i in enumerate(idx):
-                    row = _row(ds, int(i), heat[j], gaze[j], with_auc)
-                    row["gaze_angle_deg"] = float(raw[j])
-                    rows.append(row)
+                    rows.append(_row(ds, int(i), heat[j], gaze[j], with_auc, on_sample,
+                                     extra={"gaze_angle_deg": float(raw[j])}))
             else:
-                rows.extend({"index": int(i), "gaze_angle_deg": float(a)} for i, a in zip(idx, raw))
+                for j, i in enumerate(idx):
+                    row = {"index": int(i), "gaze_angle_deg": float(raw[j])}
+                    if on_sample is not None:
+                        on_sample({"index": int(i), "heatmap": None, "gaze": gaze[j].astype(np.float64),
+                                   "point": None, "direction": None, "row": row})
+                    rows.append(row)
     finally:
         model.train(was_training)
     return rows
