@@ -1,4 +1,4 @@
-"""``python -m gtd train|evaluate|models``: thin entry points (parse, build, run)."""
+"""``python -m gtd train|evaluate|visualize|models``: thin entry points (parse, build, run)."""
 
 from __future__ import annotations
 
@@ -63,10 +63,42 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
                    help="RUN/model.pt (or RUN), or one of: oracle, center, random")
     p.add_argument("--out", default="", help="write the summary JSON here (default: print only)")
     p.add_argument("--per-sample", default="", metavar="CSV", help="also write one row per sample")
+    p.add_argument("--report", default="", metavar="DIR",
+                   help="also write a report folder: index.html with histograms, metrics by distance, "
+                        "gaze yaw, activity and persons, and the worst cases (see gtd.report)")
     p.add_argument("--max-samples", type=int, default=0, help="evaluate the first N rows only (0 = all)")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--num-workers", type=int, default=0)
     p.add_argument("--seed", type=int, default=0, help="seed of the random predictor")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
+    p.add_argument("--device", default="auto")
+
+
+def _add_visualize(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("visualize", help="draw predictions in the paper's four-panel figure",
+                       description="Per chosen sample: the depth input, the normalised skeleton, the "
+                                   "blurred scene with the heatmap and 2D targets, and the point cloud "
+                                   "with the true (red) and predicted (blue) gaze rays (off-screen "
+                                   "OpenGL); plus a contact sheet and, with --ply, PLY files.")
+    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
+    p.add_argument("--split", default="test", help="train, valid or test (default test)")
+    p.add_argument("--predictor", required=True,
+                   help="RUN/model.pt (or RUN) of a full pipeline, or one of: oracle, center, random")
+    p.add_argument("--out", required=True, help="output folder (written whole; a previous one is replaced)")
+    p.add_argument("--n", type=int, default=16, help="number of samples to draw (default 16)")
+    p.add_argument("--select", default="worst", choices=("worst", "best", "random"),
+                   help="which samples: worst or best by --by, or random with --seed (default worst)")
+    p.add_argument("--by", default="dist_3d",
+                   choices=("dist_3d", "angle_deg", "dist_2d", "auc", "gaze_angle_deg"),
+                   help="metric that ranks the samples (default dist_3d)")
+    p.add_argument("--ply", action="store_true",
+                   help="also write each sample's coloured point cloud and gaze rays as PLY files")
+    p.add_argument("--max-samples", type=int, default=0, help="choose among the first N rows only (0 = all)")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--num-workers", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of --select random and of the random predictor")
+    p.add_argument("--gl", default=None, choices=("auto", "egl", "osmesa"),
+                   help="OpenGL platform of the point-cloud view (default: as the generator chooses)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
     p.add_argument("--device", default="auto")
 
@@ -79,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
     _add_evaluate(sub)
+    _add_visualize(sub)
     sub.add_parser("models", help="list the registered models")
     return parser
 
@@ -132,10 +165,16 @@ def _run_evaluate(a: argparse.Namespace) -> int:
         raise ValueError("--max-samples and --num-workers must be >= 0, --batch-size >= 1")
     if a.threads:
         torch.set_num_threads(a.threads)
+    report = None
+    if a.report:
+        from gtd.report import ReportBuilder
+
+        report = ReportBuilder(a.report)  # checks the folder before the evaluation
+    hook = report.on_sample if report is not None else None
     if a.predictor in BASELINES:
         ds = GFIEDataset(a.root, a.split, DataConfig(keypoints=None, head_crop_size=None), train=False)
         rows = evaluate_baseline(a.predictor, ds, seed=a.seed, max_samples=a.max_samples,
-                                 progress=not a.quiet)
+                                 progress=not a.quiet, on_sample=hook)
         info = {"predictor": a.predictor}
     else:
         ckpt = read_checkpoint(a.predictor)
@@ -146,7 +185,8 @@ def _run_evaluate(a: argparse.Namespace) -> int:
         data_cfg = DataConfig(**ckpt["data_config"])
         ds = GFIEDataset(a.root, a.split, data_cfg, train=False)
         rows = evaluate_model(model, ds, ckpt["kind"], batch_size=a.batch_size, num_workers=a.num_workers,
-                              max_samples=a.max_samples, progress=not a.quiet, device=device)
+                              max_samples=a.max_samples, progress=not a.quiet, device=device,
+                              on_sample=hook)
         info = {"predictor": ckpt["path"], "model": ckpt.get("model_name"), "kind": ckpt["kind"],
                 "epoch": ckpt.get("epoch")}
     summary = {**summarize(rows), **info, "split": a.split, "root": str(a.root)}
@@ -154,7 +194,24 @@ def _run_evaluate(a: argparse.Namespace) -> int:
         _write_json(a.out, summary)
     if a.per_sample:
         _write_rows(a.per_sample, rows)
+    if report is not None:
+        report.write(rows, summary, ds, progress=not a.quiet)
     print(json.dumps(summary))
+    return 0
+
+
+def _run_visualize(a: argparse.Namespace) -> int:
+    import torch
+
+    from gtd.visualize import visualize
+
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    m = visualize(a.root, a.split, a.predictor, a.out, n=a.n, select=a.select, by=a.by, ply=a.ply,
+                  max_samples=a.max_samples, seed=a.seed, batch_size=a.batch_size, num_workers=a.num_workers,
+                  device=a.device, platform=a.gl, progress=not a.quiet)
+    print(f"wrote {len(m['samples'])} figures and contact_sheet.png to {a.out} "
+          f"({a.select} {len(m['samples'])} of {m['n_evaluated']} rows by {a.by})")
     return 0
 
 
@@ -172,6 +229,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run_train(a)
         if a.command == "evaluate":
             return _run_evaluate(a)
+        if a.command == "visualize":
+            return _run_visualize(a)
         from gtd.models import list_models
 
         print("\n".join(list_models()))

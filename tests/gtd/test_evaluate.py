@@ -9,8 +9,9 @@ import sys
 import numpy as np
 import pytest
 
+from gtd import metrics
 from gtd.data import DataConfig, GFIEDataset
-from gtd.evaluate import evaluate_baseline, summarize
+from gtd.evaluate import evaluate_baseline, evaluate_model, summarize
 
 
 @pytest.fixture(scope="module")
@@ -77,3 +78,40 @@ def test_evaluate_cli_rejects_non_checkpoint(tiny_dataset, tmp_path):
                         "--predictor", str(bad)], capture_output=True, text=True)
     assert r.returncode == 2 and "cannot read checkpoint" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_on_sample_hook_sees_what_was_scored(test_split):
+    seen = []
+    rows = evaluate_baseline("oracle", test_split, max_samples=6, progress=False, on_sample=seen.append)
+    assert [p["row"] for p in seen] == rows and [p["index"] for p in seen] == list(range(6))
+    for p in seen:
+        r, ev = p["row"], test_split.load_eval(p["index"])
+        assert p["heatmap"].shape == (64, 64)
+        np.testing.assert_allclose(p["gaze"], ev["gaze_vec"])  # the oracle's gaze is the truth
+        assert p["point"].tolist() == [r["pred_X"], r["pred_Y"], r["pred_Z"]]
+        assert p["direction"].tolist() == [r["pred_gx"], r["pred_gy"], r["pred_gz"]]
+        assert metrics.dist_2d(p["heatmap"], ev["target_uv"]) == r["dist_2d"]
+
+
+@pytest.mark.slow
+def test_on_sample_hook_of_models(tiny_dataset, full_checkpoint, gaze_checkpoint):
+    from gtd.checkpoint import model_from_checkpoint, read_checkpoint
+
+    for path, kind in ((full_checkpoint, "full"), (gaze_checkpoint, "gaze")):
+        ck = read_checkpoint(path)
+        assert ck["kind"] == kind
+        ds = GFIEDataset(tiny_dataset, "test", DataConfig(**ck["data_config"]), train=False)
+        seen = []
+        rows = evaluate_model(model_from_checkpoint(ck), ds, kind, batch_size=4, max_samples=5,
+                              progress=False, on_sample=seen.append)
+        assert [p["row"] for p in seen] == rows and len(rows) == min(5, len(ds)) > 0
+        for p in seen:
+            angle = metrics.angle_error_deg(p["gaze"], ds.load_eval(p["index"])["gaze_vec"])
+            assert angle == pytest.approx(p["row"]["gaze_angle_deg"], abs=1e-3)
+            if kind == "full":
+                assert p["heatmap"].ndim == 2 and "gaze_angle_deg" in p["row"] and "dist_3d" in p["row"]
+                target_uv = ds.load_eval(p["index"])["target_uv"]
+                assert metrics.dist_2d(p["heatmap"], target_uv) == p["row"]["dist_2d"]
+            else:
+                assert p["heatmap"] is None and p["point"] is None
+                assert set(p["row"]) == {"index", "gaze_angle_deg"}
