@@ -223,11 +223,13 @@ def _group_figure(path: Path, title: str, stats: dict[str, Any], metrics: list[s
     from matplotlib.figure import Figure
 
     labels = stats["labels"]
-    width = max(3.0, 0.45 * len(labels) + 1.5)
-    fig = Figure(figsize=(width * len(metrics), 3.4), dpi=100, layout="constrained")
+    width = max(3.5, 0.45 * len(labels) + 1.5)  # inches per panel
+    cols = min(len(metrics), 2)
+    rows = math.ceil(len(metrics) / cols)
+    fig = Figure(figsize=(width * cols, 3.2 * rows + 0.3), dpi=100, layout="constrained")
     x = np.arange(len(labels))
     for k, m in enumerate(metrics):
-        ax = fig.add_subplot(1, len(metrics), k + 1)
+        ax = fig.add_subplot(rows, cols, k + 1)
         ax.bar(x, stats["mean"][m], yerr=stats["sem"][m], color="#6a8fbf", capsize=3)
         ticks = [f"{lab}\nn={n}" for lab, n in zip(labels, stats["n"], strict=True)]
         many = len(labels) > 4
