@@ -6,6 +6,7 @@ import argparse
 import json
 import logging
 import sys
+from typing import NoReturn
 
 from synthgaze.gfie import atomic_write, write_csv
 
@@ -13,34 +14,39 @@ PROG = "python -m gtd"
 
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
+    from gtd.presets import KEYPOINT_SOURCES, PRESETS, SCHEDULES, VARIANTS
+
     p = sub.add_parser("train", help="train a gaze module or the full pipeline",
                        description="Train on a GFIE-layout folder (synthgaze's output or the real GFIE). "
-                                   "Rerunning the same command resumes an interrupted run.")
+                                   "Rerunning the same command resumes an interrupted run, exactly.")
     p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
     p.add_argument("--out", required=True, help="run folder: last.pt, model.pt, metrics.csv, curves.png")
     p.add_argument("--stage", default="full", choices=("gaze", "full"),
                    help="gaze: the gaze module alone (cosine loss); full: the whole pipeline (default)")
-    p.add_argument("--variant", default="posedepth", choices=("posedepth", "posedepth_full", "headcrop"),
+    p.add_argument("--variant", default="", choices=VARIANTS,
                    help="gaze module: upper-body pose + depth (paper), 17-joint pose + depth (ablation), "
-                        "or GFIE's head-crop baseline (default posedepth)")
-    p.add_argument("--preset", default="cpu", choices=("paper", "cpu"),
-                   help="paper: ResNet-50s at 224 px, the paper's batch sizes/epochs (GPU); "
-                        "cpu: ResNet-18s at 64 px (default)")
+                        "or GFIE's head-crop baseline (default posedepth, or --init-from's)")
+    p.add_argument("--preset", default="", choices=tuple(PRESETS),
+                   help="; ".join(f"{k}: {v.description}" for k, v in PRESETS.items())
+                        + " (default cpu). With --init-from it sets the optimisation only")
     p.add_argument("--model", default="", help="registry name overriding stage/variant/preset (see 'models')")
     p.add_argument("--init-from", default="", metavar="CKPT",
                    help="start from a checkpoint: a gaze-stage one for the multi-stage regime, "
-                        "a full one to fine-tune (e.g. synthgaze -> GFIE); none = end-to-end")
+                        "a full one to fine-tune (e.g. synthgaze -> GFIE; its architecture and data "
+                        "configuration are kept); none = end-to-end")
     p.add_argument("--epochs", type=int, default=0, help="default: the preset's")
     p.add_argument("--batch-size", type=int, default=0, help="default: the preset's")
-    p.add_argument("--lr", type=float, default=0.0, help="default: the preset's (paper 1e-4, cpu 5e-4)")
-    p.add_argument("--weight-decay", type=float, default=1e-4)
-    p.add_argument("--w-heat", type=float, default=10000.0, help="heatmap MSE weight")
-    p.add_argument("--w-gaze", type=float, default=10.0, help="cosine gaze loss weight")
+    p.add_argument("--lr", type=float, default=0.0, help="peak learning rate (default: the preset's)")
+    p.add_argument("--schedule", default="", choices=SCHEDULES, help="learning-rate schedule (default: the preset's)")
+    p.add_argument("--weight-decay", type=float, default=-1.0, help="default: the preset's (1e-4)")
+    p.add_argument("--w-heat", type=float, default=-1.0, help="heatmap MSE weight (default: the preset's, 10000)")
+    p.add_argument("--w-gaze", type=float, default=-1.0, help="cosine gaze loss weight (default: the preset's, 10)")
     p.add_argument("--pretrained", default="",
-                   help="backbone weights: imagenet (torchvision; random init with a warning if they "
-                        "cannot be loaded), none, or a .pth file; default: the preset's")
-    p.add_argument("--keypoints", default="detected", choices=("detected", "exact"),
-                   help="which 2D key points to read from the extras (default: detector-like)")
+                   help="backbone weights: imagenet (torchvision's; an error if they cannot be loaded), "
+                        "none (random initialisation) or a .pth file; default: the preset's")
+    p.add_argument("--keypoints", default="", choices=KEYPOINT_SOURCES,
+                   help="which 2D key points to read from the extras (default: detected, the detector-like "
+                        "ones or a pose estimator's)")
     p.add_argument("--no-blur", action="store_true",
                    help="do not blur the head in the scene image (ablation)")
     p.add_argument("--no-augment", action="store_true", help="no crop/flip/colour/head-box augmentation")
@@ -60,7 +66,10 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
     p.add_argument("--split", default="test", help="train, valid or test (default test)")
     p.add_argument("--predictor", required=True,
-                   help="RUN/model.pt (or RUN), or one of: oracle, center, random")
+                   help="RUN/model.pt (or RUN); a reference: oracle, center, random, cone (the true "
+                        "gaze's field-of-view cone as the heatmap), kp-mlp (an MLP on the key points, "
+                        "fitted on the training split, with its cone); or cone:RUN/model.pt (a model's "
+                        "gaze with its cone instead of its heatmap)")
     p.add_argument("--out", default="", help="write the summary JSON here (default: print only)")
     p.add_argument("--per-sample", default="", metavar="CSV", help="also write one row per sample")
     p.add_argument("--report", default="", metavar="DIR",
@@ -103,8 +112,19 @@ def _add_visualize(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="auto")
 
 
+class UsageError(Exception):
+    """Bad command-line input; the message is the whole explanation."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors raise :class:`UsageError` (main prints them as one line)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: error: {message}")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="Privacy-preserving 3D gaze target detection "
+    parser = _Parser(prog=PROG, description="Privacy-preserving 3D gaze target detection "
                                      "(upper-body pose + depth) on GFIE-layout datasets.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     parser.add_argument("-q", "--quiet", action="store_true", help="warnings only, no progress bars")
@@ -120,15 +140,15 @@ def _run_train(a: argparse.Namespace) -> int:
     from gtd.train import TrainConfig, train
 
     cfg = TrainConfig(root=a.root, out=a.out, stage=a.stage, variant=a.variant, preset=a.preset,
-                      model=a.model, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
+                      model=a.model, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, schedule=a.schedule,
                       weight_decay=a.weight_decay, w_heat=a.w_heat, w_gaze=a.w_gaze, seed=a.seed,
                       num_workers=a.num_workers, init_from=a.init_from, pretrained=a.pretrained,
-                      blur_head=not a.no_blur, augment=not a.no_augment, keypoints=a.keypoints,
+                      blur_head=False if a.no_blur else None, augment=not a.no_augment, keypoints=a.keypoints,
                       max_train=a.max_train, max_val=a.max_val, threads=a.threads, device=a.device)
     res = train(cfg, overwrite=a.overwrite, progress=not a.quiet)
     last = res["history"][-1] if res["history"] else {}
     shown = {k: round(v, 4) for k, v in last.items() if k.startswith("val_")}
-    print(f"trained {cfg.model or a.variant} -> {res['out']}/model.pt; last epoch validation: {shown}")
+    print(f"trained {res['config'].model} -> {res['out']}/model.pt; last epoch validation: {shown}")
     return 0
 
 
@@ -137,7 +157,7 @@ def _run_evaluate(a: argparse.Namespace) -> int:
 
     from gtd.checkpoint import model_from_checkpoint, read_checkpoint
     from gtd.data import DataConfig, GFIEDataset
-    from gtd.evaluate import BASELINES, evaluate_baseline, evaluate_model, summarize
+    from gtd.evaluate import REFERENCES, evaluate_baseline, evaluate_model, summarize
 
     if a.max_samples < 0 or a.batch_size < 1 or a.num_workers < 0:
         raise ValueError("--max-samples and --num-workers must be >= 0, --batch-size >= 1")
@@ -149,13 +169,17 @@ def _run_evaluate(a: argparse.Namespace) -> int:
 
         report = ReportBuilder(a.report)  # checks the folder before the evaluation
     hook = report.on_sample if report is not None else None
-    if a.predictor in BASELINES:
-        ds = GFIEDataset(a.root, a.split, DataConfig(keypoints=None, head_crop_size=None), train=False)
+    if a.predictor in REFERENCES:
+        kp = "detected" if a.predictor == "kp-mlp" else None
+        ds = GFIEDataset(a.root, a.split, DataConfig(keypoints=kp, head_crop_size=None), train=False)
+        train_ds = (GFIEDataset(a.root, "train", DataConfig(keypoints=kp, head_crop_size=None), train=False)
+                    if a.predictor == "kp-mlp" else None)
         rows = evaluate_baseline(a.predictor, ds, seed=a.seed, max_samples=a.max_samples,
-                                 progress=not a.quiet, on_sample=hook)
+                                 progress=not a.quiet, train_ds=train_ds, on_sample=hook)
         info = {"predictor": a.predictor}
     else:
-        ckpt = read_checkpoint(a.predictor)
+        cone = a.predictor.startswith("cone:")
+        ckpt = read_checkpoint(a.predictor[5:] if cone else a.predictor)
         model = model_from_checkpoint(ckpt)
         device = torch.device("cuda" if a.device == "auto" and torch.cuda.is_available() else
                               ("cpu" if a.device == "auto" else a.device))
@@ -164,9 +188,9 @@ def _run_evaluate(a: argparse.Namespace) -> int:
         ds = GFIEDataset(a.root, a.split, data_cfg, train=False)
         rows = evaluate_model(model, ds, ckpt["kind"], batch_size=a.batch_size, num_workers=a.num_workers,
                               max_samples=a.max_samples, progress=not a.quiet, device=device,
-                              on_sample=hook)
-        info = {"predictor": ckpt["path"], "model": ckpt.get("model_name"), "kind": ckpt["kind"],
-                "epoch": ckpt.get("epoch")}
+                              heatmap="cone" if cone else "model", on_sample=hook)
+        info = {"predictor": ("cone:" if cone else "") + ckpt["path"], "model": ckpt.get("model_name"),
+                "kind": ckpt["kind"], "epoch": ckpt.get("epoch")}
     summary = {**summarize(rows), **info, "split": a.split, "root": str(a.root)}
     if a.out:
         atomic_write(a.out, json.dumps(summary, indent=2) + "\n")
@@ -195,7 +219,11 @@ def _run_visualize(a: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    a = parser.parse_args(argv)
+    try:
+        a = parser.parse_args(argv)
+    except UsageError as e:
+        print(f"{e} (see --help)", file=sys.stderr)
+        return 2
     level = logging.DEBUG if a.verbose else (logging.WARNING if a.quiet else logging.INFO)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     from gtd.checkpoint import CheckpointError
@@ -213,8 +241,8 @@ def main(argv: list[str] | None = None) -> int:
 
         print("\n".join(list_models()))
         return 0
-    except (TrainError, DatasetError, CheckpointError, ValueError, FileNotFoundError) as e:
-        print(f"{PROG} {a.command}: error: {e}", file=sys.stderr)
+    except (TrainError, DatasetError, CheckpointError, ValueError, OSError) as e:
+        print(f"{PROG} {a.command}: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{PROG} {a.command}: interrupted; rerun the same command to resume", file=sys.stderr)

@@ -39,9 +39,10 @@ import cv2
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
 
 from gtd import transforms as T
-from gtd.geometry import KEYPOINT_MIN_CONF, POSE_JOINTS, normalize_pose
+from gtd.geometry import KEYPOINT_MIN_CONF, POSE_JOINTS, keypoints_3d, normalize_pose
 from synthgaze.gfie import (  # noqa: F401  (re-exported: gtd's readers are the format module's)
     CAMERA_FILE,
     GFIE_COLUMNS,
@@ -199,7 +200,9 @@ class GFIEDataset(Dataset):
     - ``depth`` (1, S, S): metres, bicubic from full resolution, 0 = invalid
       (:func:`gtd.transforms.resize_depth`: invalid pixels never bleed into valid ones).
     - ``keypoints`` (J, 2), ``keypoints_valid`` (J,) bool: :func:`gtd.geometry.normalize_pose`
-      of the (cropped, flipped) key points; only when ``config.keypoints`` is set.
+      of the (cropped, flipped) key points; ``keypoints_conf`` (J,) their confidences (0 where
+      invalid); ``keypoints_3d`` (J, 3) metres relative to the eye, ``keypoints_3d_valid``
+      (J,) bool: :func:`gtd.geometry.keypoints_3d`; only when ``config.keypoints`` is set.
     - ``head_crop`` (3, Sh, Sh): the UNBLURRED head box grown by 10%, ImageNet-normalised;
       only when ``config.head_crop_size`` is set.
     - ``eye_xyz``, ``target_xyz`` (3,): metres, camera frame. ``gaze_vec`` (3,): unit vector
@@ -260,7 +263,7 @@ class GFIEDataset(Dataset):
         self._depth_ext = ".npy"
         self.image_size: tuple[int, int] | None = None  # (W, H) of the first frame
         if self._n == 0:
-            log.warning("%s has no rows: the %s split of %s is empty", ann, self.split, self.root)
+            log.info("%s has no rows: the %s split of %s is empty", ann, self.split, self.root)
             return
         # What the first row tells about the whole split.
         self._depth_ext = None
@@ -278,11 +281,47 @@ class GFIEDataset(Dataset):
             if not self.has_extras:
                 raise DatasetError(f"DataConfig.keypoints={config.keypoints!r} needs key points, but "
                                    f"{self.root / 'extras' / self.split} does not exist. {KEYPOINTS_HOWTO}")
-            self._keypoints(0)
+            self.keypoints(0)
         depth0 = read_depth(self._path("depth", 0, self._depth_ext), mmap=True)
         self.image_size = (int(depth0.shape[1]), int(depth0.shape[0]))
         log.info("GFIE %s split of %s: %d rows, %dx%d, depth %s, extras %s, train=%s", self.split, self.root,
                  self._n, *self.image_size, self._depth_ext, "yes" if self.has_extras else "no", self.train)
+
+    def preflight(self, progress: bool = False) -> None:
+        """Check every file the split's rows refer to, before any training or evaluation step.
+
+        Reads headers only (image and depth sizes; an ``.npy`` depth map is memory-mapped, not
+        loaded) and, when the model reads key points, every extras JSON: each row's rgb and
+        depth exist, are readable and have the same size, and its key points are there. A
+        split of 1920x1080 GFIE frames takes a few milliseconds per frame.
+
+        Raises:
+            DatasetError: the first problem, naming the file and the row.
+        """
+        from PIL import Image, UnidentifiedImageError
+
+        seen: dict[Path, tuple[int, int]] = {}
+        for i in tqdm(range(self._n), desc=f"checking {self.split}", unit="row", disable=not progress):
+            rgb = self._path("rgb", i, ".jpg")
+            if rgb not in seen:
+                depth_path = self._depth_path(i)
+                if depth_path.stat().st_size == 0:
+                    raise DatasetError(f"depth file {depth_path} is empty (row {i})")
+                d = read_depth(depth_path, mmap=True)
+                try:
+                    with Image.open(rgb) as im:
+                        size = im.size
+                except FileNotFoundError:
+                    raise DatasetError(f"missing image {rgb} (row {i})") from None
+                except (OSError, UnidentifiedImageError) as e:
+                    raise DatasetError(f"cannot read image {rgb} (row {i}): {e}") from None
+                if size != (d.shape[1], d.shape[0]):
+                    raise DatasetError(f"image {rgb} is {size[0]}x{size[1]} but its depth map {depth_path} "
+                                       f"is {d.shape[1]}x{d.shape[0]} (row {i})")
+                seen[rgb] = size
+            if self.config.keypoints is not None:
+                self.keypoints(i)
+        self._extras_cache.clear()
 
     # -- bookkeeping -------------------------------------------------------------------
 
@@ -355,7 +394,7 @@ class GFIEDataset(Dataset):
             return k
         return self._intrinsics.copy()
 
-    def _keypoints(self, i: int) -> np.ndarray:
+    def keypoints(self, i: int) -> np.ndarray:
         """(17, 3) float64 [u, v, conf] pixels of row ``i``'s person, NaN where missing."""
         p = self._path("extras", i, ".json")
         ex = self._extras(i)
@@ -388,7 +427,7 @@ class GFIEDataset(Dataset):
             target_uv=np.array([c["gaze_u"][i], c["gaze_v"][i]]),
             eye_xyz=np.array([c["eye_X"][i], c["eye_Y"][i], c["eye_Z"][i]]),
             target_xyz=np.array([c["gaze_X"][i], c["gaze_Y"][i], c["gaze_Z"][i]]),
-            keypoints=self._keypoints(i) if self.config.keypoints is not None else None,
+            keypoints=self.keypoints(i) if self.config.keypoints is not None else None,
             other_boxes=ob,
         )
 
@@ -513,9 +552,12 @@ def frame_inputs(scene: np.ndarray, depth: np.ndarray, g: T.Geometry, config: Da
 
     Returns:
         ``image`` (3, S, S) ImageNet-normalised (head boxes blurred when ``config.blur_head``),
-        ``head_mask`` (1, S, S), ``depth`` (1, S, S) metres (0 = invalid), ``keypoints`` (J, 2)
-        and ``keypoints_valid`` (J,) when ``g.keypoints`` is given, ``head_crop`` (3, Sh, Sh)
-        when given, and float32 ``eye_xyz`` (3,) metres, ``eye_uv`` (2,) and ``head_box`` (4,)
+        ``head_mask`` (1, S, S), ``depth`` (1, S, S) metres (0 = invalid); when ``g.keypoints``
+        is given ``keypoints`` (J, 2) and ``keypoints_valid`` (J,) bool
+        (:func:`gtd.geometry.normalize_pose`), ``keypoints_conf`` (J,) the confidences in [0, 1]
+        (0 where invalid), ``keypoints_3d`` (J, 3) metres relative to the eye and
+        ``keypoints_3d_valid`` (J,) bool (:func:`gtd.geometry.keypoints_3d`); ``head_crop``
+        (3, Sh, Sh) when given; and float32 ``eye_xyz`` (3,) metres, ``eye_uv`` (2,) and ``head_box`` (4,)
         normalised by ``(W, H)``, ``intrinsics`` (4,) px, ``full_size`` (2,) ``[W, H]``.
     """
     s = config.image_size
@@ -534,8 +576,12 @@ def frame_inputs(scene: np.ndarray, depth: np.ndarray, g: T.Geometry, config: Da
     }
     if g.keypoints is not None:
         kp, valid = normalize_pose(g.keypoints, config.joints, config.keypoint_min_conf)
-        out["keypoints"] = torch.from_numpy(kp)
-        out["keypoints_valid"] = torch.from_numpy(valid)
+        conf = np.clip(np.nan_to_num(g.keypoints[:len(valid), 2]), 0.0, 1.0) * valid
+        k3, v3 = keypoints_3d(g.keypoints, depth, g.intrinsics, g.eye_xyz, config.joints,
+                              config.keypoint_min_conf)
+        out.update(keypoints=torch.from_numpy(kp), keypoints_valid=torch.from_numpy(valid),
+                   keypoints_conf=torch.from_numpy(conf.astype(np.float32)),
+                   keypoints_3d=torch.from_numpy(k3), keypoints_3d_valid=torch.from_numpy(v3))
     if head_crop is not None:
         out["head_crop"] = torch.from_numpy(T.to_chw_normalized(images[1]))
     size2 = np.array([w, h], dtype=np.float64)

@@ -14,6 +14,12 @@ retrieved direction, AUC, 2D distance). Predictors:
   centre of the point cloud (mean of the valid 3D points), the paper's Center baseline.
 - ``random``: the heatmap peaks at a uniformly random pixel and the gaze points at a
   uniformly random valid 3D point (the paper's Random baseline), seeded by ``--seed``.
+- ``cone``: the true gaze, and its field-of-view cone ``V^3`` over the full-resolution depth as
+  the heatmap (:func:`gtd.geometry.cone_heatmap`): what the FoV maps hold at best.
+- ``kp-mlp``: the gaze of a small MLP on the 2D key points alone, fitted on the dataset's
+  training split (:mod:`gtd.references`), and its cone as the heatmap.
+- ``cone:RUN/model.pt``: a checkpoint's gaze with its cone as the heatmap instead of the
+  model's own: what the heatmap module adds over its input.
 
 Besides ``angle_deg`` (the protocol's angle of the retrieved direction), model rows carry
 ``gaze_angle_deg``, the angle of the network's raw gaze vector.
@@ -36,11 +42,13 @@ from tqdm import tqdm
 
 from gtd import metrics
 from gtd.data import GFIEDataset, make_loader
+from gtd.geometry import cone_heatmap
 from gtd.transforms import gaussian_heatmap
 
 log = logging.getLogger(__name__)
 
-BASELINES = ("oracle", "center", "random")
+BASELINES = ("oracle", "center", "random", "cone")  # need nothing but the annotations and depth
+REFERENCES = (*BASELINES, "kp-mlp")  # kp-mlp also needs key points and the training split
 HEATMAP_SIZE = 64  # heatmap side of the reference predictors (GFIE's output size)
 
 # Called once per evaluated sample with a dict: ``index`` (int, dataset row); ``heatmap`` (h, w)
@@ -57,6 +65,8 @@ def _baseline_prediction(kind: str, ev: dict[str, Any], rng: np.random.Generator
     eye = np.asarray(ev["eye_xyz"], dtype=np.float64)
     if kind == "oracle":
         return gaussian_heatmap(np.asarray(ev["target_uv"]), HEATMAP_SIZE, 3.0), ev["gaze_vec"]
+    if kind == "cone":
+        return cone_heatmap(ev["depth"], ev["intrinsics"], eye, ev["gaze_vec"], HEATMAP_SIZE), ev["gaze_vec"]
     depth = ev["depth"]
     valid = depth > 0
     fx, fy, cx, cy = ev["intrinsics"]
@@ -99,18 +109,37 @@ def _row(ds: GFIEDataset, i: int, heatmap: np.ndarray, gaze: np.ndarray, with_au
 
 def evaluate_baseline(kind: str, ds: GFIEDataset, seed: int = 0, max_samples: int = 0,
                       with_auc: bool = True, progress: bool = True,
+                      train_ds: GFIEDataset | None = None,
                       on_sample: SampleHook | None = None) -> list[dict[str, Any]]:
-    """Per-sample metric rows of a reference predictor (see the module docstring);
-    ``on_sample`` sees each prediction (:data:`SampleHook`)."""
-    if kind not in BASELINES:
-        raise ValueError(f"unknown predictor {kind!r}; use one of {BASELINES} or a checkpoint")
+    """Per-sample metric rows of a reference predictor (see the module docstring); ``on_sample``
+    sees each prediction (:data:`SampleHook`).
+
+    ``kp-mlp`` needs ``ds`` to read key points and ``train_ds`` (the training split, same key
+    points) to fit the MLP on; its rows also carry ``gaze_angle_deg``, the MLP's raw angle.
+    """
+    if kind not in REFERENCES:
+        raise ValueError(f"unknown predictor {kind!r}; use one of {REFERENCES} or a checkpoint")
     n = len(ds) if max_samples <= 0 else min(max_samples, len(ds))
+    mlp_gaze = None
+    if kind == "kp-mlp":
+        from gtd.references import KeypointMLPConfig, fit_keypoint_mlp
+
+        if train_ds is None:
+            raise ValueError("the kp-mlp predictor needs the training split to fit on (train_ds)")
+        mlp = fit_keypoint_mlp(train_ds, KeypointMLPConfig(seed=seed), progress=progress)
+        mlp_gaze = mlp.predict(np.stack([ds.keypoints(i) for i in range(n)]))
     out = []
     for i in tqdm(range(n), desc=f"evaluate {kind}", disable=not progress, unit="sample"):
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(i,)))
         ev = ds.load_eval(i)
-        heat, gaze = _baseline_prediction(kind, ev, rng)
-        out.append(_row(ds, i, heat, gaze, with_auc, on_sample))
+        if mlp_gaze is not None:
+            gaze = mlp_gaze[i]
+            heat = cone_heatmap(ev["depth"], ev["intrinsics"], ev["eye_xyz"], gaze, HEATMAP_SIZE)
+            extra = {"gaze_angle_deg": float(metrics.angle_error_deg(gaze, ev["gaze_vec"]))}
+            out.append(_row(ds, i, heat, gaze, with_auc, on_sample, extra))
+        else:
+            heat, gaze = _baseline_prediction(kind, ev, rng)
+            out.append(_row(ds, i, heat, gaze, with_auc, on_sample))
     return out
 
 
@@ -118,9 +147,15 @@ def evaluate_baseline(kind: str, ds: GFIEDataset, seed: int = 0, max_samples: in
 def evaluate_model(model: nn.Module, ds: GFIEDataset, kind: str, batch_size: int = 32,
                    num_workers: int = 0, max_samples: int = 0, with_auc: bool = True,
                    progress: bool = True, device: str | torch.device = "cpu",
-                   on_sample: SampleHook | None = None) -> list[dict[str, Any]]:
-    """Per-sample metric rows of a model (``kind`` "full": the whole protocol; "gaze": raw angle);
-    ``on_sample`` sees each prediction (:data:`SampleHook`)."""
+                   heatmap: str = "model", on_sample: SampleHook | None = None) -> list[dict[str, Any]]:
+    """Per-sample metric rows of a model; ``on_sample`` sees each prediction (:data:`SampleHook`).
+
+    ``kind`` "full": the whole protocol on the pipeline's heatmap and gaze; "gaze": the raw
+    gaze angle only, unless ``heatmap="cone"``: then any model's gaze goes through the whole
+    protocol with its field-of-view cone as the heatmap (``cone:RUN`` predictors).
+    """
+    if heatmap not in ("model", "cone"):
+        raise ValueError(f"heatmap must be 'model' or 'cone', got {heatmap!r}")
     was_training = model.training
     model.eval()
     n = len(ds) if max_samples <= 0 else min(max_samples, len(ds))
@@ -135,7 +170,13 @@ def evaluate_model(model: nn.Module, ds: GFIEDataset, kind: str, batch_size: int
             gt = batch["gaze_vec"].cpu().numpy()
             raw = metrics.angle_error_deg(gaze, gt)
             idx = batch["index"].cpu().numpy()
-            if kind == "full":
+            if heatmap == "cone":
+                for j, i in enumerate(idx):
+                    ev = ds.load_eval(int(i))
+                    hm = cone_heatmap(ev["depth"], ev["intrinsics"], ev["eye_xyz"], gaze[j], HEATMAP_SIZE)
+                    rows.append(_row(ds, int(i), hm, gaze[j], with_auc, on_sample,
+                                     extra={"gaze_angle_deg": float(raw[j])}))
+            elif kind == "full":
                 heat = out["heatmap"][:, 0].float().cpu().numpy()
                 for j, i in enumerate(idx):
                     rows.append(_row(ds, int(i), heat[j], gaze[j], with_auc, on_sample,

@@ -99,8 +99,10 @@ def fov_maps(
     """GFIE's field-of-view maps of a gaze direction over a depth map.
 
     ``P`` = :func:`unproject_depth`, ``T = normalize(P - eye)``, ``V = ReLU(T . normalize(g))``;
-    returns ``[V, V ** alpha]``. Pixels of depth 0 are not masked (as GFIE): they unproject to
-    the camera origin and get the value of the direction from the eye to the camera.
+    returns ``[V, V ** alpha]``. Pixels of invalid depth (0, NaN, negative) get ``V = 0``: they
+    have no 3D point. (GFIE does not mask them, so they unproject to the camera origin and
+    get the value of the direction from the eye to the camera, which on speckled real depth
+    puts spurious peaks along every gaze that points back at the camera.)
     Differentiable with respect to ``gaze`` (and ``eye``, ``depth``), so an end-to-end model
     trains its gaze module through these maps.
 
@@ -121,12 +123,39 @@ def fov_maps(
     _check_batch("gaze", gaze, (b, 3))
     if not alpha >= 1.0:
         raise ValueError(f"alpha must be >= 1 (its gradient at V = 0 is undefined below 1), got {alpha}")
+    valid = depth > 0  # (B, 1, h, w); False for NaN too
+    depth = torch.where(valid, depth, torch.zeros((), dtype=depth.dtype, device=depth.device))
     points = unproject_depth(depth, intrinsics, full_size)  # (B, 3, h, w)
     e = eye.to(dtype=depth.dtype, device=depth.device).view(b, 3, 1, 1)
     t = F.normalize(points - e, dim=1)  # (B, 3, h, w); zero where P == eye
     g = F.normalize(gaze.to(dtype=depth.dtype, device=depth.device), dim=1).view(b, 3, 1, 1)
-    v = torch.relu((t * g).sum(dim=1, keepdim=True))  # (B, 1, h, w)
+    v = torch.relu((t * g).sum(dim=1, keepdim=True)) * valid  # (B, 1, h, w)
     return torch.cat([v, v.pow(alpha)], dim=1)
+
+
+def cone_heatmap(depth: np.ndarray, intrinsics: np.ndarray, eye: np.ndarray, gaze: np.ndarray,
+                 size: int = 64, alpha: float = 3.0) -> np.ndarray:
+    """The field-of-view cone used directly as a gaze-target heatmap (a geometric reference).
+
+    ``V ** alpha`` (:func:`fov_maps`) of the full-resolution depth map, area-averaged to
+    ``size x size``: every pixel scores how well the direction from the eye to its 3D point
+    agrees with the gaze, invalid depth scores 0.
+
+    Args:
+        depth: (H, W) float metres, NaN/<= 0 invalid. intrinsics: (4,) ``[fx, fy, cx, cy]``.
+        eye: (3,) metres. gaze: (3,) direction (any length > 0).
+
+    Returns:
+        (size, size) float32 in [0, 1].
+    """
+    d = torch.from_numpy(np.nan_to_num(np.asarray(depth, dtype=np.float32), nan=0.0, posinf=0.0,
+                                       neginf=0.0))[None, None]
+    h, w = d.shape[-2:]
+    k = torch.as_tensor(np.asarray(intrinsics, dtype=np.float32)).view(1, 4)
+    e = torch.as_tensor(np.asarray(eye, dtype=np.float32)).view(1, 3)
+    g = torch.as_tensor(np.asarray(gaze, dtype=np.float32)).view(1, 3)
+    v = fov_maps(d, e, g, k, torch.tensor([[float(w), float(h)]]), alpha=alpha)[:, 1:2]
+    return F.interpolate(v, size=(size, size), mode="area")[0, 0].numpy()
 
 
 def keypoint_valid(keypoints: np.ndarray, min_conf: float = KEYPOINT_MIN_CONF) -> np.ndarray:
@@ -135,6 +164,53 @@ def keypoint_valid(keypoints: np.ndarray, min_conf: float = KEYPOINT_MIN_CONF) -
     kp = np.asarray(keypoints, dtype=np.float64)
     conf = np.nan_to_num(kp[..., 2], nan=0.0)
     return np.isfinite(kp[..., :2]).all(axis=-1) & (conf > 0.0) & (conf >= min_conf)
+
+
+# Joints whose depth lies farther than this from the eye are taken to have hit the background
+# (or a sensor artefact) and count as invalid in :func:`keypoints_3d`.
+MAX_JOINT_DISTANCE_M = 2.0
+
+
+def keypoints_3d(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray, eye_xyz: np.ndarray,
+                 joints: str = "upper", min_conf: float = KEYPOINT_MIN_CONF) -> tuple[np.ndarray, np.ndarray]:
+    """The 2D key points lifted to 3D with the depth map, relative to the eye.
+
+    Each valid joint (:func:`keypoint_valid`) takes the median of the valid depth in a
+    window of ``(2r + 1)^2`` pixels around its pixel (``r = max(1, round(2 W / 640))``: 2 px
+    at 640x360, 6 px at 1920x1080), is unprojected with the intrinsics and expressed relative
+    to ``eye_xyz``. A joint without valid depth there, or farther than
+    :data:`MAX_JOINT_DISTANCE_M` from the eye (the window hit the background), is invalid.
+
+    Args:
+        keypoints: (17, 3) ``[u, v, conf]`` px (COCO-17). depth: (H, W) metres, NaN/<= 0 invalid
+            (a memory map is fine: only the windows are read). intrinsics: (4,) ``[fx, fy, cx, cy]``.
+        eye_xyz: (3,) metres, camera frame.
+
+    Returns:
+        ``(offsets, valid)``: (J, 3) float32 metres (0 where invalid) and (J,) bool; J = 13 or 17.
+    """
+    n_j = POSE_JOINTS[joints]
+    kp = np.asarray(keypoints, dtype=np.float64)[:n_j]
+    ok = keypoint_valid(kp, min_conf)
+    h, w = depth.shape
+    r = max(1, round(2 * w / 640))
+    fx, fy, cx, cy = (float(x) for x in np.asarray(intrinsics, dtype=np.float64).reshape(4))
+    eye = np.asarray(eye_xyz, dtype=np.float64).reshape(3)
+    out = np.zeros((n_j, 3), dtype=np.float32)
+    valid = np.zeros(n_j, dtype=bool)
+    for j in np.flatnonzero(ok):
+        c, row = int(np.floor(kp[j, 0] + 0.5)), int(np.floor(kp[j, 1] + 0.5))
+        if not (0 <= c < w and 0 <= row < h):
+            continue
+        win = np.asarray(depth[max(row - r, 0):row + r + 1, max(c - r, 0):c + r + 1], dtype=np.float64)
+        win = win[np.isfinite(win) & (win > 0)]
+        if win.size == 0:
+            continue
+        z = float(np.median(win))
+        p = np.array([(kp[j, 0] - cx) / fx * z, (kp[j, 1] - cy) / fy * z, z]) - eye
+        if np.linalg.norm(p) <= MAX_JOINT_DISTANCE_M:
+            out[j], valid[j] = p, True
+    return out, valid
 
 
 def _pose_numpy(kp: np.ndarray, n_joints: int, min_conf: float) -> tuple[np.ndarray, np.ndarray]:

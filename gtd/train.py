@@ -1,4 +1,4 @@
-"""Training: multi-stage (gaze module, then the full pipeline from it) or end-to-end.
+"""Training: multi-stage (gaze module, then the full pipeline from it), end-to-end, or fine-tuning.
 
 - ``stage="gaze"``: the gaze module alone, loss ``1 - cos(g, g_gt)`` (paper Sec. 3.4).
 - ``stage="full"``: the whole pipeline, loss ``w_heat * MSE(H, H_gt) + w_gaze * (1 - cos)``
@@ -6,21 +6,31 @@
   the multi-stage regime; with a full checkpoint it fine-tunes (e.g. synthgaze -> GFIE);
   without it, it is the end-to-end regime.
 
-Presets (``PRESETS``): ``paper`` is the paper's configuration (ResNet-50s at 224 px,
-ImageNet weights, Adam lr = weight decay = 1e-4, batch 128 / 30 epochs for the gaze
-module, batch 32 / 50 epochs for the pipeline; meant for a GPU); ``cpu`` keeps the same
-architectures with ResNet-18s at 64 px, random initialisation and lr 5e-4 (minutes on
-2 CPU cores). Every field can be
-overridden. The run folder holds ``last.pt`` (resumable after an interruption: rerun the
-same command), ``model.pt`` (best validation score), ``metrics.csv`` and ``curves.png``.
+Presets (:data:`PRESETS`) name, for each gaze-module variant, the registered model each stage
+builds, and the optimisation defaults: ``paper`` is the paper's configuration (ResNet-50s at
+224 px, ImageNet weights, Adam lr = weight decay = 1e-4, batch 128 / 30 epochs for the gaze
+module, batch 32 / 50 epochs for the pipeline; meant for a GPU); ``cpu`` is a recipe sized for
+a 2-core CPU (see its description). Every field can be overridden.
+
+With ``init_from``, the model's architecture and data configuration come from the checkpoint
+(backbones, image and heatmap sizes, priors, joints, blur), whatever ``--preset`` says: the
+preset then only sets the optimisation defaults. A flag that contradicts the checkpoint is an
+error that names the difference.
+
+The run folder holds ``last.pt`` (rerun the same command to resume; the resumed run is
+exactly the uninterrupted one: RNG states are saved too), ``model.pt`` (best validation
+score), ``metrics.csv`` and ``curves.png``.
 """
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import logging
 import math
+import random
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,35 +44,21 @@ from tqdm import tqdm
 from gtd.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from gtd.data import DataConfig, GFIEDataset, make_loader
 from gtd.evaluate import evaluate_model, summarize
-from gtd.models import create_model
+from gtd.models import PretrainedWeightsError, build_from_config, canonical_model_name, create_model
+from gtd.presets import (
+    DEFAULT_KEYPOINTS,
+    DEFAULT_PRESET,
+    DEFAULT_VARIANT,
+    KEYPOINT_SOURCES,
+    PRESETS,
+    SCHEDULES,
+    STAGES,
+    VARIANTS,
+    Preset,
+)
 from synthgaze.gfie import atomic_open, write_csv
 
 log = logging.getLogger(__name__)
-
-STAGES = ("gaze", "full")
-VARIANTS = {  # --variant -> registry stem (the pose+depth module of the paper, its 17-joint
-    "posedepth": "posedepth_r50",  # ablation, and GFIE's face-crop baseline)
-    "posedepth_full": "posedepth_r50_full",
-    "headcrop": "headcrop_r50",
-}
-
-
-@dataclass(frozen=True)
-class Preset:
-    suffix: str
-    epochs: dict[str, int]
-    batch_size: dict[str, int]
-    pretrained: str
-    lr: float
-
-
-PRESETS = {
-    "paper": Preset("", {"gaze": 30, "full": 50}, {"gaze": 128, "full": 32}, "imagenet", 1e-4),
-    # The CPU preset trains from random initialisation for a few hundred steps: a larger
-    # learning rate than the paper's 1e-4 converges in that budget.
-    "cpu": Preset("_cpu", {"gaze": 10, "full": 10}, {"gaze": 32, "full": 16}, "none", 5e-4),
-}
-
 
 class TrainError(ValueError):
     """A training configuration that cannot run (the message says how to fix it)."""
@@ -70,71 +66,162 @@ class TrainError(ValueError):
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Everything a run depends on (stored in every checkpoint). Zero/empty = preset default."""
+    """Everything a run depends on (stored in every checkpoint).
+
+    Zero, empty or None fields take their value from the checkpoint of ``init_from`` (the
+    architecture and data choices) or from the preset (the optimisation), see :func:`resolve`.
+    """
 
     root: str
     out: str
     stage: str = "full"
-    variant: str = "posedepth"
-    preset: str = "cpu"
-    model: str = ""  # registry name; default from stage, variant and preset
+    variant: str = ""  # posedepth | posedepth_full | headcrop; "" = from init_from, else posedepth
+    preset: str = ""  # "" = cpu (the optimisation defaults; the architecture too without init_from)
+    model: str = ""  # registry name; "" = the preset's for stage and variant
     epochs: int = 0
     batch_size: int = 0
-    lr: float = 0.0  # 0 = the preset's (paper: 1e-4)
-    weight_decay: float = 1e-4
-    w_heat: float = 10000.0
-    w_gaze: float = 10.0
+    lr: float = 0.0
+    weight_decay: float = -1.0  # < 0 = the preset's
+    schedule: str = ""
+    w_heat: float = -1.0  # < 0 = the preset's
+    w_gaze: float = -1.0
     seed: int = 0
     num_workers: int = 0
     init_from: str = ""
-    pretrained: str = ""  # "imagenet" | "none" | path to a .pth state_dict
-    blur_head: bool = True
+    pretrained: str = ""  # "imagenet" | "none" | path to a .pth state_dict; "" = the preset's
+    blur_head: bool | None = None  # None = from init_from, else True
     augment: bool = True
-    keypoints: str = "detected"  # "detected" | "exact"
+    keypoints: str = ""  # "detected" | "exact"; "" = from init_from, else detected
     max_train: int = 0  # cap on training rows (0 = all)
     max_val: int = 0  # cap on validation rows (0 = all)
     threads: int = 0  # torch CPU threads (0 = torch's default)
     device: str = "auto"
 
-    def resolved(self) -> TrainConfig:
-        """The config with every preset default filled in; validated."""
-        if self.stage not in STAGES:
-            raise TrainError(f"--stage must be one of {STAGES}, got {self.stage!r}")
-        if self.preset not in PRESETS:
-            raise TrainError(f"--preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
-        if self.variant not in VARIANTS:
-            raise TrainError(f"--variant must be one of {sorted(VARIANTS)}, got {self.variant!r}")
-        if self.keypoints not in ("detected", "exact"):
-            raise TrainError(f"--keypoints must be 'detected' or 'exact', got {self.keypoints!r}")
-        p = PRESETS[self.preset]
-        kind = "gaze" if self.stage == "gaze" else "gtd"
-        model = self.model or f"{kind}_{VARIANTS[self.variant]}{p.suffix}"
-        cfg = dataclasses.replace(
-            self, model=model, epochs=self.epochs or p.epochs[self.stage],
-            batch_size=self.batch_size or p.batch_size[self.stage],
-            pretrained=self.pretrained or p.pretrained, lr=self.lr or p.lr)
-        for name in ("epochs", "batch_size"):
-            if getattr(cfg, name) < 1:
-                raise TrainError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(cfg, name)}")
-        if not (cfg.lr > 0 and cfg.weight_decay >= 0 and cfg.w_heat >= 0 and cfg.w_gaze >= 0):
-            raise TrainError("--lr must be > 0 and --weight-decay, --w-heat, --w-gaze >= 0")
-        if cfg.num_workers < 0 or cfg.max_train < 0 or cfg.max_val < 0 or cfg.threads < 0:
-            raise TrainError("--num-workers, --max-train, --max-val and --threads must be >= 0")
-        return cfg
+
+RUN_FILES = ("last.pt", "model.pt", "metrics.csv", "curves.png")
+# Fields that do not change what a run computes (a resumed run may change them).
+_RUNTIME_FIELDS = ("out", "epochs", "num_workers", "threads", "device")
 
 
-def data_config_for(model: nn.Module, cfg: TrainConfig) -> DataConfig:
-    """The data pipeline a model declares (:class:`gtd.models.InputSpec`) plus the run's choices."""
+def _checkpoint_variant(ck: Mapping[str, Any]) -> str:
+    """The gaze-module variant of a checkpoint (from its training config, or its architecture)."""
+    v = (ck.get("train_config") or {}).get("variant")
+    if v in VARIANTS:
+        return v
+    mc = ck["model_config"]
+    gaze = mc.get("gaze", mc)
+    if gaze.get("arch") == "HeadCropGaze":
+        return "headcrop"
+    return "posedepth_full" if gaze.get("joints") == "full" else "posedepth"
+
+
+def resolve(cfg: TrainConfig) -> tuple[TrainConfig, dict[str, Any] | None]:
+    """Fill in every default and validate; returns the resolved config and the checkpoint of
+    ``init_from`` (read once), or None.
+
+    Raises:
+        TrainError: an invalid value, or a flag that contradicts ``init_from``'s checkpoint.
+    """
+    if cfg.stage not in STAGES:
+        raise TrainError(f"--stage must be one of {', '.join(STAGES)}, got {cfg.stage!r}")
+    for name, value, choices in (("preset", cfg.preset, PRESETS), ("variant", cfg.variant, VARIANTS),
+                                 ("keypoints", cfg.keypoints, KEYPOINT_SOURCES),
+                                 ("schedule", cfg.schedule, SCHEDULES)):
+        if value and value not in choices:
+            raise TrainError(f"--{name} must be one of {', '.join(choices)}, got {value!r}")
+    init = None
+    arch_preset = cfg.preset or DEFAULT_PRESET
+    variant, keypoints = cfg.variant, cfg.keypoints
+    blur = cfg.blur_head
+    if cfg.init_from:
+        try:
+            init = read_checkpoint(cfg.init_from)
+        except CheckpointError as e:
+            raise TrainError(f"--init-from: {e}") from None
+        kind = "gaze" if cfg.stage == "gaze" else "full"
+        if init["kind"] == "full" and kind == "gaze":
+            raise TrainError(f"--init-from {cfg.init_from} is a full-pipeline checkpoint; a gaze-stage run "
+                             "starts from a gaze checkpoint (or use --stage full to fine-tune it)")
+        ck_variant = _checkpoint_variant(init)
+        if variant and variant != ck_variant:
+            raise TrainError(f"--variant {variant} contradicts --init-from {cfg.init_from}, a {ck_variant} "
+                             "model; drop --variant (the architecture comes from the checkpoint)")
+        variant = ck_variant
+        tc = init.get("train_config") or {}
+        arch_preset = tc.get("preset") if tc.get("preset") in PRESETS else arch_preset
+        ck_data = init["data_config"]
+        if blur is not None and blur != ck_data.get("blur_head", True):
+            raise TrainError(f"{'--no-blur' if not blur else 'blurring'} contradicts --init-from "
+                             f"{cfg.init_from}, trained with blur_head={ck_data.get('blur_head', True)}")
+        blur = bool(ck_data.get("blur_head", True)) if blur is None else blur
+        keypoints = keypoints or ck_data.get("keypoints") or DEFAULT_KEYPOINTS
+    variant = variant or DEFAULT_VARIANT
+    keypoints = keypoints or DEFAULT_KEYPOINTS
+    opt = PRESETS[cfg.preset or arch_preset]
+    stage_models = PRESETS[arch_preset].models[variant]
+    model = stage_models[0 if cfg.stage == "gaze" else 1]
+    if init is not None and init["kind"] == ("gaze" if cfg.stage == "gaze" else "full"):
+        model = canonical_model_name(init.get("model_name") or model)
+    if cfg.model:
+        wanted = canonical_model_name(cfg.model)
+        if init is not None and wanted != model and init["kind"] == ("gaze" if cfg.stage == "gaze" else "full"):
+            raise TrainError(f"--model {cfg.model} contradicts --init-from {cfg.init_from}, a {model} "
+                             "checkpoint; drop --model (the architecture comes from the checkpoint)")
+        model = wanted
+    out = dataclasses.replace(
+        cfg, variant=variant, preset=cfg.preset or arch_preset, model=model, keypoints=keypoints,
+        blur_head=True if blur is None else blur,
+        epochs=cfg.epochs or opt.epochs[cfg.stage], batch_size=cfg.batch_size or opt.batch_size[cfg.stage],
+        lr=cfg.lr or opt.lr, weight_decay=opt.weight_decay if cfg.weight_decay < 0 else cfg.weight_decay,
+        schedule=cfg.schedule or opt.schedule, w_heat=opt.w_heat if cfg.w_heat < 0 else cfg.w_heat,
+        w_gaze=opt.w_gaze if cfg.w_gaze < 0 else cfg.w_gaze, pretrained=cfg.pretrained or opt.pretrained)
+    for name in ("epochs", "batch_size"):
+        if getattr(out, name) < 1:
+            raise TrainError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(out, name)}")
+    if not (out.lr > 0 and out.weight_decay >= 0 and out.w_heat >= 0 and out.w_gaze >= 0):
+        raise TrainError("--lr must be > 0 and --weight-decay, --w-heat, --w-gaze >= 0")
+    if out.num_workers < 0 or out.max_train < 0 or out.max_val < 0 or out.threads < 0 or out.seed < 0:
+        raise TrainError("--num-workers, --max-train, --max-val, --threads and --seed must be >= 0")
+    if out.pretrained not in ("imagenet", "none") and not Path(out.pretrained).is_file():
+        raise TrainError(f"--pretrained {out.pretrained!r}: no such file (give imagenet, none or a .pth "
+                         "state_dict of a torchvision ResNet)")
+    return out, init
+
+
+def _warmup_cosine(step: int, total: int, warmup: float) -> float:
+    """The lr factor at ``step`` of ``total``: linear warm-up over ``warmup * total`` steps, then cosine."""
+    w = max(1, round(warmup * total))
+    if step < w:
+        return (step + 1) / w
+    t = (step - w) / max(1, total - w)
+    return 0.5 * (1.0 + math.cos(math.pi * min(t, 1.0)))
+
+
+def data_config_for(model: nn.Module, cfg: TrainConfig, base: Mapping[str, Any] | None = None) -> DataConfig:
+    """The data pipeline a model declares (:class:`gtd.models.InputSpec`) plus the run's choices.
+
+    ``base``: the ``data_config`` of the checkpoint the model comes from; its fields are kept
+    (sizes, joints, validity rule) except the augmentations and the key-point source, which
+    are this run's.
+    """
     spec = model.input_spec
     needs = set(spec.inputs)
+    run = {"keypoints": cfg.keypoints if "keypoints" in needs else None, "blur_head": bool(cfg.blur_head),
+           "aug_head_jitter": cfg.augment, "aug_crop": cfg.augment, "aug_flip": cfg.augment,
+           "aug_color": cfg.augment}
+    if base is not None:
+        known = {f.name for f in dataclasses.fields(DataConfig)}
+        unknown = sorted(set(base) - known)
+        if unknown:
+            raise TrainError(f"--init-from {cfg.init_from}: its data configuration has field(s) {unknown} "
+                             "that this version of gtd does not know")
+        return DataConfig(**{**base, **run})
     return DataConfig(
         image_size=spec.image_size or 224,
         heatmap_size=spec.heatmap_size or 64,
         head_crop_size=spec.head_crop_size if "head_crop" in needs else None,
         joints=spec.joints or "upper",
-        keypoints=cfg.keypoints if "keypoints" in needs else None,
-        blur_head=cfg.blur_head,
-        aug_head_jitter=cfg.augment, aug_crop=cfg.augment, aug_flip=cfg.augment, aug_color=cfg.augment,
+        **run,
     )
 
 
@@ -157,9 +244,16 @@ def _device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
-        return torch.device(name)
-    except RuntimeError as e:
-        raise TrainError(f"--device {name!r} is not a torch device: {e}") from e
+        dev = torch.device(name)
+    except RuntimeError:
+        raise TrainError(f"--device {name!r} is not a torch device (use auto, cpu, cuda or cuda:N)") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise TrainError(f"--device {name}: CUDA is not available on this machine (use --device cpu)")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise TrainError(f"--device {name}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    if dev.type not in ("cpu", "cuda"):
+        raise TrainError(f"--device {name}: only cpu and cuda devices are supported")
+    return dev
 
 
 def _subset(ds: GFIEDataset, cap: int, seed: int) -> torch.utils.data.Dataset:
@@ -169,21 +263,55 @@ def _subset(ds: GFIEDataset, cap: int, seed: int) -> torch.utils.data.Dataset:
     return torch.utils.data.Subset(ds, sorted(rng.choice(len(ds), size=cap, replace=False).tolist()))
 
 
-def _init_from(model: nn.Module, path: str, stage: str) -> None:
-    ck = read_checkpoint(path)
-    target = model
-    if ck["kind"] == "gaze" and stage == "full":
-        target = model.gaze  # multi-stage: the pipeline's gaze module from the gaze stage
-    elif ck["kind"] != stage:
-        raise TrainError(f"--init-from {path} is a {ck['kind']!r} checkpoint; a {stage!r} run can start "
-                         f"from a gaze checkpoint or a {stage!r} one")
+def build_model(cfg: TrainConfig, init: dict[str, Any] | None) -> tuple[nn.Module, DataConfig]:
+    """The run's model, initialised (ImageNet, a file, random, or ``init``'s weights), and its data config.
+
+    - no ``init``: ``create_model(cfg.model)`` with the run's backbone initialisation;
+    - ``init`` of the run's kind: its architecture (``model_config``) and weights, its data config;
+    - a gaze checkpoint for a full run (multi-stage): the preset's pipeline with the
+      checkpoint's gaze module (architecture and weights); the heatmap module initialised as
+      the run says.
+
+    Raises:
+        TrainError: ImageNet weights unavailable, a checkpoint that does not fit.
+    """
+    strict = {"pretrained": cfg.pretrained, "strict_pretrained": cfg.pretrained == "imagenet"}
+    kind = "gaze" if cfg.stage == "gaze" else "full"
     try:
-        target.load_state_dict(ck["state_dict"])
-    except RuntimeError as e:
-        raise TrainError(f"--init-from {path} ({ck.get('model_name')}) does not fit this model: "
-                         f"{str(e).splitlines()[0]}") from e
-    log.info("initialised %s from %s (%s)", "gaze module" if target is not model else "model", path,
-             ck.get("model_name"))
+        if init is not None and init["kind"] == kind:
+            model = build_from_config(init["model_config"], load_pretrained=False)
+            model.load_state_dict(init["state_dict"])
+            log.info("model %s and its weights from %s", cfg.model, init["path"])
+            return model, data_config_for(model, cfg, init["data_config"])
+        if init is not None:  # a gaze checkpoint into a pipeline
+            _check_kind(cfg.model, cfg.stage)
+            gaze_cfg = {**init["model_config"], "pretrained": "none", "strict_pretrained": False}
+            model = create_model(cfg.model, gaze=gaze_cfg, **strict)
+            model.gaze.load_state_dict(init["state_dict"])
+            base = {k: v for k, v in init["data_config"].items()
+                    if k in ("joints", "keypoint_min_conf", "reduced_decode")}
+            dc = data_config_for(model, cfg)
+            log.info("gaze module of %s from %s", cfg.model, init["path"])
+            return model, dataclasses.replace(dc, **base)
+        _check_kind(cfg.model, cfg.stage)
+        model = create_model(cfg.model, **strict)
+    except PretrainedWeightsError as e:
+        raise TrainError(f"{str(e).splitlines()[0]}; or pass --pretrained FILE (a torchvision ResNet "
+                         "state_dict) or --pretrained none (random initialisation)") from None
+    except (ValueError, KeyError, RuntimeError, TypeError) as e:
+        src = f"--init-from {cfg.init_from}" if init is not None else f"--model {cfg.model}"
+        raise TrainError(f"{src}: {str(e).strip().splitlines()[0]}") from None
+    return model, data_config_for(model, cfg)
+
+
+def _check_kind(model: str, stage: str) -> None:
+    """Raise TrainError when registry name ``model`` is not what ``stage`` trains."""
+    if model.startswith("gtd_") and stage == "gaze":
+        raise TrainError(f"--model {model} is a full pipeline; --stage gaze trains a gaze module (gaze_*): "
+                         "use --stage full, or a gaze_* model")
+    if not model.startswith("gtd_") and stage == "full":
+        raise TrainError(f"--model {model} is a gaze module; --stage full trains a pipeline (gtd_*): "
+                         "use --stage gaze, or a gtd_* model")
 
 
 def _score(summary: dict[str, float], stage: str) -> float:
@@ -191,58 +319,122 @@ def _score(summary: dict[str, float], stage: str) -> float:
     return summary["dist_3d"] if stage == "full" else summary["gaze_angle_deg"]
 
 
-def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True) -> dict[str, Any]:
-    """Run (or resume) a training run; returns the final validation summary and paths."""
-    cfg = cfg.resolved()
+def _rng_state() -> dict[str, Any]:
+    """The global generators' states, as tensors and plain values (``weights_only`` reads them).
+
+    gtd draws from generators of its own (augmentation, shuffling), whose states are functions
+    of (seed, epoch, index); these global ones drive dropout (torch) and any third-party code.
+    """
+    _, key, pos, has_gauss, gauss = np.random.get_state()
+    state = {"torch": torch.get_rng_state(), "numpy": torch.from_numpy(key.astype(np.int64)),
+             "numpy_pos": int(pos), "numpy_gauss": [int(has_gauss), float(gauss)],
+             "python": repr(random.getstate())}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: Mapping[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    has_gauss, gauss = state["numpy_gauss"]
+    np.random.set_state(("MT19937", state["numpy"].numpy().astype(np.uint32), int(state["numpy_pos"]),
+                         int(has_gauss), float(gauss)))
+    version, internal, gauss_next = ast.literal_eval(state["python"])  # written by repr: ints and None
+    random.setstate((version, tuple(internal), gauss_next))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] | None:
+    """Check the run folder; returns ``last.pt`` to resume from, or None for a fresh run.
+
+    With ``overwrite`` every run file is deleted first (no stale ``model.pt`` survives).
+    """
+    if out.exists() and not out.is_dir():
+        raise TrainError(f"--out {out} exists and is not a folder")
+    last = out / "last.pt"
+    if overwrite:
+        for name in RUN_FILES:
+            (out / name).unlink(missing_ok=True)
+        return None
+    if last.exists():
+        try:
+            resume = read_checkpoint(last)
+        except CheckpointError as e:
+            raise TrainError(f"{e}; use --overwrite to start afresh") from None
+        old = dict(resume.get("train_config") or {})
+        mine = dataclasses.asdict(cfg)
+        diff = [k for k in mine if k not in _RUNTIME_FIELDS and old.get(k) != mine[k]]
+        if diff:
+            shown = ", ".join(f"{k} {old.get(k)!r} -> {mine[k]!r}" for k in diff)
+            raise TrainError(f"{out} holds a run with other settings ({shown}); use another --out or --overwrite")
+        return resume
+    if out.exists() and any(out.iterdir()):
+        raise TrainError(f"--out {out} is not empty and holds no run; use another folder or --overwrite")
+    return None
+
+
+def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
+          on_epoch: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Run (or resume) a training run; returns ``{"out", "best", "history", "config"}``.
+
+    ``on_epoch(epoch)`` is called after each epoch's files are written (``epoch`` counts from 1);
+    an exception it raises stops the run there, as a kill would.
+    """
+    cfg, init = resolve(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     device = _device(cfg.device)
     out = Path(cfg.out)
-    if out.exists() and not out.is_dir():
-        raise TrainError(f"--out {out} exists and is not a folder")
-    last = out / "last.pt"
-    resume = None
-    if last.exists() and not overwrite:
-        resume = read_checkpoint(last)
-        old = dict(resume["train_config"])
-        mine = dataclasses.asdict(cfg)
-        diff = [k for k in mine if k not in ("epochs", "num_workers", "threads", "device")
-                and old.get(k) != mine[k]]
-        if diff:
-            raise TrainError(f"{out} holds a run with other settings ({', '.join(diff)}); "
-                             "use another --out or --overwrite")
-    elif out.exists() and any(out.iterdir()) and not overwrite and not last.exists():
-        raise TrainError(f"--out {out} is not empty and holds no run; use another folder or --overwrite")
+    resume = _start_run(out, cfg, overwrite)
 
     torch.manual_seed(cfg.seed)
-    model = create_model(cfg.model, pretrained=cfg.pretrained)
-    data_cfg = data_config_for(model, cfg)
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    model, data_cfg = build_model(cfg, init if resume is None else None)
+    if resume is not None:  # the resumed model is the checkpoint's, whatever init_from holds now
+        model = build_from_config(resume["model_config"], load_pretrained=False)
+        data_cfg = DataConfig(**resume["data_config"])
     train_ds = GFIEDataset(cfg.root, "train", data_cfg, train=True, seed=cfg.seed)
     val_ds = GFIEDataset(cfg.root, "valid", data_cfg, train=False, seed=cfg.seed)
-    if cfg.init_from and resume is None:
-        _init_from(model, cfg.init_from, cfg.stage)
+    for ds in (train_ds, val_ds):
+        if len(ds) == 0:
+            raise TrainError(f"the {ds.split} split of {cfg.root} has no rows ({ds.split}_annotation.txt holds "
+                             "a header only); training needs both a train and a valid split")
+        ds.preflight(progress=progress)
     model.to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    train_set = _subset(train_ds, cfg.max_train, cfg.seed)
+    drop_last = len(train_set) > cfg.batch_size
+    steps_per_epoch = len(train_set) // cfg.batch_size if drop_last else 1
+    total_steps = steps_per_epoch * cfg.epochs
+    preset = PRESETS[cfg.preset]
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, (lambda s: _warmup_cosine(s, total_steps, preset.warmup)) if cfg.schedule == "cosine"
+        else (lambda s: 1.0))
     history: list[dict[str, Any]] = []
     start, best = 0, math.inf
     if resume is not None:
         model.load_state_dict(resume["state_dict"])
         opt.load_state_dict(resume["optimizer"])
+        sched.load_state_dict(resume["scheduler"])
         start, best, history = int(resume["epoch"]), float(resume["best"]), list(resume["history"])
+        _set_rng_state(resume["rng"])
         log.info("resuming %s after epoch %d", out, start)
     out.mkdir(parents=True, exist_ok=True)
+    if history:  # a kill after last.pt and before the log files: bring them up to date
+        _write_log(out, history)
     kind = "gaze" if cfg.stage == "gaze" else "full"
     payload = {"kind": kind, "model_name": cfg.model, "model_config": dataclasses.asdict(model.config),
                "data_config": dataclasses.asdict(data_cfg), "train_config": dataclasses.asdict(cfg),
                "torch_version": str(torch.__version__)}
     log.info("training %s on %d rows (%s), validating on %d; %d epochs, batch %d, %s", cfg.model,
-             len(train_ds), cfg.root, len(val_ds), cfg.epochs, cfg.batch_size, device)
-    train_set = _subset(train_ds, cfg.max_train, cfg.seed)
+             len(train_set), cfg.root, len(val_ds), cfg.epochs, cfg.batch_size, device)
 
     for epoch in range(start, cfg.epochs):
         train_ds.set_epoch(epoch)
         loader = make_loader(train_set, cfg.batch_size, shuffle=True, num_workers=cfg.num_workers,
-                             seed=cfg.seed + epoch, drop_last=len(train_set) > cfg.batch_size)
+                             seed=cfg.seed + epoch, drop_last=drop_last)
         model.train()
         sums: dict[str, float] = {}
         n_seen, t0 = 0, time.perf_counter()
@@ -253,6 +445,7 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True) -> d
             opt.zero_grad(set_to_none=True)
             ls["loss"].backward()
             opt.step()
+            sched.step()
             b = batch["gaze_vec"].shape[0]
             n_seen += b
             for k, v in ls.items():
@@ -263,7 +456,8 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True) -> d
                               max_samples=cfg.max_val, progress=False, device=device)
         val = summarize(rows)
         rec = {"epoch": epoch + 1, **{f"train_{k}": v / max(n_seen, 1) for k, v in sums.items()},
-               "train_samples_per_s": n_seen / secs, **{f"val_{k}": v for k, v in val.items()}}
+               "train_samples_per_s": n_seen / secs, "lr": opt.param_groups[0]["lr"],
+               **{f"val_{k}": v for k, v in val.items()}}
         history.append(rec)
         score = _score(val, cfg.stage)
         log.info("epoch %d: %s", epoch + 1, ", ".join(f"{k} {v:.4g}" for k, v in rec.items() if k != "epoch"))
@@ -271,12 +465,15 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True) -> d
         if score < best:
             best = score
             save_checkpoint(out / "model.pt", {**state, "best": best})
-        save_checkpoint(last, {**state, "best": best, "optimizer": opt.state_dict()})
+        save_checkpoint(out / "last.pt", {**state, "best": best, "optimizer": opt.state_dict(),
+                                          "scheduler": sched.state_dict(), "rng": _rng_state()})
         _write_log(out, history)
+        if on_epoch is not None:
+            on_epoch(epoch + 1)
     if not (out / "model.pt").exists():  # resumed a finished run whose best file was removed
         save_checkpoint(out / "model.pt", {**payload, "state_dict": model.state_dict(),
                                            "epoch": cfg.epochs, "history": history, "best": best})
-    return {"out": str(out), "best": best, "history": history}
+    return {"out": str(out), "best": best, "history": history, "config": cfg}
 
 
 def _write_log(out: Path, history: list[dict[str, Any]]) -> None:
@@ -295,7 +492,7 @@ def plot_curves(history: list[dict[str, Any]], path: Path) -> None:
     panels = [k for k in ("train_loss", "val_dist_3d", "val_angle_deg", "val_gaze_angle_deg", "val_auc",
                           "val_dist_2d") if any(k in r for r in history)]
     fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.8), squeeze=False)
-    for ax, k in zip(axes[0], panels):
+    for ax, k in zip(axes[0], panels, strict=False):
         ep = [r["epoch"] for r in history if k in r]
         ax.plot(ep, [r[k] for r in history if k in r], marker="o")
         ax.set_title(k)
@@ -309,5 +506,5 @@ def plot_curves(history: list[dict[str, Any]], path: Path) -> None:
         plt.close(fig)
 
 
-__all__ = ["PRESETS", "STAGES", "VARIANTS", "TrainConfig", "TrainError", "CheckpointError", "train",
-           "data_config_for", "losses", "gaze_loss", "plot_curves"]
+__all__ = ["PRESETS", "STAGES", "VARIANTS", "CheckpointError", "Preset", "TrainConfig", "TrainError",
+           "build_model", "data_config_for", "gaze_loss", "losses", "plot_curves", "resolve", "train"]

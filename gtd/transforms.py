@@ -314,17 +314,23 @@ def cubic_taps(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def resize_depth(depth: np.ndarray, size: int) -> np.ndarray:
-    """Bicubic resize (OpenCV's ``INTER_CUBIC`` kernel) of a depth map to ``size x size``.
+    """Invalid-aware bicubic resize (OpenCV's ``INTER_CUBIC`` kernel) of a depth map to ``size x size``.
 
     depth: (H, W) float metres (a memory map is fine: only the rows and columns the kernel
-    reads are touched, about ``4 size x 4 size`` pixels); NaN, inf and values <= 0 are
-    invalid. Invalid pixels are set to 0 BEFORE interpolating (NaN would spread through the
-    kernel), and every output pixel whose cubic support gives non-zero weight to an invalid
-    input pixel is set to 0: no value blended with the zeros (a depth halfway to the camera)
-    survives. Elsewhere the result equals ``cv2.resize(depth, (size, size),
-    interpolation=cv2.INTER_CUBIC)`` (to float32 rounding); an unchanged size copies the map.
-    Returns (size, size) float32 metres, 0 = invalid. The cubic kernel may overshoot
-    slightly at depth edges (as any bicubic resize); results are clipped at 0.
+    reads are touched, about ``4 size x 4 size`` pixels); NaN, inf and values <= 0 are invalid.
+
+    - An output pixel whose 4x4 taps are all valid is ``cv2.resize(depth, (size, size),
+      interpolation=cv2.INTER_CUBIC)`` (to float32 rounding), clipped at 0 (the cubic
+      kernel may overshoot slightly at depth edges).
+    - One with some invalid taps is the average of its valid taps weighted by the absolute
+      cubic weights, renormalised over those taps: a convex combination of real depths, so no
+      value blended with a hole (a depth halfway to the camera) and no overshoot.
+    - Only a pixel all of whose taps (of non-zero weight) are invalid is invalid (0).
+
+    Real time-of-flight depth is speckled with isolated invalid pixels; a resize that
+    invalidates every output touching one would lose most of a 1920x1080 -> 224 map.
+
+    Returns (size, size) float32 metres, 0 = invalid; an unchanged size copies the map.
     """
     h, w = depth.shape
     ir, wr = cubic_taps(h, size)  # (S, 4)
@@ -338,21 +344,28 @@ def resize_depth(depth: np.ndarray, size: int) -> np.ndarray:
     if any_invalid:
         sub[invalid] = 0.0
     wr, wc = wr.astype(np.float32), wc.astype(np.float32)
-    tmp = wr[:, 0, None] * sub[ir[:, 0]]  # (S, C): interpolated along rows
-    for k in range(1, 4):
-        tmp += wr[:, k, None] * sub[ir[:, k]]
-    out = wc[None, :, 0] * tmp[:, ic[:, 0]]  # (S, S)
-    for k in range(1, 4):
-        out += wc[None, :, k] * tmp[:, ic[:, k]]
-    if any_invalid:
-        bad = np.zeros((size, sub.shape[1]), dtype=bool)  # (S, C): a used row tap is invalid
-        for k in range(4):
-            bad |= invalid[ir[:, k]] & (wr[:, k, None] != 0)
-        out_bad = np.zeros((size, size), dtype=bool)
-        for k in range(4):
-            out_bad |= bad[:, ic[:, k]] & (wc[None, :, k] != 0)
-        out[out_bad] = 0.0
+
+    def separable(img: np.ndarray, kr: np.ndarray, kc: np.ndarray) -> np.ndarray:
+        tmp = kr[:, 0, None] * img[ir[:, 0]]  # (S, C): interpolated along rows
+        for k in range(1, 4):
+            tmp += kr[:, k, None] * img[ir[:, k]]
+        res = kc[None, :, 0] * tmp[:, ic[:, 0]]  # (S, S)
+        for k in range(1, 4):
+            res += kc[None, :, k] * tmp[:, ic[:, k]]
+        return res
+
+    out = separable(sub, wr, wc)
     np.maximum(out, 0.0, out=out)
+    if any_invalid:
+        valid = (~invalid).astype(np.float32)
+        ar, ac = np.abs(wr), np.abs(wc)
+        den_all = separable(np.ones_like(valid), ar, ac)  # (S, S): sum of |w| over all taps
+        den = separable(valid, ar, ac)  # ... over the valid taps
+        partial = den < den_all * (1.0 - 1e-6)  # some tap of non-zero weight is invalid
+        num = separable(sub, ar, ac)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fill = np.where(den > 0, num / np.maximum(den, np.float32(1e-30)), 0.0)
+        out = np.where(partial, fill, out).astype(np.float32)
     return out
 
 

@@ -10,7 +10,15 @@ from gtd.models.backbones import PretrainedWeightsError, ResNetFeatures, adapt_i
 from gtd.models.gaze import HeadCropGaze, HeadCropGazeConfig, PoseDepthGaze, PoseDepthGazeConfig
 from gtd.models.heatmap import HeatmapEncoderDecoder, HeatmapEncoderDecoderConfig
 from gtd.models.pipeline import GazeTargetPipeline, GazeTargetPipelineConfig
-from gtd.models.registry import InputSpec, build_from_config, create_model, list_models, register_model
+from gtd.models.registry import (
+    InputSpec,
+    build_from_config,
+    canonical_model_name,
+    create_model,
+    list_models,
+    register_alias,
+    register_model,
+)
 
 __all__ = [
     "GazeTargetPipeline",
@@ -26,8 +34,10 @@ __all__ = [
     "ResNetFeatures",
     "adapt_input_conv",
     "build_from_config",
+    "canonical_model_name",
     "create_backbone",
     "create_model",
     "list_models",
+    "register_alias",
     "register_model",
 ]

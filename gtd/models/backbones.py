@@ -91,12 +91,25 @@ class ResNetFeatures(nn.Module):
         """Replace the first conv by one with ``in_chans`` inputs (see :func:`adapt_input_conv`)."""
         self.conv1 = adapt_input_conv(self.conv1, in_chans)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x: (B, in_chans, H, W) float32 -> (B, out_channels, ceil(H/32), ceil(W/32))."""
+    @property
+    def stage_channels(self) -> tuple[int, int, int, int]:
+        """Channels of the outputs of layer1 .. layer4 (strides 4, 8, 16, 32)."""
+        return (64, 128, 256, 512) if self.arch in ("resnet18", "resnet34") else (256, 512, 1024, 2048)
+
+    def stages(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """x: (B, in_chans, H, W) -> the outputs of layer1 .. layer4, at strides 4, 8, 16 and 32."""
         if x.ndim != 4 or x.shape[1] != self.in_chans:
             raise ValueError(f"{self.arch} expects (B, {self.in_chans}, H, W), got {tuple(x.shape)}")
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
+        out = []
+        for layer in (self.layer1, self.layer2, self.layer3, self.layer4):
+            x = layer(x)
+            out.append(x)
+        return out
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: (B, in_chans, H, W) float32 -> (B, out_channels, ceil(H/32), ceil(W/32))."""
+        return self.stages(x)[-1]
 
 
 def adapt_input_conv(conv: nn.Conv2d, in_chans: int) -> nn.Conv2d:

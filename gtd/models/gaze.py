@@ -16,7 +16,14 @@ from torch import Tensor, nn
 
 from gtd.geometry import POSE_JOINTS
 from gtd.models.backbones import BACKBONE_CHANNELS, check_backbone_name, create_backbone
-from gtd.models.registry import InputSpec, get_input, make_config, register_arch, register_model
+from gtd.models.registry import (
+    InputSpec,
+    get_input,
+    make_config,
+    register_alias,
+    register_arch,
+    register_model,
+)
 
 __all__ = [
     "HeadCropGaze",
@@ -51,6 +58,15 @@ class PoseDepthGazeConfig:
         points normalised by :func:`gtd.geometry.normalize_pose`.
     use_valid_mask: append ``keypoints_valid`` (as 0/1) to the pose MLP's input (J*2 + J
         inputs instead of J*2); missing joints are zeroed either way.
+    pose_confidence: append the joints' confidences (``keypoints_conf``, J) to the pose
+        input. Not in the paper (whose pose input is 13 x 2): a top-down estimator's score
+        tells whether a joint is seen or self-occluded, which says where the person faces.
+    pose_depth: append the joints lifted to 3D with the depth map, relative to the eye
+        (``keypoints_3d``, J x 3 metres, and ``keypoints_3d_valid``, J). Not in the paper: the
+        depth branch's ResNet sees the whole scene at S x S, where a head is a few pixels.
+    eye_ray: append the unit direction from the camera to the eye (3) to the pose input. Not
+        in the paper: the same head pose means another gaze in the camera frame at another
+        place in the image (the pose normalisation removes the position).
     feature_dim: width of the two tokens and of the attention layer (256 in the paper).
     pose_hidden: width of the first layer of the pose MLP (J*2 [+J] -> pose_hidden ->
         feature_dim -> feature_dim, ReLU between).
@@ -70,6 +86,9 @@ class PoseDepthGazeConfig:
     image_size: int = 224
     joints: str = "upper"
     use_valid_mask: bool = True
+    pose_confidence: bool = False
+    pose_depth: bool = False
+    eye_ray: bool = False
     feature_dim: int = 256
     pose_hidden: int = 128
     num_heads: int = 4
@@ -118,8 +137,9 @@ class PoseDepthGaze(nn.Module):
         super().__init__()
         self.config = config
         d = config.feature_dim
-        self.num_joints = POSE_JOINTS[config.joints]
-        pose_in = self.num_joints * (3 if config.use_valid_mask else 2)
+        j = self.num_joints = POSE_JOINTS[config.joints]
+        pose_in = (j * (3 if config.use_valid_mask else 2) + j * config.pose_confidence
+                   + 4 * j * config.pose_depth + 3 * config.eye_ray)
         self.pose_mlp = nn.Sequential(
             nn.Linear(pose_in, config.pose_hidden), nn.ReLU(inplace=True),
             nn.Linear(config.pose_hidden, d), nn.ReLU(inplace=True),
@@ -143,24 +163,46 @@ class PoseDepthGaze(nn.Module):
 
     @property
     def inputs(self) -> tuple[str, ...]:
-        return ("keypoints", "keypoints_valid", "depth")
+        c = self.config
+        return ("keypoints", "keypoints_valid", "depth", *(("keypoints_conf",) if c.pose_confidence else ()),
+                *(("keypoints_3d", "keypoints_3d_valid") if c.pose_depth else ()),
+                *(("eye_xyz",) if c.eye_ray else ()))
 
     @property
     def input_spec(self) -> InputSpec:
         return InputSpec(inputs=self.inputs, image_size=self.config.image_size, joints=self.config.joints)
 
-    def forward(self, batch: Mapping[str, Tensor]) -> dict[str, Tensor]:
-        """batch: "keypoints" (B, J, 2) float32 normalised, "keypoints_valid" (B, J) bool,
-        "depth" (B, 1, S, S) float32 metres -> {"gaze": (B, 3) unit}."""
-        name, s, j = type(self).__name__, self.config.image_size, self.num_joints
+    def pose_input(self, batch: Mapping[str, Tensor]) -> Tensor:
+        """The pose MLP's input (B, P): normalised key points (missing ones zeroed), then as the
+        config says their validity flags, confidences, 3D offsets and the eye's direction."""
+        name, j, c = type(self).__name__, self.num_joints, self.config
         kp = get_input(batch, "keypoints", (None, j, 2), name)
         b = kp.shape[0]
         valid = get_input(batch, "keypoints_valid", (b, j), name).to(torch.bool)
-        depth = get_input(batch, "depth", (b, 1, s, s), name)
-        kp = torch.where(valid[..., None], kp, torch.zeros((), dtype=kp.dtype, device=kp.device))
-        pose_in = kp.flatten(1)  # (B, J*2)
-        if self.config.use_valid_mask:
-            pose_in = torch.cat([pose_in, valid.to(kp.dtype)], dim=1)  # (B, J*3)
+        zero = torch.zeros((), dtype=kp.dtype, device=kp.device)
+        parts = [torch.where(valid[..., None], kp, zero).flatten(1)]  # (B, J*2)
+        if c.use_valid_mask:
+            parts.append(valid.to(kp.dtype))  # (B, J)
+        if c.pose_confidence:
+            conf = get_input(batch, "keypoints_conf", (b, j), name).to(kp.dtype)
+            parts.append(torch.where(valid, conf, zero))  # (B, J)
+        if c.pose_depth:
+            k3 = get_input(batch, "keypoints_3d", (b, j, 3), name).to(kp.dtype)
+            v3 = get_input(batch, "keypoints_3d_valid", (b, j), name).to(torch.bool)
+            parts += [torch.where(v3[..., None], k3, zero).flatten(1), v3.to(kp.dtype)]  # (B, J*3), (B, J)
+        if c.eye_ray:
+            parts.append(F.normalize(get_input(batch, "eye_xyz", (b, 3), name).to(kp.dtype), dim=1))  # (B, 3)
+        return torch.cat(parts, dim=1)
+
+    def forward(self, batch: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """batch: "keypoints" (B, J, 2) float32 normalised, "keypoints_valid" (B, J) bool,
+        "depth" (B, 1, S, S) float32 metres, and the optional pose inputs the config names
+        ("keypoints_conf" (B, J), "keypoints_3d" (B, J, 3) m, "keypoints_3d_valid" (B, J),
+        "eye_xyz" (B, 3) m) -> {"gaze": (B, 3) unit}."""
+        s = self.config.image_size
+        pose_in = self.pose_input(batch)
+        b = pose_in.shape[0]
+        depth = get_input(batch, "depth", (b, 1, s, s), type(self).__name__)
         pose_tok = self.pose_mlp(pose_in)  # (B, d)
         feat = self.depth_backbone(depth)  # (B, C, S/32, S/32)
         depth_tok = self.depth_head(F.adaptive_avg_pool2d(feat, 1).flatten(1))  # (B, d)
@@ -236,18 +278,23 @@ class HeadCropGaze(nn.Module):
 
 
 # ---------------------------------------------------------------------------------------------
-# Presets. The _cpu variants are the same architectures with a ResNet-18 and smaller inputs,
-# sized so that a training step of batch 16 takes a fraction of a second on 2 CPU cores.
+# Presets, named after what they are: backbone and input size. The paper's (ResNet-50, 224 px,
+# the 13 x 2 pose input) and a CPU recipe's (ResNet-18, 96 px, and a pose input that also holds
+# the joints' confidences, their 3D offsets from the depth map and the eye's direction: see
+# PoseDepthGazeConfig), sized so that a training step of batch 32 takes a fraction of a
+# second on 2 CPU cores.
 
 POSEDEPTH_R50: dict[str, Any] = {"backbone": "resnet50", "image_size": 224, "joints": "upper"}
-POSEDEPTH_CPU: dict[str, Any] = {"backbone": "resnet18", "image_size": 64, "joints": "upper"}
+CPU_IMAGE_SIZE = 96
+POSEDEPTH_R18: dict[str, Any] = {"backbone": "resnet18", "image_size": CPU_IMAGE_SIZE, "joints": "upper",
+                                 "pose_confidence": True, "pose_depth": True, "eye_ray": True}
 HEADCROP_R50: dict[str, Any] = {"backbone": "resnet50", "head_crop_size": 224}
-HEADCROP_CPU: dict[str, Any] = {"backbone": "resnet18", "head_crop_size": 64}
+HEADCROP_R18: dict[str, Any] = {"backbone": "resnet18", "head_crop_size": CPU_IMAGE_SIZE}
 
 
 @register_model
 def gaze_posedepth_r50(**overrides: Any) -> PoseDepthGaze:
-    """The paper's gaze module: ResNet-50 on a 224x224 depth map (metres), 13 upper-body joints."""
+    """The paper's gaze module: ResNet-50 on a 224x224 depth map (metres), 13 upper-body joints (13 x 2)."""
     return PoseDepthGaze(make_config(PoseDepthGazeConfig, POSEDEPTH_R50, overrides))
 
 
@@ -264,18 +311,24 @@ def gaze_headcrop_r50(**overrides: Any) -> HeadCropGaze:
 
 
 @register_model
-def gaze_posedepth_r50_cpu(**overrides: Any) -> PoseDepthGaze:
-    """CPU preset of :func:`gaze_posedepth_r50`: ResNet-18, 64x64 depth map, 13 joints."""
-    return PoseDepthGaze(make_config(PoseDepthGazeConfig, POSEDEPTH_CPU, overrides))
+def gaze_posedepth_r18_96(**overrides: Any) -> PoseDepthGaze:
+    """CPU recipe: ResNet-18 on a 96x96 depth map, 13 joints with confidences, 3D offsets and the eye ray."""
+    return PoseDepthGaze(make_config(PoseDepthGazeConfig, POSEDEPTH_R18, overrides))
 
 
 @register_model
-def gaze_posedepth_r50_full_cpu(**overrides: Any) -> PoseDepthGaze:
-    """CPU preset of :func:`gaze_posedepth_r50_full`: ResNet-18, 64x64 depth map, 17 joints."""
-    return PoseDepthGaze(make_config(PoseDepthGazeConfig, {**POSEDEPTH_CPU, "joints": "full"}, overrides))
+def gaze_posedepth_r18_96_full(**overrides: Any) -> PoseDepthGaze:
+    """:func:`gaze_posedepth_r18_96` with all 17 COCO joints."""
+    return PoseDepthGaze(make_config(PoseDepthGazeConfig, {**POSEDEPTH_R18, "joints": "full"}, overrides))
 
 
 @register_model
-def gaze_headcrop_r50_cpu(**overrides: Any) -> HeadCropGaze:
-    """CPU preset of :func:`gaze_headcrop_r50`: ResNet-18 on a 64x64 head crop."""
-    return HeadCropGaze(make_config(HeadCropGazeConfig, HEADCROP_CPU, overrides))
+def gaze_headcrop_r18_96(**overrides: Any) -> HeadCropGaze:
+    """CPU recipe of GFIE's baseline: ResNet-18 on a 96x96 head crop."""
+    return HeadCropGaze(make_config(HeadCropGazeConfig, HEADCROP_R18, overrides))
+
+
+for _old, _new in (("gaze_posedepth_r50_cpu", "gaze_posedepth_r18_96"),
+                   ("gaze_posedepth_r50_full_cpu", "gaze_posedepth_r18_96_full"),
+                   ("gaze_headcrop_r50_cpu", "gaze_headcrop_r18_96")):
+    register_alias(_old, _new)

@@ -20,6 +20,7 @@ from gtd.models.registry import register_arch
 __all__ = ["HeatmapEncoderDecoder", "HeatmapEncoderDecoderConfig", "native_heatmap_size"]
 
 IN_CHANS = 6  # RGB (3) + head mask (1) + [V, V^alpha] (2)
+DECODERS = ("gfie", "fpn")
 
 
 def native_heatmap_size(image_size: int) -> int:
@@ -43,6 +44,14 @@ class HeatmapEncoderDecoderConfig:
         blurred), head mask and FoV maps, aspect ratio ignored (224 in the paper).
     heatmap_size: Hm, the side of the output heatmap (64 in the paper). When it differs
         from :func:`native_heatmap_size` of S, the decoder output is bilinearly resized to it.
+    decoder: ``"gfie"``, GFIE's and the paper's (two 1x1 convs and three transposed convs on
+        the last feature map, which is S/32 cells: 7x7 at S = 224, 2x2 at S = 64); or
+        ``"fpn"``, a feature-pyramid decoder (not in the paper): the four stages' features
+        are summed top-down (1x1 lateral convs, bilinear upsampling) to stride 4, refined by
+        two 3x3 convs, resized to Hm, and a last 3x3 conv reads them together with the FoV maps
+        area-resized to Hm, so that the output keeps the cone's and the image's fine detail at
+        small S.
+    fpn_channels: width of the ``"fpn"`` decoder.
     """
 
     arch: str = "HeatmapEncoderDecoder"
@@ -51,6 +60,8 @@ class HeatmapEncoderDecoderConfig:
     strict_pretrained: bool = False
     image_size: int = 224
     heatmap_size: int = 64
+    decoder: str = "gfie"
+    fpn_channels: int = 96
 
     def __post_init__(self) -> None:
         if self.arch != "HeatmapEncoderDecoder":
@@ -63,6 +74,10 @@ class HeatmapEncoderDecoderConfig:
             raise ValueError(f"image_size must be an int >= 32, got {self.image_size!r}")
         if not isinstance(self.heatmap_size, int) or self.heatmap_size < 1:
             raise ValueError(f"heatmap_size must be a positive int, got {self.heatmap_size!r}")
+        if self.decoder not in DECODERS:
+            raise ValueError(f"decoder must be one of {DECODERS}, got {self.decoder!r}")
+        if not isinstance(self.fpn_channels, int) or self.fpn_channels < 8:
+            raise ValueError(f"fpn_channels must be an int >= 8, got {self.fpn_channels!r}")
 
 
 def _conv_bn_relu(cin: int, cout: int) -> nn.Sequential:
@@ -74,17 +89,37 @@ def _deconv_bn_relu(cin: int, cout: int) -> nn.Sequential:
                          nn.ReLU(inplace=True))
 
 
+class _FPNDecoder(nn.Module):
+    """Top-down feature pyramid over the encoder's four stages -> (B, C, Hm, Hm) features; see the config."""
+
+    def __init__(self, stage_channels: tuple[int, ...], width: int) -> None:
+        super().__init__()
+        self.lateral = nn.ModuleList(nn.Conv2d(c, width, 1) for c in stage_channels)
+        self.refine = nn.Sequential(
+            nn.Conv2d(width, width, 3, padding=1, bias=False), nn.BatchNorm2d(width), nn.ReLU(inplace=True),
+            nn.Conv2d(width, width, 3, padding=1, bias=False), nn.BatchNorm2d(width), nn.ReLU(inplace=True))
+
+    def forward(self, feats: list[Tensor], size: int) -> Tensor:
+        y = self.lateral[-1](feats[-1])
+        for f, lat in zip(feats[-2::-1], list(self.lateral)[-2::-1], strict=True):
+            y = F.interpolate(y, size=f.shape[-2:], mode="bilinear", align_corners=False) + lat(f)
+        return F.interpolate(self.refine(y), size=(size, size), mode="bilinear", align_corners=False)
+
+
 @register_arch
 class HeatmapEncoderDecoder(nn.Module):
-    """ResNet encoder over 6 channels -> two 1x1 convs -> three transposed convs -> heatmap.
+    """ResNet encoder over 6 channels -> decoder -> heatmap.
 
-    With C the encoder's channels (2048 for ResNet-50, 512 for ResNet-18/34):
+    With C the encoder's channels (2048 for ResNet-50, 512 for ResNet-18/34), the ``"gfie"``
+    decoder (GFIE's and the paper's) is:
 
     - 1x1 convs C -> C/2 -> C/4 (2048 -> 1024 -> 512), each with BN + ReLU;
     - transposed convs C/4 -> C/8 (k3, s2) -> C/16 (k3, s2), each with BN + ReLU, then
       C/16 -> 1 (k4, s2) with a bias and no activation; the spatial size goes
       n -> 2n + 1 -> 4n + 3 -> 8n + 8 (see :func:`native_heatmap_size`);
     - a bilinear resize (align_corners=False) to ``heatmap_size`` only where that differs.
+
+    The ``"fpn"`` decoder is described in :class:`HeatmapEncoderDecoderConfig`.
 
     The output is linear (no sigmoid): it is trained with an MSE against a Gaussian that
     peaks at 1, and read by its argmax, neither of which needs it bounded.
@@ -99,12 +134,16 @@ class HeatmapEncoderDecoder(nn.Module):
             config.backbone, pretrained=config.pretrained, in_chans=IN_CHANS,
             strict_pretrained=config.strict_pretrained, load_pretrained=load_pretrained)
         c = BACKBONE_CHANNELS[config.backbone]
-        self.compress = nn.Sequential(_conv_bn_relu(c, c // 2), _conv_bn_relu(c // 2, c // 4))
-        self.decoder = nn.Sequential(
-            _deconv_bn_relu(c // 4, c // 8),
-            _deconv_bn_relu(c // 8, c // 16),
-            nn.ConvTranspose2d(c // 16, 1, 4, stride=2),
-        )
+        if config.decoder == "gfie":
+            self.compress = nn.Sequential(_conv_bn_relu(c, c // 2), _conv_bn_relu(c // 2, c // 4))
+            self.decoder = nn.Sequential(
+                _deconv_bn_relu(c // 4, c // 8),
+                _deconv_bn_relu(c // 8, c // 16),
+                nn.ConvTranspose2d(c // 16, 1, 4, stride=2),
+            )
+        else:
+            self.fpn = _FPNDecoder(self.encoder.stage_channels, config.fpn_channels)
+            self.head = nn.Conv2d(config.fpn_channels + 2, 1, 3, padding=1)
 
     def forward(self, image: Tensor, head_mask: Tensor, fov: Tensor) -> Tensor:
         """Predict the gaze-target heatmap.
@@ -124,8 +163,12 @@ class HeatmapEncoderDecoder(nn.Module):
                 raise ValueError(f"HeatmapEncoderDecoder: {name} must have shape (B, {ch}, {s}, {s})"
                                  f" with B of image, got {tuple(t.shape)}")
         x = torch.cat([image, head_mask.to(image.dtype), fov.to(image.dtype)], dim=1)  # (B, 6, S, S)
-        x = self.decoder(self.compress(self.encoder(x)))  # (B, 1, 8n+8, 8n+8)
         hm = self.config.heatmap_size
+        if self.config.decoder == "fpn":
+            feats = self.fpn(self.encoder.stages(x), hm)  # (B, C, Hm, Hm)
+            fov_hm = F.interpolate(fov.to(image.dtype), size=(hm, hm), mode="area")  # (B, 2, Hm, Hm)
+            return self.head(torch.cat([feats, fov_hm], dim=1))
+        x = self.decoder(self.compress(self.encoder(x)))  # (B, 1, 8n+8, 8n+8)
         if x.shape[-1] != hm:
             x = F.interpolate(x, size=(hm, hm), mode="bilinear", align_corners=False)
         return x

@@ -23,14 +23,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from gtd.geometry import fov_maps
 from gtd.models.gaze import (
-    HEADCROP_CPU,
+    CPU_IMAGE_SIZE,
+    HEADCROP_R18,
     HEADCROP_R50,
-    POSEDEPTH_CPU,
+    POSEDEPTH_R18,
     POSEDEPTH_R50,
     HeadCropGaze,
     HeadCropGazeConfig,
@@ -38,7 +40,14 @@ from gtd.models.gaze import (
     PoseDepthGazeConfig,
 )
 from gtd.models.heatmap import HeatmapEncoderDecoder, HeatmapEncoderDecoderConfig
-from gtd.models.registry import InputSpec, get_input, make_config, register_arch, register_model
+from gtd.models.registry import (
+    InputSpec,
+    get_input,
+    make_config,
+    register_alias,
+    register_arch,
+    register_model,
+)
 
 __all__ = ["GazeTargetPipeline", "GazeTargetPipelineConfig"]
 
@@ -46,6 +55,7 @@ _GAZE_CONFIGS: dict[str, type] = {"PoseDepthGaze": PoseDepthGazeConfig, "HeadCro
 _GAZE_CLASSES: dict[str, type[nn.Module]] = {"PoseDepthGaze": PoseDepthGaze, "HeadCropGaze": HeadCropGaze}
 # Batch keys the pipeline itself reads, besides those of its gaze module.
 _PIPELINE_INPUTS = ("image", "head_mask", "depth", "eye_xyz", "intrinsics", "full_size")
+FOV_PRIORS = ("none", "add", "gate")
 
 
 @dataclass(frozen=True)
@@ -58,27 +68,28 @@ class GazeTargetPipelineConfig:
         the S of the scene image, head mask and depth map; a pose + depth gaze module must
         have the same ``image_size`` since it reads the same depth map.
     fov_alpha: exponent of the sharpened FoV map ``V^alpha`` (3 in GFIE and the paper).
-    fov_prior: add ``V^alpha``, area-resized to the heatmap size, to the decoder's output, so
-        the decoder predicts a correction to the field of view instead of a heatmap from
-        scratch; the prior is detached from the gaze (the FoV maps fed to the encoder are
-        not). Not in the paper (False in the paper presets); the ``_cpu`` presets turn it
-        on because their few hundred training steps from random initialisation are otherwise
-        spent escaping the all-zero heatmap.
-    heatmap_trains_gaze: let the heatmap loss reach the gaze module through the FoV maps
-        (the paper's end-to-end coupling, True in the paper presets). The ``_cpu`` presets
-        set it False: in a few hundred steps the 10000-weighted heatmap loss otherwise
-        undoes the gaze module (measured: a 31 deg gaze module drifted to 68 deg), so there
-        the gaze module learns from the cosine loss alone, in the same run.
-    """
+    fov_prior: how ``V^alpha``, area-resized to the heatmap size (``P``), enters the output
+        ``H`` besides being an input of the encoder. ``"none"`` (the paper): ``H`` is the
+        decoder's output ``D``. ``"add"``: ``H = D + P``, the decoder predicts a correction
+        to the field of view. ``"gate"``: ``H = 2 P sigmoid(D)``, the decoder says which cells
+        of the cone are where people look (objects, hands, surfaces) and the cone says
+        which lie along the gaze: the product of the two factors of ``p(target | gaze,
+        scene)``. Not in the paper. ``P`` is detached from the gaze either way (the FoV maps
+        fed to the encoder are not): the heatmap loss must not turn the gaze away from every
+        point to empty the prior. Booleans of older checkpoints read as "add" / "none".    """
 
     arch: str = "GazeTargetPipeline"
     gaze: PoseDepthGazeConfig | HeadCropGazeConfig = field(default_factory=PoseDepthGazeConfig)
     heatmap: HeatmapEncoderDecoderConfig = field(default_factory=HeatmapEncoderDecoderConfig)
     fov_alpha: float = 3.0
-    fov_prior: bool = False
+    fov_prior: str = "none"
     heatmap_trains_gaze: bool = True
 
     def __post_init__(self) -> None:
+        if isinstance(self.fov_prior, bool):
+            object.__setattr__(self, "fov_prior", "add" if self.fov_prior else "none")
+        if self.fov_prior not in FOV_PRIORS:
+            raise ValueError(f"fov_prior must be one of {FOV_PRIORS}, got {self.fov_prior!r}")
         if self.arch != "GazeTargetPipeline":
             raise ValueError(f"GazeTargetPipelineConfig.arch must be 'GazeTargetPipeline', got {self.arch!r}")
         if isinstance(self.gaze, Mapping):
@@ -122,7 +133,7 @@ class GazeTargetPipeline(nn.Module):
     config_cls = GazeTargetPipelineConfig
 
     def __init__(self, gaze_module: nn.Module, heatmap_module: HeatmapEncoderDecoder,
-                 *, fov_alpha: float = 3.0, fov_prior: bool = False,
+                 *, fov_alpha: float = 3.0, fov_prior: str = "none",
                  heatmap_trains_gaze: bool = True) -> None:
         super().__init__()
         if not isinstance(gaze_module, tuple(_GAZE_CLASSES.values())):
@@ -194,11 +205,11 @@ class GazeTargetPipeline(nn.Module):
         fov = fov_maps(depth, eye, fov_gaze, intrinsics, full_size,
                        alpha=self.config.fov_alpha)  # (B, 2, S, S)
         heatmap = self.heatmap(image, head_mask, fov)  # (B, 1, Hm, Hm)
-        if self.config.fov_prior:
+        if self.config.fov_prior != "none":
             # detached: the heatmap loss must not turn the gaze away from every point to
             # empty the prior (the FoV maps fed to the encoder keep their gradient)
             prior = F.interpolate(fov[:, 1:2].detach(), size=heatmap.shape[-2:], mode="area")
-            heatmap = heatmap + prior
+            heatmap = heatmap + prior if self.config.fov_prior == "add" else 2.0 * prior * torch.sigmoid(heatmap)
         return {"gaze": gaze, "heatmap": heatmap, "fov": fov}
 
 
@@ -240,14 +251,16 @@ def pipeline_config(
 
 
 # ---------------------------------------------------------------------------------------------
-# Presets; the _cpu variants are the same architectures with ResNet-18s and smaller inputs
-# (S = 64, heatmap 32x32, head crop 64x64; the decoder's native 24x24 output is resized to
-# 32x32), sized so that a training step of batch 16 takes a fraction of a second on 2 CPU cores.
+# Presets, named after what they are. The paper's: ResNet-50s at 224 px, GFIE's decoder,
+# a 64x64 heatmap, no prior, end-to-end coupling. The CPU recipe's: ResNet-18s at 96 px, the
+# feature-pyramid decoder (a 3x3 last feature map cannot localise anything with GFIE's
+# decoder), the protocol's 64x64 heatmap, and the FoV cone as a gate on the output
+# (fov_prior="gate", see GazeTargetPipelineConfig): every deviation is a config field.
 
 HEATMAP_R50: dict[str, Any] = {"backbone": "resnet50", "image_size": 224, "heatmap_size": 64}
-HEATMAP_CPU: dict[str, Any] = {"backbone": "resnet18", "image_size": 64, "heatmap_size": 32}
-# Pipeline settings of the CPU presets (see GazeTargetPipelineConfig for why).
-CPU_PIPELINE: dict[str, Any] = {"fov_prior": True, "heatmap_trains_gaze": False}
+HEATMAP_R18: dict[str, Any] = {"backbone": "resnet18", "image_size": CPU_IMAGE_SIZE, "heatmap_size": 64,
+                               "decoder": "fpn"}
+CPU_PIPELINE: dict[str, Any] = {"fov_prior": "gate"}
 
 
 def _build(gaze_cls: type, gaze_defaults: Mapping[str, Any], heatmap_defaults: Mapping[str, Any],
@@ -277,19 +290,26 @@ def gtd_headcrop_r50(**overrides: Any) -> GazeTargetPipeline:
 
 
 @register_model
-def gtd_posedepth_r50_cpu(**overrides: Any) -> GazeTargetPipeline:
-    """CPU preset of :func:`gtd_posedepth_r50`: ResNet-18s, S = 64, heatmap 32x32, 13 joints."""
-    return _build(PoseDepthGazeConfig, POSEDEPTH_CPU, HEATMAP_CPU, {**CPU_PIPELINE, **overrides})
+def gtd_posedepth_r18_96(**overrides: Any) -> GazeTargetPipeline:
+    """CPU recipe: :func:`gaze_posedepth_r18_96` + ResNet-18 FPN heatmap gated by the FoV cone;
+    S = 96, heatmap 64x64."""
+    return _build(PoseDepthGazeConfig, POSEDEPTH_R18, HEATMAP_R18, {**CPU_PIPELINE, **overrides})
 
 
 @register_model
-def gtd_posedepth_r50_full_cpu(**overrides: Any) -> GazeTargetPipeline:
-    """CPU preset of :func:`gtd_posedepth_r50_full`: ResNet-18s, S = 64, heatmap 32x32, 17 joints."""
-    return _build(PoseDepthGazeConfig, {**POSEDEPTH_CPU, "joints": "full"}, HEATMAP_CPU,
+def gtd_posedepth_r18_96_full(**overrides: Any) -> GazeTargetPipeline:
+    """:func:`gtd_posedepth_r18_96` with all 17 COCO joints."""
+    return _build(PoseDepthGazeConfig, {**POSEDEPTH_R18, "joints": "full"}, HEATMAP_R18,
                   {**CPU_PIPELINE, **overrides})
 
 
 @register_model
-def gtd_headcrop_r50_cpu(**overrides: Any) -> GazeTargetPipeline:
-    """CPU preset of :func:`gtd_headcrop_r50`: ResNet-18s, head crop 64x64, S = 64, heatmap 32x32."""
-    return _build(HeadCropGazeConfig, HEADCROP_CPU, HEATMAP_CPU, {**CPU_PIPELINE, **overrides})
+def gtd_headcrop_r18_96(**overrides: Any) -> GazeTargetPipeline:
+    """CPU recipe of GFIE's baseline pipeline: :func:`gaze_headcrop_r18_96` + the CPU heatmap module."""
+    return _build(HeadCropGazeConfig, HEADCROP_R18, HEATMAP_R18, {**CPU_PIPELINE, **overrides})
+
+
+for _old, _new in (("gtd_posedepth_r50_cpu", "gtd_posedepth_r18_96"),
+                   ("gtd_posedepth_r50_full_cpu", "gtd_posedepth_r18_96_full"),
+                   ("gtd_headcrop_r50_cpu", "gtd_headcrop_r18_96")):
+    register_alias(_old, _new)

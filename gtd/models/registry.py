@@ -35,10 +35,12 @@ from torch import Tensor, nn
 __all__ = [
     "InputSpec",
     "build_from_config",
+    "canonical_model_name",
     "create_model",
     "get_input",
     "list_models",
     "make_config",
+    "register_alias",
     "register_arch",
     "register_model",
 ]
@@ -47,6 +49,9 @@ logger = logging.getLogger(__name__)
 
 _MODELS: dict[str, Callable[..., nn.Module]] = {}
 _ARCHS: dict[str, type[nn.Module]] = {}
+# Names of earlier releases -> today's (checkpoints store the name for information only: they
+# rebuild from their model_config, so old files load whatever they are called).
+_ALIASES: dict[str, str] = {}
 
 F = TypeVar("F", bound=Callable[..., nn.Module])
 C = TypeVar("C")
@@ -108,6 +113,18 @@ def register_arch(cls: type[nn.Module]) -> type[nn.Module]:
     return cls
 
 
+def register_alias(old: str, new: str) -> None:
+    """Let ``create_model(old)`` build ``new`` (a name of an earlier release, renamed)."""
+    if old in _MODELS or old in _ALIASES:
+        raise ValueError(f"model name {old!r} is already taken")
+    _ALIASES[old] = new
+
+
+def canonical_model_name(name: str) -> str:
+    """Today's name of a registered model (an old name is translated, any other is kept)."""
+    return _ALIASES.get(name, name)
+
+
 def list_models() -> list[str]:
     """Names of all registered model presets, sorted."""
     return sorted(_MODELS)
@@ -125,6 +142,9 @@ def create_model(name: str, **overrides: Any) -> nn.Module:
         ValueError: unknown name (the message lists the known ones) or unknown/invalid
             override.
     """
+    if name in _ALIASES:
+        logger.warning("model %s is now called %s", name, _ALIASES[name])
+        name = _ALIASES[name]
     if name not in _MODELS:
         raise ValueError(f"unknown model {name!r}; known models: {', '.join(list_models())}")
     model = _MODELS[name](**overrides)

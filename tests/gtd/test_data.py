@@ -181,19 +181,42 @@ def test_image_and_depth_exact_when_sizes_match(tmp_path):
 
 def test_nan_depth_is_zero_and_does_not_spread():
     d = np.full((40, 60), 2.5, dtype=np.float32)
-    d[10:14, 20:30] = np.nan
+    d[10:18, 20:30] = np.nan
     d[30, 5] = -1.0  # invalid too
     out = T.resize_depth(d, 20)
     assert out.dtype == np.float32 and np.isfinite(out).all()
     ok = out > 0
     np.testing.assert_allclose(out[ok], 2.5, rtol=1e-5)  # no value blended with the holes
-    assert (~ok).sum() > 0
-    assert ok.mean() > 0.8  # holes do not swallow the map
+    assert (~ok).sum() > 0  # the middle of the 8x10 hole has no valid tap
+    assert ok.mean() > 0.9  # holes do not swallow the map
     # output pixels far from the holes are valid
     assert ok[0:2, :].all() and ok[:, -3:].all()
     # upsampling works the same way
     up = T.resize_depth(d, 90)
     np.testing.assert_allclose(up[up > 0], 2.5, rtol=1e-5)
+
+
+def test_speckled_full_hd_depth_survives_the_resize():
+    """Real ToF depth is speckled: 1-2 % isolated invalid pixels must not cost valid output."""
+    rng = np.random.default_rng(3)
+    yy, xx = np.mgrid[0:1080, 0:1920].astype(np.float32)
+    clean = (1.5 + xx / 1920 + 0.5 * yy / 1080).astype(np.float32)  # a tilted plane, 1.5-3 m
+    ref = T.resize_depth(clean, 224)
+    for frac in (0.01, 0.02):
+        d = clean.copy()
+        d[rng.random(d.shape) < frac] = np.nan
+        out = T.resize_depth(d, 224)
+        assert (out > 0).mean() == 1.0  # no output pixel lost (it would be 15-28 % if any hole killed it)
+        # a convex combination of neighbours of a smooth plane: within a pixel step of the clean value
+        assert np.abs(out - ref).max() < 0.01
+        lo, hi = np.nanmin(d), np.nanmax(d)
+        assert out.min() >= lo - 1e-6 and out.max() <= hi + 1e-6
+    # a depth edge next to a hole: the value stays one of the two surfaces' range, never between 0 and them
+    d = np.full((8, 8), 2.0, dtype=np.float32)
+    d[:, 4:] = 4.0
+    d[3, 3] = np.nan
+    out = T.resize_depth(d, 3)
+    assert ((out >= 2.0 - 1e-5) & (out <= 4.0 + 1e-5)).all()
 
 
 def test_resize_depth_matches_opencv_bicubic():

@@ -53,7 +53,7 @@ def test_evaluate_cli_writes_json_and_rows(tiny_dataset, tmp_path):
     out, rows = tmp_path / "m.json", tmp_path / "rows.csv"
     r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(tiny_dataset),
                         "--split", "test", "--predictor", "oracle", "--out", str(out),
-                        "--per-sample", str(rows)], capture_output=True, text=True)
+                        "--per-sample", str(rows)], capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr
     m = json.loads(out.read_text())
     assert {"dist_3d", "angle_deg", "auc", "dist_2d", "n"} <= set(m) and m["n"] > 0
@@ -66,7 +66,7 @@ def test_evaluate_cli_writes_json_and_rows(tiny_dataset, tmp_path):
 ])
 def test_evaluate_cli_bad_input_one_line(tiny_dataset, args, msg):
     r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(tiny_dataset), *args],
-                       capture_output=True, text=True)
+                       capture_output=True, text=True, check=False)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and msg in r.stderr and "Traceback" not in r.stderr
 
@@ -75,7 +75,7 @@ def test_evaluate_cli_rejects_non_checkpoint(tiny_dataset, tmp_path):
     bad = tmp_path / "model.pt"
     bad.write_bytes(b"\x00not a checkpoint")
     r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(tiny_dataset),
-                        "--predictor", str(bad)], capture_output=True, text=True)
+                        "--predictor", str(bad)], capture_output=True, text=True, check=False)
     assert r.returncode == 2 and "cannot read checkpoint" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 

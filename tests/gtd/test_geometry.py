@@ -69,16 +69,19 @@ def test_fov_maps_peak_along_gaze() -> None:
     torch.testing.assert_close(v3, v**3)
 
 
-def test_fov_maps_relu_and_zero_depth_not_masked() -> None:
+def test_fov_maps_relu_and_invalid_depth_masked() -> None:
     depth = torch.full((1, 1, 6, 8), 2.0)
     depth[0, 0, 0, 0] = 0.0
+    depth[0, 0, 1, 1] = float("nan")
     eye = torch.tensor([[0.0, 0.0, 1.0]])
     away = fov_maps(depth, eye, torch.tensor([[0.0, 0.0, -1.0]]), _k_tensor().float(), _size())
     # The eye at z = 1 looks back at the camera: every scene point (z = 2) lies behind the gaze
-    # and scores 0, except the zero-depth pixel, which unprojects to the camera origin, straight
-    # along the gaze (GFIE does not mask it).
-    assert float(away[0, 0, 0, 0]) == pytest.approx(1.0)
-    assert float(away[0, 0].flatten()[1:].max()) == 0.0
+    # and scores 0; the invalid pixels (which GFIE would unproject to the camera origin,
+    # straight along this gaze) score 0 too.
+    assert torch.isfinite(away).all() and float(away.max()) == 0.0
+    towards = fov_maps(depth, eye, torch.tensor([[0.0, 0.0, 1.0]]), _k_tensor().float(), _size())
+    assert float(towards[0, 0, 0, 0]) == 0.0 and float(towards[0, 0, 1, 1]) == 0.0
+    assert float(towards[0, 0, 3, 4]) > 0.9
 
 
 def test_fov_maps_gradient_flows_to_gaze() -> None:

@@ -42,7 +42,7 @@ def _one_thread() -> Iterator[None]:
 def small_overrides(name: str) -> dict:
     """Overrides that make a preset cheap on CPU without changing its architecture."""
     over: dict = {"pretrained": "none"}
-    if "_cpu" not in name:
+    if "_r50" in name:
         over["head_crop_size" if name.startswith("gaze_headcrop") else "image_size"] = SMALL
         if name.startswith("gtd_"):
             over["image_size"] = SMALL
@@ -72,6 +72,9 @@ def random_batch(model: nn.Module, b: int = 2, seed: int = 0) -> dict[str, torch
         valid = torch.rand(b, j, generator=g) > 0.2
         valid[:, 5] = True
         batch["keypoints_valid"] = valid
+        batch["keypoints_conf"] = torch.rand(b, j, generator=g) * valid
+        batch["keypoints_3d"] = 0.5 * torch.randn(b, j, 3, generator=g)
+        batch["keypoints_3d_valid"] = valid & (torch.rand(b, j, generator=g) > 0.1)
     batch["eye_xyz"] = torch.tensor([[0.1, -0.3, 2.0], [-0.2, -0.1, 2.5]]).repeat(b, 1)[:b]
     batch["gaze_vec"] = F.normalize(torch.randn(b, 3, generator=g), dim=1)
     batch["intrinsics"] = torch.tensor([910.0, 910.0, 958.0, 542.0]).repeat(b, 1)
@@ -108,11 +111,22 @@ def test_forward_backward_every_model(name: str) -> None:
         assert torch.isfinite(p.grad).all(), f"{name}: {pname} has a non-finite gradient"
 
 
-def test_registry_lists_the_presets() -> None:
+def test_registry_holds_every_preset_model_and_old_names_still_build(caplog) -> None:
+    from gtd.models import canonical_model_name
+    from gtd.presets import PRESETS, VARIANTS
+
     names = set(list_models())
-    for base in ("gaze_posedepth_r50", "gaze_posedepth_r50_full", "gaze_headcrop_r50",
-                 "gtd_posedepth_r50", "gtd_posedepth_r50_full", "gtd_headcrop_r50"):
-        assert base in names and f"{base}_cpu" in names
+    for preset in PRESETS.values():
+        assert tuple(preset.models) == VARIANTS  # every preset names a model for every variant
+        for gaze_name, full_name in preset.models.values():
+            assert gaze_name in names and full_name in names
+            assert gaze_name.startswith("gaze_") and full_name.startswith("gtd_")
+    assert names == {n for p in PRESETS.values() for pair in p.models.values() for n in pair}
+    # names of earlier releases (*_r50_cpu were ResNet-18s) build today's models, with a warning
+    assert canonical_model_name("gtd_posedepth_r50_cpu") == PRESETS["cpu"].models["posedepth"][1]
+    with caplog.at_level(logging.WARNING, logger="gtd.models.registry"):
+        old = create_model("gaze_posedepth_r50_cpu", pretrained="none")
+    assert "now called" in caplog.text and old.config.backbone == "resnet18"
 
 
 def test_unknown_model_name_lists_known_names() -> None:
@@ -122,19 +136,19 @@ def test_unknown_model_name_lists_known_names() -> None:
 
 def test_unknown_override_is_a_clear_error() -> None:
     with pytest.raises(ValueError, match="bogus"):
-        create_model("gaze_posedepth_r50_cpu", bogus=1)
+        create_model("gaze_posedepth_r18_96", bogus=1)
     with pytest.raises(ValueError, match="bogus"):
-        create_model("gtd_posedepth_r50_cpu", bogus=1)
+        create_model("gtd_posedepth_r18_96", bogus=1)
     with pytest.raises(ValueError, match="joints"):
-        create_model("gaze_posedepth_r50_cpu", joints="legs", pretrained="none")
+        create_model("gaze_posedepth_r18_96", joints="legs", pretrained="none")
 
 
 def test_pipeline_rejects_inconsistent_image_sizes() -> None:
     with pytest.raises(ValueError, match="image_size"):
-        create_model("gtd_posedepth_r50_cpu", pretrained="none", gaze={"image_size": 96})
+        create_model("gtd_posedepth_r18_96", pretrained="none", gaze={"image_size": 128})
 
 
-@pytest.mark.parametrize("name", [n for n in list_models() if n.endswith("_cpu")])
+@pytest.mark.parametrize("name", [n for n in list_models() if "_r18_" in n])
 def test_config_round_trip(name: str) -> None:
     torch.manual_seed(1)
     model = create_model(name, pretrained="none").eval()
@@ -205,7 +219,7 @@ def test_pretrained_none_and_local_file(tmp_path, caplog) -> None:
     old = create_backbone("resnet18", pretrained=str(path_old))
     torch.testing.assert_close(old.layer1[0].bn1.running_var, torch.full((64,), 2.0))
     # a whole model picks the file up for its backbone
-    model = create_model("gaze_headcrop_r50_cpu", pretrained=str(path))
+    model = create_model("gaze_headcrop_r18_96", pretrained=str(path))
     torch.testing.assert_close(model.backbone.layer4[1].conv2.weight, reference.layer4[1].conv2.weight)
     # a state_dict of an already adapted backbone loads too
     path6 = tmp_path / "r18_6ch.pth"
@@ -254,7 +268,7 @@ def test_imagenet_weights_are_loaded_when_available(monkeypatch) -> None:
 
 
 def test_missing_and_misshapen_inputs_are_named() -> None:
-    model = create_model("gaze_posedepth_r50_cpu", pretrained="none").eval()
+    model = create_model("gaze_posedepth_r18_96", pretrained="none").eval()
     batch = random_batch(model)
     with pytest.raises(ValueError, match=r"needs batch\['depth'\]"):
         model({k: v for k, v in batch.items() if k != "depth"})
@@ -264,7 +278,7 @@ def test_missing_and_misshapen_inputs_are_named() -> None:
 
 def test_posedepth_ignores_invalid_joints() -> None:
     torch.manual_seed(6)
-    model = create_model("gaze_posedepth_r50_cpu", pretrained="none").eval()
+    model = create_model("gaze_posedepth_r18_96", pretrained="none").eval()
     batch = random_batch(model)
     other = dict(batch)
     kp = batch["keypoints"].clone()
@@ -281,7 +295,7 @@ def test_posedepth_ignores_invalid_joints() -> None:
 
 
 def test_posedepth_mean_pooling_variant() -> None:
-    model = create_model("gaze_posedepth_r50_cpu", pretrained="none", token_pooling="mean").eval()
+    model = create_model("gaze_posedepth_r18_96", pretrained="none", token_pooling="mean").eval()
     assert model.head[0].in_features == model.config.feature_dim
     with torch.no_grad():
         g = model(random_batch(model))["gaze"]
@@ -290,7 +304,7 @@ def test_posedepth_mean_pooling_variant() -> None:
 
 def test_pipeline_fov_uses_predicted_or_oracle_gaze() -> None:
     torch.manual_seed(7)
-    model = create_model("gtd_posedepth_r50_cpu", pretrained="none").eval()
+    model = create_model("gtd_posedepth_r18_96", pretrained="none").eval()
     batch = random_batch(model)
     args = (batch["depth"], batch["eye_xyz"])
     cam = (batch["intrinsics"], batch["full_size"])
@@ -305,14 +319,13 @@ def test_pipeline_fov_uses_predicted_or_oracle_gaze() -> None:
 
 def test_pipeline_heatmap_loss_reaches_gaze_module_only_without_oracle() -> None:
     torch.manual_seed(8)
-    model = create_model("gtd_posedepth_r50_cpu", pretrained="none", heatmap_trains_gaze=True).train()
+    model = create_model("gtd_posedepth_r18_96", pretrained="none", heatmap_trains_gaze=True).train()
     batch = random_batch(model)
     model(batch)["heatmap"].pow(2).mean().backward()
     grad = model.gaze.head[-1].weight.grad
     assert grad is not None and grad.abs().sum() > 0
-    # the CPU preset's default: the gaze module learns from its own loss only
-    cpu = create_model("gtd_posedepth_r50_cpu", pretrained="none").train()
-    assert not cpu.config.heatmap_trains_gaze
+    # the stop-gradient variant: the gaze module learns from its own loss only
+    cpu = create_model("gtd_posedepth_r18_96", pretrained="none", heatmap_trains_gaze=False).train()
     cpu(random_batch(cpu))["heatmap"].pow(2).mean().backward()
     assert cpu.gaze.head[-1].weight.grad is None and cpu.heatmap.encoder.conv1.weight.grad is not None
     model.zero_grad(set_to_none=True)
@@ -323,12 +336,12 @@ def test_pipeline_heatmap_loss_reaches_gaze_module_only_without_oracle() -> None
 
 def test_pipeline_from_modules_and_multistage_loading() -> None:
     torch.manual_seed(9)
-    gaze = create_model("gaze_posedepth_r50_cpu", pretrained="none")
-    pipe = create_model("gtd_posedepth_r50_cpu", pretrained="none")
+    gaze = create_model("gaze_posedepth_r18_96", pretrained="none")
+    pipe = create_model("gtd_posedepth_r18_96", pretrained="none")
     pipe.gaze.load_state_dict(gaze.state_dict())  # multi-stage training: same architecture
     assert pipe.config.gaze == gaze.config
     heat = HeatmapEncoderDecoder(HeatmapEncoderDecoderConfig(
-        backbone="resnet18", pretrained="none", image_size=64, heatmap_size=32))
+        backbone="resnet18", pretrained="none", image_size=gaze.config.image_size, heatmap_size=32))
     manual = GazeTargetPipeline(gaze, heat, fov_alpha=2.0)
     assert manual.config.fov_alpha == 2.0 and manual.config.heatmap.heatmap_size == 32
     assert manual.input_spec.joints == "upper"
@@ -355,25 +368,34 @@ def test_native_heatmap_size_matches_gfie() -> None:
 
 
 def test_input_specs_describe_preprocessing() -> None:
-    paper = create_model("gtd_posedepth_r50_cpu", pretrained="none").input_spec
+    paper = create_model("gtd_posedepth_r18_96", pretrained="none").input_spec
     assert paper.joints == "upper" and paper.head_crop_size is None
     assert "head_crop" not in paper.inputs and {"keypoints", "depth", "image"} <= set(paper.inputs)
-    base = create_model("gtd_headcrop_r50_cpu", pretrained="none").input_spec
-    assert base.joints is None and base.head_crop_size == 64 and "keypoints" not in base.inputs
-    full = create_model("gaze_posedepth_r50_full_cpu", pretrained="none").input_spec
+    base = create_model("gtd_headcrop_r18_96", pretrained="none").input_spec
+    assert base.joints is None and base.head_crop_size == 96 and "keypoints" not in base.inputs
+    full = create_model("gaze_posedepth_r18_96_full", pretrained="none").input_spec
     assert full.joints == "full" and full.heatmap_size is None
 
 
-def test_fov_prior_adds_the_resized_sharpened_fov_map() -> None:
+@pytest.mark.parametrize("mode", ["none", "add", "gate"])
+def test_fov_prior_modes(mode: str) -> None:
     torch.manual_seed(0)
-    prior = create_model("gtd_posedepth_r50_cpu", pretrained="none").eval()
-    paper = create_model("gtd_posedepth_r50", pretrained="none")
-    assert prior.config.fov_prior and not paper.config.fov_prior
-    batch = random_batch(prior, 2)
+    model = create_model("gtd_posedepth_r18_96", pretrained="none", fov_prior=mode).eval()
+    batch = random_batch(model, 2)
     with torch.no_grad():
-        out = prior(batch)
-        bare = prior.heatmap(batch["image"], batch["head_mask"], out["fov"])
-    expect = bare + F.interpolate(out["fov"][:, 1:2], size=bare.shape[-2:], mode="area")
+        out = model(batch)
+        bare = model.heatmap(batch["image"], batch["head_mask"], out["fov"])
+    p = F.interpolate(out["fov"][:, 1:2], size=bare.shape[-2:], mode="area")
+    expect = {"none": bare, "add": bare + p, "gate": 2.0 * p * torch.sigmoid(bare)}[mode]
     assert torch.allclose(out["heatmap"], expect, atol=1e-6)
-    rebuilt = build_from_config(dataclasses.asdict(prior.config))
-    assert rebuilt.config.fov_prior
+    if mode == "gate":  # zero wherever the cone is zero: the gaze bounds the heatmap
+        assert torch.all(out["heatmap"][p == 0] == 0) and bool((p == 0).any())
+    assert build_from_config(dataclasses.asdict(model.config)).config.fov_prior == mode
+
+
+def test_preset_priors_and_old_boolean_configs() -> None:
+    assert create_model("gtd_posedepth_r18_96", pretrained="none").config.fov_prior == "gate"
+    assert create_model("gtd_posedepth_r50", pretrained="none", image_size=64).config.fov_prior == "none"
+    old = dataclasses.asdict(create_model("gtd_posedepth_r18_96", pretrained="none").config)
+    assert build_from_config({**old, "fov_prior": True}).config.fov_prior == "add"
+    assert build_from_config({**old, "fov_prior": False}).config.fov_prior == "none"

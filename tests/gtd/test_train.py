@@ -1,19 +1,28 @@
-"""Training runs end to end on generated frames; checkpoints rebuild, resume and initialise."""
+"""Training runs end to end on generated frames; checkpoints rebuild, resume exactly, initialise
+and fine-tune with their own architecture; bad input is one line."""
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 import torch
+import torchvision
 
 from gtd.checkpoint import model_from_checkpoint, read_checkpoint
 from gtd.data import DataConfig, GFIEDataset
 from gtd.evaluate import evaluate_model, summarize
-from gtd.train import TrainConfig, TrainError, losses, train
+from gtd.train import PRESETS, TrainConfig, TrainError, losses, resolve, train
+from synthgaze import gfie
 
-FAST = dict(preset="cpu", batch_size=4, max_train=8, max_val=4, threads=1)
+FAST = {"preset": "cpu", "batch_size": 4, "max_train": 8, "max_val": 4, "threads": 1}
 
 
 @pytest.fixture(scope="module")
@@ -25,11 +34,12 @@ def gaze_run(tiny_dataset, tmp_path_factory):
 
 
 def test_gaze_stage_checkpoint_rebuilds_from_file_alone(gaze_run, tiny_dataset):
-    cfg, out = gaze_run
+    _cfg, out = gaze_run
     for name in ("model.pt", "last.pt", "metrics.csv", "curves.png"):
         assert (out / name).is_file(), name
     ck = read_checkpoint(out / "model.pt")
     assert ck["kind"] == "gaze" and ck["train_config"]["stage"] == "gaze" and ck["epoch"] == 1
+    assert ck["model_name"] == PRESETS["cpu"].models["posedepth"][0]
     model = model_from_checkpoint(ck)
     ds = GFIEDataset(tiny_dataset, "valid", DataConfig(**ck["data_config"]), train=False)
     rows = evaluate_model(model, ds, "gaze", batch_size=4, max_samples=4, progress=False)
@@ -38,18 +48,64 @@ def test_gaze_stage_checkpoint_rebuilds_from_file_alone(gaze_run, tiny_dataset):
 
 def test_resume_continues_the_history(gaze_run):
     cfg, out = gaze_run
+    assert (out / "last.pt").is_file()
     before = read_checkpoint(out / "last.pt")
-    import dataclasses
-
     res = train(dataclasses.replace(cfg, epochs=2), progress=False)
     assert [h["epoch"] for h in res["history"]] == [1, 2]
     assert res["history"][0] == before["history"][0]
 
 
-def test_changed_settings_are_refused(gaze_run):
-    cfg, _ = gaze_run
-    import dataclasses
+def test_resume_is_exact(tiny_dataset, tmp_path):
+    """One epoch, then a resumed second one, gives the weights of two uninterrupted epochs
+    (dropout, augmentation, shuffling and Adam's state all continue where they stopped)."""
+    common = {"root": str(tiny_dataset), "stage": "gaze", "epochs": 2, **FAST}
+    a = TrainConfig(out=str(tmp_path / "a"), **common)
+    train(a, progress=False)
+    b = TrainConfig(out=str(tmp_path / "b"), **common)
 
+    def killed(epoch: int) -> None:
+        raise KeyboardInterrupt  # as a kill right after epoch 1's files are written
+
+    with pytest.raises(KeyboardInterrupt):
+        train(b, progress=False, on_epoch=killed)
+    assert read_checkpoint(tmp_path / "b" / "last.pt")["epoch"] == 1
+    train(b, progress=False)  # resumes after epoch 1
+    sa = read_checkpoint(tmp_path / "a" / "last.pt")["state_dict"]
+    sb = read_checkpoint(tmp_path / "b" / "last.pt")["state_dict"]
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+    one = TrainConfig(out=str(tmp_path / "c"), **{**common, "epochs": 1})
+    train(one, progress=False)
+    sc = read_checkpoint(tmp_path / "c" / "last.pt")["state_dict"]
+    assert any(not torch.equal(sa[k], sc[k]) for k in sa)  # the second epoch did change the weights
+
+
+def test_run_files_stay_consistent_after_a_kill(gaze_run, tmp_path):
+    cfg, out = gaze_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    (run / "metrics.csv").unlink()  # killed after last.pt, before the log files
+    (run / "curves.png").unlink()
+    n = read_checkpoint(run / "last.pt")["epoch"]
+    train(dataclasses.replace(cfg, out=str(run), epochs=n), progress=False)  # nothing left to train
+    assert len((run / "metrics.csv").read_text().strip().splitlines()) == n + 1
+    assert (run / "curves.png").stat().st_size > 0
+
+
+def test_overwrite_starts_afresh_without_stale_files(gaze_run, tmp_path):
+    cfg, out = gaze_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    (run / "model.pt").write_bytes(b"stale")
+    train(dataclasses.replace(cfg, out=str(run), lr=1e-3, epochs=1), overwrite=True, progress=False)
+    ck = read_checkpoint(run / "model.pt")
+    assert ck["train_config"]["lr"] == 1e-3 and ck["epoch"] == 1
+    assert not [p.name for p in run.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_changed_settings_are_refused(gaze_run):
+    cfg, _out = gaze_run
     with pytest.raises(TrainError, match="other settings .*lr"):
         train(dataclasses.replace(cfg, lr=1e-3), progress=False)
 
@@ -71,17 +127,217 @@ def test_multi_stage_full_run_starts_from_gaze_module(gaze_run, tiny_dataset, tm
 def test_losses_follow_the_paper_weights():
     b = {"gaze_vec": torch.tensor([[0.0, 0.0, 1.0]]), "heatmap": torch.zeros(1, 1, 4, 4)}
     out = {"gaze": torch.tensor([[1.0, 0.0, 0.0]]), "heatmap": torch.full((1, 1, 4, 4), 0.1)}
-    cfg = TrainConfig(root="", out="", stage="full").resolved()
+    cfg, _ = resolve(TrainConfig(root="", out="", stage="full", preset="paper"))
     ls = losses(out, b, cfg)
     assert ls["gaze"].item() == pytest.approx(1.0)
     assert ls["heat"].item() == pytest.approx(0.01)
     assert ls["loss"].item() == pytest.approx(10000 * 0.01 + 10 * 1.0)
 
 
-def test_train_cli_bad_input(tiny_dataset, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "train", "--root", str(tiny_dataset), "--out",
-                        str(tmp_path / "r"), "--epochs", "-1"], capture_output=True, text=True)
-    assert r.returncode == 2 and "--epochs must be >= 1" in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
-    summary = summarize([{"gaze_angle_deg": 10.0}, {"gaze_angle_deg": 20.0}])
-    assert summary == {"n": 2, "gaze_angle_deg": 15.0}
+def test_paper_preset_is_the_papers():
+    """Every value of the paper preset against the paper (Sec. 3.5) and GFIE's baseline."""
+    p = PRESETS["paper"]
+    assert dict(p.epochs) == {"gaze": 30, "full": 50} and dict(p.batch_size) == {"gaze": 128, "full": 32}
+    assert (p.lr, p.weight_decay, p.pretrained, p.schedule) == (1e-4, 1e-4, "imagenet", "constant")
+    assert (p.w_heat, p.w_gaze) == (10000.0, 10.0)
+    from gtd.models import create_model
+
+    gaze = create_model(p.models["posedepth"][0], pretrained="none")
+    c = gaze.config
+    assert (c.backbone, c.image_size, c.joints, c.feature_dim, c.num_heads) == ("resnet50", 224, "upper", 256, 4)
+    assert not (c.pose_confidence or c.pose_depth or c.eye_ray)  # the paper's 13 x 2 pose input
+    assert gaze.pose_mlp[0].in_features == 13 * 3  # 13 x 2 coordinates + 13 validity flags
+    pipe = create_model(p.models["posedepth"][1], pretrained="none")
+    h = pipe.config.heatmap
+    assert (h.backbone, h.image_size, h.heatmap_size, h.decoder) == ("resnet50", 224, 64, "gfie")
+    assert pipe.config.fov_alpha == 3.0 and pipe.config.fov_prior == "none"
+    assert pipe.config.heatmap_trains_gaze  # the paper's end-to-end coupling
+    head = create_model(p.models["headcrop"][0], pretrained="none").config
+    assert (head.backbone, head.head_crop_size, head.hidden_dim) == ("resnet50", 224, 256)
+
+
+# --------------------------------------------------------------------------- fine-tuning
+
+
+def gfie_like(src: Path, dst: Path, size: tuple[int, int] = (200, 120)) -> Path:
+    """A copy of a synthgaze folder as the real GFIE looks after ``gtd pose``: another image
+    size, no synthgaze extras but the pose stage's key points, no masks, no manifest."""
+    w, h = size
+    k = gfie.read_intrinsics(src / gfie.CAMERA_FILE)
+    w0, h0 = cv2.imread(str(next((src / "rgb").rglob("*.jpg")))).shape[1::-1]
+    sx, sy = w / w0, h / h0
+    np.save(dst / gfie.CAMERA_FILE, np.array([k[0] * sx, k[1] * sy, k[2] * sx, k[3] * sy]))
+    for split in gfie.SPLITS:
+        table = gfie.read_annotations(src / gfie.annotation_file(split))
+        rows = gfie.annotation_rows(table)
+        for r in rows:
+            for c in ("h_x_min", "h_x_max", "eye_u", "gaze_u"):
+                r[c] *= sx
+            for c in ("h_y_min", "h_y_max", "eye_v", "gaze_v"):
+                r[c] *= sy
+        cols = list(gfie.GFIE_COLUMNS)
+        (dst / gfie.annotation_file(split)).write_text(
+            ",".join(cols) + "\n" + "".join(",".join(repr(float(r[c])) if c not in ("scene_id", "frame_id")
+                                                     else str(int(r[c])) for c in cols) + "\n" for r in rows))
+        for r in rows:
+            s, f = int(r["scene_id"]), int(r["frame_id"])
+            out_rgb = gfie.frame_file(dst, "rgb", split, s, f, ".jpg")
+            if out_rgb.exists():
+                continue
+            out_rgb.parent.mkdir(parents=True, exist_ok=True)
+            img = cv2.imread(str(gfie.frame_file(src, "rgb", split, s, f, ".jpg")))
+            cv2.imwrite(str(out_rgb), cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA))
+            d = gfie.read_depth(gfie.find_depth(src, split, s, f))
+            out_d = gfie.frame_file(dst, "depth", split, s, f, ".npy")
+            out_d.parent.mkdir(parents=True, exist_ok=True)
+            np.save(out_d, cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST))
+            ex = gfie.read_extras(gfie.frame_file(src, "extras", split, s, f, ".json"))
+            persons = []
+            for p in ex["persons"]:
+                kp = [[None if v is None else v for v in j] for j in p["keypoints_2d_detected"]]
+                persons.append({"keypoints_2d_detected": [
+                    [None if j[0] is None else j[0] * sx, None if j[1] is None else j[1] * sy, j[2]] for j in kp]})
+            out_ex = gfie.frame_file(dst, "extras", split, s, f, ".json")
+            out_ex.parent.mkdir(parents=True, exist_ok=True)
+            out_ex.write_text(json.dumps({"persons": persons}))
+    return dst
+
+
+@pytest.fixture(scope="module")
+def gfie_folder(tiny_dataset, tmp_path_factory):
+    return gfie_like(tiny_dataset, tmp_path_factory.mktemp("gfie"))
+
+
+@pytest.mark.parametrize("preset", ["cpu", "paper"])
+def test_fine_tune_keeps_the_checkpoints_model(preset, tiny_dataset, gfie_folder, tmp_path):
+    """A synthgaze-pretrained pipeline fine-tunes on a GFIE-layout folder of another image size
+    with its own architecture and data configuration, whatever --preset says."""
+    small = {} if preset == "cpu" else {"max_train": 2, "max_val": 2, "batch_size": 2}
+    src = TrainConfig(root=str(tiny_dataset), out=str(tmp_path / "pre"), stage="full", epochs=1,
+                      **{**FAST, "preset": preset, "pretrained": "none", **small})
+    train(src, progress=False)
+    pre = read_checkpoint(tmp_path / "pre" / "model.pt")
+    ft = TrainConfig(root=str(gfie_folder), out=str(tmp_path / "ft"), stage="full", epochs=1,
+                     init_from=str(tmp_path / "pre" / "model.pt"), **{**FAST, **small})  # --preset cpu
+    res = train(ft, progress=False)
+    got = read_checkpoint(tmp_path / "ft" / "model.pt")
+    assert got["model_config"] == pre["model_config"] and got["model_name"] == pre["model_name"]
+    keep = ("image_size", "heatmap_size", "joints", "keypoint_min_conf", "blur_head", "head_crop_size")
+    assert {k: got["data_config"][k] for k in keep} == {k: pre["data_config"][k] for k in keep}
+    assert res["config"].lr == PRESETS["cpu"].lr  # --preset sets the optimisation only
+    assert np.isfinite(res["history"][0]["val_dist_3d"])
+
+
+def test_fine_tune_flag_contradicting_the_checkpoint_is_named(full_checkpoint, gfie_folder, tmp_path):
+    base = {"root": str(gfie_folder), "out": str(tmp_path / "x"), "stage": "full",
+            "init_from": str(full_checkpoint)}
+    with pytest.raises(TrainError, match="--variant headcrop contradicts"):
+        resolve(TrainConfig(**base, variant="headcrop"))
+    with pytest.raises(TrainError, match="--no-blur contradicts"):
+        resolve(TrainConfig(**base, blur_head=False))
+    with pytest.raises(TrainError, match="--model gtd_headcrop.* contradicts"):
+        resolve(TrainConfig(**base, model=PRESETS["cpu"].models["headcrop"][1]))
+    with pytest.raises(TrainError, match="full-pipeline checkpoint"):
+        resolve(TrainConfig(**{**base, "stage": "gaze"}))
+
+
+def test_imagenet_unavailable_is_an_error_not_random_init(tiny_dataset, tmp_path, monkeypatch):
+    def offline(*args, **kwargs):
+        raise OSError("no network here")
+
+    monkeypatch.setattr(torchvision.models.ResNet18_Weights, "get_state_dict", offline)
+    cfg = TrainConfig(root=str(tiny_dataset), out=str(tmp_path / "r"), stage="gaze", epochs=1,
+                      pretrained="imagenet", **FAST)
+    with pytest.raises(TrainError, match="--pretrained FILE .*--pretrained none"):
+        train(cfg, progress=False)
+    assert not (tmp_path / "r" / "last.pt").exists()
+
+
+def test_init_from_full_needs_no_imagenet(full_checkpoint, tiny_dataset, tmp_path, monkeypatch):
+    def offline(*args, **kwargs):
+        raise AssertionError("ImageNet weights must not be fetched when a checkpoint gives them")
+
+    monkeypatch.setattr(torchvision.models.ResNet18_Weights, "get_state_dict", offline)
+    cfg = TrainConfig(root=str(tiny_dataset), out=str(tmp_path / "r"), stage="full", epochs=1,
+                      init_from=str(full_checkpoint), pretrained="imagenet", **FAST)
+    train(cfg, progress=False)
+
+
+# --------------------------------------------------------------------------- bad input, one line
+
+
+def _header_only(src: Path, dst: Path, split: str) -> Path:
+    shutil.copytree(src, dst)
+    p = dst / gfie.annotation_file(split)
+    p.write_text(p.read_text().splitlines()[0] + "\n")
+    return dst
+
+
+def _without_file(src: Path, dst: Path, kind: str) -> Path:
+    shutil.copytree(src, dst)
+    rows = gfie.read_annotations(dst / gfie.annotation_file("train"))
+    s, f = int(rows["scene_id"][-1]), int(rows["frame_id"][-1])  # the last row, not the first
+    ext = {"rgb": ".jpg", "depth": ".npy", "extras": ".json"}[kind]
+    gfie.frame_file(dst, kind, "train", s, f, ext).unlink()
+    return dst
+
+
+def _empty_depth(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    rows = gfie.read_annotations(dst / gfie.annotation_file("train"))
+    gfie.frame_file(dst, "depth", "train", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ".npy"
+                    ).write_bytes(b"")
+    return dst
+
+
+def _bom(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    for split in gfie.SPLITS:
+        p = dst / gfie.annotation_file(split)
+        p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())
+    return dst
+
+
+TRAIN_CASES = [
+    ("valid split with a header only", lambda s, d: _header_only(s, d, "valid"), [], "valid split .* has no rows"),
+    ("train split with a header only", lambda s, d: _header_only(s, d, "train"), [], "train split .* has no rows"),
+    ("missing image beyond the first row", lambda s, d: _without_file(s, d, "rgb"), [], "missing image"),
+    ("missing depth beyond the first row", lambda s, d: _without_file(s, d, "depth"), [], "missing depth"),
+    ("missing extras beyond the first row", lambda s, d: _without_file(s, d, "extras"), [], "missing extras"),
+    ("zero-length depth file", _empty_depth, [], "is empty"),
+    ("a gaze model for the full stage", None, ["--model", PRESETS["cpu"].models["posedepth"][0]],
+     "is a gaze module; --stage full trains a pipeline"),
+    ("a pipeline for the gaze stage", None,
+     ["--model", PRESETS["cpu"].models["posedepth"][1], "--stage", "gaze"], "is a full pipeline"),
+    ("cuda without CUDA", None, ["--device", "cuda:7"], "--device cuda:7"),
+    ("a bogus device", None, ["--device", "bogus"], "is not a torch device"),
+    ("negative threads", None, ["--threads", "-1"], "--threads"),
+    ("negative epochs", None, ["--epochs", "-1"], "--epochs must be >= 1"),
+    ("an unknown preset", None, ["--preset", "gpu"], "--preset"),
+    ("a missing pretrained file", None, ["--pretrained", "nope.pth"], "--pretrained 'nope.pth'"),
+    ("an unreadable init checkpoint", None, ["--init-from", "nope.pt"], "does not exist"),
+]
+
+
+@pytest.mark.parametrize("name, make, args, msg", TRAIN_CASES, ids=[c[0] for c in TRAIN_CASES])
+def test_train_cli_bad_input_one_line(name, make, args, msg, tiny_dataset, tmp_path):
+    root = make(tiny_dataset, tmp_path / "data") if make is not None else tiny_dataset
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "train", "--root", str(root), "--out", str(out),
+                        "--epochs", "1", "--max-train", "8", "--max-val", "4", "--batch-size", "4",
+                        "--threads", "1", *args], capture_output=True, text=True, timeout=600, check=False)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2, r.stderr
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert __import__("re").search(msg, lines[0]), lines[0]
+    assert not (out / "last.pt").exists() and not (out / "model.pt").exists()
+
+
+def test_bom_headers_are_read(tiny_dataset, tmp_path):
+    root = _bom(tiny_dataset, tmp_path / "bom")
+    ds = GFIEDataset(root, "train", DataConfig(keypoints=None, head_crop_size=None), train=False)
+    assert len(ds) > 0 and "scene_id" in ds.columns
+
+
+def test_summary_of_gaze_rows():
+    assert summarize([{"gaze_angle_deg": 10.0}, {"gaze_angle_deg": 20.0}]) == {"n": 2, "gaze_angle_deg": 15.0}
