@@ -1,4 +1,4 @@
-"""``python -m gtd train|evaluate|models``: thin entry points (parse, build, run)."""
+"""``python -m gtd train|evaluate|pose|predict|models``: thin entry points (parse, build, run)."""
 
 from __future__ import annotations
 
@@ -71,6 +71,36 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="auto")
 
 
+def _add_pose(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("pose", help="2D COCO-17 key points for real frames (RTMPose, ONNX Runtime)",
+                       description="Run a top-down RTMPose ONNX model on every annotated person of a "
+                                   "GFIE-layout folder and write extras/{split}/scene{N}/{FFFF}.json "
+                                   "(persons[i].keypoints_2d_detected). Rerunning the same command resumes. "
+                                   "With --compare (synthgaze folders), score it against the exact key "
+                                   "points instead and write nothing into the folder.")
+    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
+    p.add_argument("--weights", required=True, metavar="POSE.onnx",
+                   help="RTMPose COCO-17 ONNX file (e.g. RTMPose-m body7 256x192; see README)")
+    p.add_argument("--det-weights", default="", metavar="DET.onnx",
+                   help="person detector ONNX file (rtmlib's YOLOX/RTMDet, NMS inside); default: the "
+                        "person box is the head box's body prior")
+    p.add_argument("--det-kind", default="yolox", choices=("yolox", "rtmdet"),
+                   help="the detector's input normalisation: yolox (raw pixels, default) or rtmdet")
+    p.add_argument("--split", default="", help="train, valid or test (default: every split present)")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
+                   help="ONNX Runtime device; cuda needs onnxruntime-gpu")
+    p.add_argument("--channel-order", default="rgb", choices=("rgb", "bgr"),
+                   help="colour order fed to RTMPose: rgb (as trained, default) or bgr (as rtmlib feeds it)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace keypoints_2d_detected that other models (or synthgaze) wrote")
+    p.add_argument("--compare", action="store_true",
+                   help="score against the exact key points (synthgaze folders): PCK@0.05 and pixel error")
+    p.add_argument("--report", default="pose_compare.json", metavar="JSON",
+                   help="where --compare writes its report (default pose_compare.json)")
+    p.add_argument("--max-frames", type=int, default=0, help="only the first N frames (0 = all)")
+    p.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0 = its default)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description="Privacy-preserving 3D gaze target detection "
                                      "(upper-body pose + depth) on GFIE-layout datasets.")
@@ -79,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
     _add_evaluate(sub)
+    _add_pose(sub)
     sub.add_parser("models", help="list the registered models")
     return parser
 
@@ -136,6 +167,27 @@ def _run_evaluate(a: argparse.Namespace) -> int:
     return 0
 
 
+def _run_pose(a: argparse.Namespace) -> int:
+    from gtd.pose import PersonDetector, RTMPose, compare_pose, compare_text, report_json, run_pose
+
+    if a.max_frames < 0 or a.threads < 0:
+        raise ValueError("--max-frames and --threads must be >= 0")
+    pose = RTMPose(a.weights, device=a.device, channel_order=a.channel_order, threads=a.threads)
+    det = PersonDetector(a.det_weights, kind=a.det_kind, device=a.device, threads=a.threads) if a.det_weights \
+        else None
+    if a.compare:
+        report = compare_pose(a.root, pose, det, split=a.split or None, max_frames=a.max_frames,
+                              progress=not a.quiet)
+        atomic_write(a.report, report_json(report))
+        print(compare_text(report))
+        print(f"report written to {a.report}")
+        return 0
+    counts = run_pose(a.root, pose, det, split=a.split or None, overwrite=a.overwrite, max_frames=a.max_frames,
+                      progress=not a.quiet)
+    print(json.dumps(counts))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
@@ -150,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run_train(a)
         if a.command == "evaluate":
             return _run_evaluate(a)
+        if a.command == "pose":
+            return _run_pose(a)
         from gtd.models import list_models
 
         print("\n".join(list_models()))

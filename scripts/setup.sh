@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs what synthgaze needs into ./.venv, system OpenGL libraries included.
 #   bash scripts/setup.sh          # generator only (no torch)
-#   bash scripts/setup.sh test     # + the gtd pipeline (torch, torchvision) and the test tools
+#   bash scripts/setup.sh gtd      # + the gtd pipeline (torch, torchvision)
+#   bash scripts/setup.sh pose     # + the gtd pipeline and the pose stage for real frames (ONNX Runtime)
+#   bash scripts/setup.sh test     # + the gtd pipeline, the pose stage and the test tools
 # Safe to rerun: it installs only what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -9,8 +11,9 @@ mode=${1:-generate}
 case "$mode" in
   generate) extras="" ;;
   gtd) extras="[gtd]" ;;
-  test) extras="[gtd,test]" ;;
-  *) echo "setup.sh: unknown mode '$mode' (use: generate, gtd or test)" >&2; exit 2 ;;
+  pose) extras="[gtd,pose]" ;;
+  test) extras="[gtd,pose,test]" ;;
+  *) echo "setup.sh: unknown mode '$mode' (use: generate, gtd, pose or test)" >&2; exit 2 ;;
 esac
 
 # Debian/Ubuntu packages: EGL + Mesa (llvmpipe) for headless rendering, OSMesa as the fallback.

@@ -60,6 +60,7 @@ __all__ = [
     "read_mask",
     "read_rgb",
     "write_csv",
+    "write_extras",
 ]
 
 SPLITS = ("train", "valid", "test")
@@ -417,6 +418,18 @@ def npy_bytes(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, array, allow_pickle=False)
     return buf.getvalue()
+
+
+def write_extras(path: str | os.PathLike, extras: dict[str, Any]) -> None:
+    """Write a per-frame extras dict atomically as the generator does: compact UTF-8 JSON, keys
+    in insertion order, a final newline (so an extras file read and written back unchanged
+    keeps its bytes). ``extras`` must hold plain JSON data (no NaN: use None).
+
+    Raises:
+        ValueError: a NaN or infinite float. TypeError: a value JSON cannot hold.
+    """
+    text = json.dumps(extras, allow_nan=False, separators=(",", ":"))
+    atomic_write(path, text + "\n")
 
 
 def write_csv(path: str | os.PathLike, rows: list[dict[str, Any]]) -> None:

@@ -3,6 +3,11 @@
 ``tiny_dataset`` is what ``generate.py`` writes for :data:`TINY_ARGS` (40 frames, 160x90,
 seed 0, 1-2 persons, one worker): all three splits, two train layouts, npy depth, the
 Kinect depth model. Tests must not modify it (copy it first).
+
+It renders in the test process: a test module that imports torchvision (``gtd.models``,
+``gtd.train``) must do so at import time, before the first render. With a torch build that
+ships triton, importing triton after Mesa's llvmpipe has been loaded crashes the process
+(both bring their own LLVM).
 """
 
 from __future__ import annotations
