@@ -101,6 +101,43 @@ def _add_pose(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0 = its default)")
 
 
+def _add_predict(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("predict", help="3D gaze targets from your own RGB-D frames (no annotations)",
+                       description="Run a pipeline checkpoint on raw RGB-D frames: key points (the pose "
+                                   "stage, or --keypoints-from), a head box and the 3D eye from the face key "
+                                   "points and the depth, the gaze, the heatmap and the 3D target retrieved "
+                                   "from the estimated eye. Writes OUT/{frame}.json (and OUT/{frame}.jpg with "
+                                   "--vis, faces blurred). Rerunning the same command resumes.")
+    p.add_argument("--model", required=True, help="RUN/model.pt (or RUN) of a pose+depth pipeline (--stage full)")
+    p.add_argument("--input", required=True,
+                   help="an RGB image (depth beside it: NAME.npy, NAME_depth.npy or NAME_depth.png), a folder "
+                        "of such pairs, or a GFIE/synthgaze folder (annotations are not read)")
+    p.add_argument("--depth", default="", help="the depth of a single --input image (.npy metres or 16-bit PNG)")
+    p.add_argument("--intrinsics", default="", metavar="fx,fy,cx,cy|FILE",
+                   help="pinhole intrinsics of the RGB frame in pixels, or a CameraKinect.npy file "
+                        "(default: the GFIE folder's CameraKinect.npy)")
+    p.add_argument("--depth-scale", type=float, default=0.001,
+                   help="metres per unit of 16-bit PNG depth (default 0.001: millimetres)")
+    p.add_argument("--pose-weights", default="", metavar="POSE.onnx", help="RTMPose COCO-17 ONNX file")
+    p.add_argument("--det-weights", default="", metavar="DET.onnx",
+                   help="person detector ONNX file (rtmlib's YOLOX/RTMDet); default: the whole frame is one person")
+    p.add_argument("--det-kind", default="yolox", choices=("yolox", "rtmdet"))
+    p.add_argument("--channel-order", default="rgb", choices=("rgb", "bgr"), help="colour order fed to RTMPose")
+    p.add_argument("--keypoints-from", default="", metavar="DIR",
+                   help="read key points in the extras layout instead of running the pose model: "
+                        "DIR/extras/{split}/scene{N}/{FFFF}.json (GFIE folders) or DIR/NAME.json (pairs)")
+    p.add_argument("--keypoints-key", default="detected", choices=("detected", "exact"),
+                   help="with --keypoints-from: keypoints_2d_detected (default) or synthgaze's exact keypoints_2d")
+    p.add_argument("--split", default="", help="GFIE folders: train, valid or test (default: all present)")
+    p.add_argument("--out", default="predictions", help="output folder (default ./predictions)")
+    p.add_argument("--vis", action="store_true", help="also write a picture per frame (faces blurred)")
+    p.add_argument("--save-heatmaps", action="store_true", help="also write OUT/{frame}.heatmaps.npy (P, Hm, Hm)")
+    p.add_argument("--max-frames", type=int, default=0, help="only the first N frames (0 = all)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda (torch and ONNX Runtime)")
+    p.add_argument("--threads", type=int, default=0, help="CPU threads (0 = default)")
+    p.add_argument("--overwrite", action="store_true", help="recompute frames already written, or other settings")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description="Privacy-preserving 3D gaze target detection "
                                      "(upper-body pose + depth) on GFIE-layout datasets.")
@@ -110,6 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train(sub)
     _add_evaluate(sub)
     _add_pose(sub)
+    _add_predict(sub)
     sub.add_parser("models", help="list the registered models")
     return parser
 
@@ -188,6 +226,19 @@ def _run_pose(a: argparse.Namespace) -> int:
     return 0
 
 
+def _run_predict(a: argparse.Namespace) -> int:
+    from gtd.predict import PredictConfig, run_predict
+
+    cfg = PredictConfig(model=a.model, input=a.input, out=a.out, intrinsics=a.intrinsics, depth=a.depth,
+                        depth_scale=a.depth_scale, keypoints_from=a.keypoints_from, keypoints_key=a.keypoints_key,
+                        pose_weights=a.pose_weights, det_weights=a.det_weights, det_kind=a.det_kind,
+                        channel_order=a.channel_order, split=a.split, vis=a.vis, save_heatmaps=a.save_heatmaps,
+                        max_frames=a.max_frames, device=a.device, threads=a.threads)
+    counts = run_predict(cfg, overwrite=a.overwrite, progress=not a.quiet)
+    print(json.dumps(counts))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
@@ -204,6 +255,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run_evaluate(a)
         if a.command == "pose":
             return _run_pose(a)
+        if a.command == "predict":
+            return _run_predict(a)
         from gtd.models import list_models
 
         print("\n".join(list_models()))

@@ -1,0 +1,299 @@
+"""gtd predict: known-answer eye estimates, the protocol's retrieval from an exact eye, privacy
+of the written pictures, resume, and the bad-input table."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from gtd import cli
+from gtd.data import DataConfig, GFIEDataset, _decode_rgb, decode_scale
+from gtd.evaluate import evaluate_model
+from gtd.predict import (
+    HEAD_BOX_HEIGHT_M,
+    HEAD_BOX_WIDTH_M,
+    PersonEstimate,
+    estimate_person,
+    load_pipeline,
+    predict_frame,
+)
+from gtd.train import TrainConfig, train
+from synthgaze.gfie import KEYPOINT_KEYS, person_keypoints, read_depth, read_extras
+
+FAST = {"preset": "cpu", "epochs": 1, "batch_size": 4, "max_train": 8, "max_val": 4, "threads": 1}
+K = np.array([100.0, 100.0, 80.0, 45.0])  # intrinsics of the synthetic 160 x 90 frames
+
+
+@pytest.fixture(scope="module")
+def runs(tiny_dataset, tmp_path_factory):
+    base = tmp_path_factory.mktemp("predict_runs")
+    out = {}
+    for name, extra in (("full", {"stage": "full"}), ("gaze", {"stage": "gaze"}),
+                        ("headcrop", {"stage": "full", "variant": "headcrop"})):
+        cfg = TrainConfig(root=str(tiny_dataset), out=str(base / name), **extra, **FAST)
+        train(cfg, progress=False)
+        out[name] = base / name / "model.pt"
+    return out
+
+
+def face(eyes=((70.0, 30.0), (76.0, 30.0)), nose=(73.0, 34.0), ears=((66.0, 31.0), (80.0, 31.0)), conf=0.9):
+    """(17, 3) key points with only the face (and shoulders) set."""
+    kp = np.full((17, 3), np.nan)
+    kp[:, 2] = 0.0
+    for j, p in zip((1, 2), eyes, strict=False):
+        if p is not None:
+            kp[j] = (*p, conf)
+    if nose is not None:
+        kp[0] = (*nose, conf)
+    for j, p in zip((3, 4), ears, strict=False):
+        if p is not None:
+            kp[j] = (*p, conf)
+    kp[5], kp[6] = (60.0, 50.0, conf), (86.0, 50.0, conf)
+    return kp
+
+
+def plane(z=2.0):
+    return np.full((90, 160), z, np.float32)
+
+
+# --------------------------------------------------------------------------- eye and head box
+
+
+def test_eye_on_a_plane_of_known_depth():
+    e = estimate_person(face(), plane(2.0), K, 0.3)
+    assert e.reason is None and e.eye_uv_source == "eyes" and e.eye_depth_source == "eyes"
+    assert np.allclose(e.eye_uv, [73, 30])
+    assert np.allclose(e.eye_xyz, [(73 - 80) * 2 / 100, (30 - 45) * 2 / 100, 2.0])
+    # the head box: 0.22 x 0.25 m at 2 m (11 x 12.5 px) about (73, 30), grown to hold the ears
+    x0, y0, x1, y1 = e.head_box
+    assert np.isclose(y1 - y0, HEAD_BOX_HEIGHT_M * 100 / 2) and np.isclose((y0 + y1) / 2, 30)
+    assert x1 - x0 > HEAD_BOX_WIDTH_M * 100 / 2 and x0 < 66 and x1 > 80
+
+
+def test_eye_depth_is_robust_to_holes_and_flying_pixels():
+    d = plane(2.0)
+    d[29, 69], d[30, 70], d[31, 75] = np.nan, 0.0, np.nan  # holes
+    d[28, 70], d[32, 76], d[30, 72], d[30, 77] = 9.0, 0.4, 7.0, 8.0  # flying pixels
+    e = estimate_person(face(), d, K, 0.3)
+    assert e.eye_depth_source == "eyes" and e.eye_xyz[2] == pytest.approx(2.0)
+
+
+def test_eye_depth_fallbacks_nose_ears_head_box_then_rejection():
+    d = plane(2.5)
+    d[26:35, 66:81] = np.nan  # eyes and their windows
+    d[32:37, 71:76] = 3.0  # the nose's window keeps depth
+    e = estimate_person(face(), d, K, 0.3)
+    assert e.eye_depth_source == "nose" and e.eye_xyz[2] == pytest.approx(3.0) and np.allclose(e.eye_uv, [73, 30])
+    d[32:37, 71:76] = np.nan
+    d[29:34, 64:69] = 1.5  # the left ear's window
+    e = estimate_person(face(), d, K, 0.3)
+    assert e.eye_depth_source == "ears" and e.eye_xyz[2] == pytest.approx(1.5)
+    d = plane(2.5)
+    for u, v in ((70, 30), (76, 30), (73, 34), (66, 31), (80, 31)):
+        d[v - 2:v + 3, u - 2:u + 3] = np.nan  # every face window, the rest of the head is valid
+    e = estimate_person(face(), d, K, 0.3)
+    assert e.eye_depth_source == "head_box" and e.eye_xyz[2] == pytest.approx(2.5)
+    e = estimate_person(face(), np.full((90, 160), np.nan, np.float32), K, 0.3)
+    assert e.reason == "no valid depth at the head" and e.eye_xyz is None
+    assert e.head_box_source == "face_spread" and e.head_box[0] <= 66 and e.head_box[2] >= 80
+
+
+def test_eye_position_fallbacks_and_the_validity_rule():
+    e = estimate_person(face(eyes=((70.0, 30.0), None)), plane(), K, 0.3)
+    assert e.eye_uv_source == "eyes" and np.allclose(e.eye_uv, [70, 30])
+    e = estimate_person(face(eyes=(None, None)), plane(), K, 0.3)
+    assert e.eye_uv_source == "nose" and np.allclose(e.eye_uv, [73, 34]) and e.eye_depth_source == "nose"
+    e = estimate_person(face(eyes=(None, None), nose=None), plane(), K, 0.3)
+    assert e.eye_uv_source == "ears" and np.allclose(e.eye_uv, [73, 31])
+    e = estimate_person(face(conf=0.29), plane(), K, 0.3)  # below the one validity threshold
+    assert e.reason.startswith("no face key point") and e.head_box is None
+    assert estimate_person(face(conf=0.3), plane(), K, 0.3).reason is None
+
+
+# --------------------------------------------------------------------------- the protocol
+
+
+def test_retrieval_from_the_exact_eye_equals_the_protocol(runs, tiny_dataset):
+    """With the ground-truth eye and head boxes, predict's inputs, heatmap, gaze and retrieved
+    target are those of gtd.evaluate on the same rows: predict sees what training saw."""
+    model, cfg, ckpt = load_pipeline(runs["full"], torch.device("cpu"))
+    ds = GFIEDataset(tiny_dataset, "valid", DataConfig(**ckpt["data_config"]), train=False)
+    rows = {r["index"]: r for r in evaluate_model(model, ds, "full", batch_size=4, progress=False)}
+    c = ds.columns
+    frames = sorted({(int(s), int(f)) for s, f in zip(c["scene_id"], c["frame_id"], strict=True)})
+    checked = 0
+    for s, f in frames:
+        idx = [i for i in range(len(ds)) if (c["scene_id"][i], c["frame_id"][i]) == (s, f)]
+        idx.sort(key=lambda i: c["person_index"][i])
+        extras = read_extras(tiny_dataset / "extras" / "valid" / f"scene{s}" / f"{f:04d}.json")
+        ev = [ds.load_eval(i) for i in idx]
+        w, h = ev[0]["image_size"][1], ev[0]["image_size"][0]
+        ests = [PersonEstimate(person_keypoints(extras, int(c["person_index"][i]), KEYPOINT_KEYS["detected"]),
+                               e["head_box"] * [w, h, w, h], "gt", e["eye_uv"] * [w, h], "gt", e["eye_xyz"], "gt",
+                               1.0, None) for i, e in zip(idx, ev, strict=True)]
+        bgr = _decode_rgb(tiny_dataset / "rgb" / "valid" / f"scene{s}" / f"{f:04d}.jpg", decode_scale(w, h, cfg))
+        depth = read_depth(tiny_dataset / "depth" / "valid" / f"scene{s}" / f"{f:04d}.npy")
+        res, heat = predict_frame(model, cfg, bgr, depth, ev[0]["intrinsics"], ests, torch.device("cpu"))
+        for i, r in zip(idx, res, strict=True):
+            want = rows[i]
+            assert np.allclose(r["target_xyz"], [want["pred_X"], want["pred_Y"], want["pred_Z"]], atol=1e-5)
+            assert np.allclose(r["direction"], [want["pred_gx"], want["pred_gy"], want["pred_gz"]], atol=1e-5)
+            sample = ds.sample(i)
+            with torch.no_grad():
+                out = model({k: v[None] for k, v in sample.items()})
+            assert np.allclose(heat[idx.index(i)], out["heatmap"][0, 0].numpy(), atol=1e-5)
+            checked += 1
+    assert checked == len(ds) > len(frames)  # frames with two persons: each blurs the other's head
+
+
+# --------------------------------------------------------------------------- the CLI
+
+
+def _run(argv, capsys):
+    code = cli.main(["-q", *[str(a) for a in argv]])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def checkerboard(h=90, w=160, square=6):
+    yy, xx = np.mgrid[0:h, 0:w]
+    board = (((yy // square) + (xx // square)) % 2 * 255).astype(np.uint8)
+    return np.repeat(board[:, :, None], 3, axis=2)
+
+
+def write_pair(folder: Path, name: str, rgb: np.ndarray, depth: np.ndarray, persons=None) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(folder / f"{name}.png"), rgb)
+    np.save(folder / f"{name}.npy", depth)
+    if persons is not None:
+        kps = [{"keypoints_2d_detected": [[None if not np.isfinite(v) else float(v) for v in j] for j in p]}
+               for p in persons]
+        (folder / f"{name}.json").write_text(json.dumps({"persons": kps}))
+
+
+@pytest.fixture
+def pairs(tmp_path):
+    """Two checkerboard frames: frame a with two persons (the second over a depth hole, so
+    rejected), frame b with nobody."""
+    d = plane(2.0)
+    d[5:25, 105:140] = np.nan
+    second = face(eyes=((118.0, 14.0), (124.0, 14.0)), nose=(121.0, 18.0), ears=((114.0, 15.0), (128.0, 15.0)))
+    write_pair(tmp_path / "in", "a", checkerboard(), d, [face(), second])
+    write_pair(tmp_path / "in", "b", checkerboard(), plane(2.0), [])
+    return tmp_path / "in"
+
+
+def test_predict_on_pairs_writes_json_and_blurred_pictures(runs, pairs, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["predict", "--model", runs["full"], "--input", pairs, "--keypoints-from", pairs, "--intrinsics",
+            "100,100,80,45", "--out", out, "--vis", "--save-heatmaps"]
+    code, stdout, err = _run(argv, capsys)
+    assert code == 0, err
+    counts = json.loads(stdout)
+    assert counts["frames"] == counts["written"] == 2 and counts["persons"] == 1 and counts["rejected"] == 1
+    a = json.loads((out / "a.json").read_text())
+    (p,), (r,) = a["persons"], a["rejected"]
+    assert np.allclose(p["eye_xyz"], [-0.14, -0.3, 2.0]) and p["eye_depth_source"] == "eyes"
+    assert np.isclose(np.linalg.norm(p["gaze"]), 1, atol=1e-3) and 0 <= p["confidence"] <= 1
+    assert len(p["target_xyz"]) == 3 and len(p["target_uv"]) == 2 and len(p["keypoints"]) == 17
+    assert r["rejected"] == "no valid depth at the head" and r["head_box"] is not None
+    assert np.load(out / "a.heatmaps.npy").shape[0] == 1
+    b = json.loads((out / "b.json").read_text())
+    assert b["persons"] == [] and b["rejected"] == []  # nobody: an empty result, no error
+
+    # privacy: inside every head box found (accepted or rejected) the picture holds no unblurred pixel
+    pic = cv2.imread(str(out / "a.jpg")).astype(int)
+    orig = checkerboard().astype(int)
+    for box in (p["head_box"], r["head_box"]):
+        x0, y0, x1, y1 = (round(v) for v in box)
+        inside = np.abs(pic[y0 + 2:y1 - 1, x0 + 2:x1 - 1] - orig[y0 + 2:y1 - 1, x0 + 2:x1 - 1]).max(axis=2)
+        assert inside.size and (inside < 40).mean() < 0.2, (inside < 40).mean()
+    corner = np.abs(pic[60:88, 2:40] - orig[60:88, 2:40]).max(axis=2)  # far from everyone: untouched
+    assert (corner < 40).mean() > 0.9
+
+    # a rerun resumes; other settings are refused; --overwrite recomputes
+    code, stdout, _ = _run(argv, capsys)
+    assert code == 0 and json.loads(stdout)["skipped"] == 2
+    code, _, err = _run([*argv[:-2], "--depth-scale", "0.002"], capsys)
+    assert code == 2 and "other settings" in err and "depth_scale" in err
+    code, stdout, _ = _run([*argv, "--overwrite"], capsys)
+    assert code == 0 and json.loads(stdout)["written"] == 2
+
+
+def test_predict_on_a_gfie_folder_and_a_single_pair(runs, tiny_dataset, pairs, tmp_path, capsys):
+    out = tmp_path / "gfie"
+    code, stdout, err = _run(["predict", "--model", runs["full"], "--input", tiny_dataset, "--keypoints-from",
+                              tiny_dataset, "--split", "test", "--out", out], capsys)
+    assert code == 0, err
+    files = sorted(out.rglob("*.json"))
+    frames = sorted((tiny_dataset / "rgb" / "test").rglob("*.jpg"))
+    assert len(files) == len(frames) + 1  # + predict_run.json
+    for fr in frames:
+        rel = fr.relative_to(tiny_dataset / "rgb").with_suffix(".json")
+        doc = json.loads((out / rel).read_text())
+        n = len(read_extras(tiny_dataset / "extras" / rel)["persons"])
+        assert len(doc["persons"]) + len(doc["rejected"]) == n
+    single = tmp_path / "single"
+    code, _stdout, err = _run(["predict", "--model", runs["full"], "--input", pairs / "a.png", "--keypoints-from",
+                              pairs, "--intrinsics", "100,100,80,45", "--out", single], capsys)
+    assert code == 0 and (single / "a.json").is_file(), err
+
+
+def test_predict_with_the_pose_stage_on_the_whole_frame(runs, pairs, tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    sys.path.insert(0, str(Path(__file__).parent))
+    from onnx_models import constant_pose_model
+
+    # joints at the crop's centre column; the face on the plane: whole frame 160 x 90 -> crop size (160, 213.3)
+    bins_x = np.full(17, 192)
+    bins_y = np.array([200, 190, 190, 194, 194] + [300] * 12)
+    weights = constant_pose_model(tmp_path / "pose.onnx", bins_x, bins_y)
+    out = tmp_path / "pose_out"
+    code, _stdout, err = _run(["predict", "--model", runs["full"], "--input", pairs, "--pose-weights", weights,
+                              "--intrinsics", "100,100,80,45", "--out", out], capsys)
+    assert code == 0, err
+    a = json.loads((out / "a.json").read_text())
+    (p,) = a["persons"]
+    assert p["person_box"] == [0, 0, 160, 90]
+    s = 160 * 1.25 / 192  # crop pixel -> frame pixels
+    assert np.allclose(p["keypoints"][0][:2], [80 + (96 - 96) * s, 45 + (100 - 128) * s], atol=1e-3)
+
+
+@pytest.mark.parametrize("case", ["sizes", "no_intrinsics", "bad_intrinsics", "gaze_ckpt", "headcrop",
+                                  "not_ckpt", "no_input", "no_depth", "no_keypoint_source", "missing_kp"])
+def test_bad_input_is_one_line(case, runs, pairs, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["predict", "--model", runs["full"], "--input", pairs, "--keypoints-from", pairs, "--intrinsics",
+            "100,100,80,45", "--out", out]
+    want = {"sizes": "register the depth", "no_intrinsics": "missing intrinsics", "bad_intrinsics": "--intrinsics",
+            "gaze_ckpt": "a whole pipeline", "headcrop": "head-crop pipeline", "not_ckpt": "not a torch file",
+            "no_input": "does not exist", "no_depth": "no depth for", "no_keypoint_source": "--pose-weights",
+            "missing_kp": "lacks 1 key-point file"}[case]
+    if case == "sizes":
+        np.save(pairs / "b.npy", np.full((45, 80), 2.0, np.float32))
+    elif case == "no_intrinsics":
+        argv = argv[:-4] + argv[-2:]
+    elif case == "bad_intrinsics":
+        argv[-3] = "100,100,80"
+    elif case in ("gaze_ckpt", "headcrop"):
+        argv[2] = runs["gaze" if case == "gaze_ckpt" else "headcrop"]
+    elif case == "not_ckpt":
+        argv[2] = pairs / "a.json"
+        want = "cannot read checkpoint"
+    elif case == "no_input":
+        argv[4] = tmp_path / "nothing"
+    elif case == "no_depth":
+        (pairs / "b.npy").unlink()
+    elif case == "no_keypoint_source":
+        argv = argv[:5] + argv[7:]
+    elif case == "missing_kp":
+        (pairs / "b.json").unlink()
+    code, _stdout, err = _run(argv, capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and want in err, err
+    assert "Traceback" not in err and not out.exists()
