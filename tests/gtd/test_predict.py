@@ -228,7 +228,7 @@ def test_predict_on_pairs_writes_json_and_blurred_pictures(runs, pairs, tmp_path
 
 def test_predict_on_a_gfie_folder_and_a_single_pair(runs, tiny_dataset, pairs, tmp_path, capsys):
     out = tmp_path / "gfie"
-    code, stdout, err = _run(["predict", "--model", runs["full"], "--input", tiny_dataset, "--keypoints-from",
+    code, _, err = _run(["predict", "--model", runs["full"], "--input", tiny_dataset, "--keypoints-from",
                               tiny_dataset, "--split", "test", "--out", out], capsys)
     assert code == 0, err
     files = sorted(out.rglob("*.json"))
