@@ -72,12 +72,19 @@ HEAD_BOX_HEIGHT_M = 0.25
 FACE_SPREAD_PER_HEAD = 0.6
 SHOULDER_WIDTH_PER_HEAD = 2.0  # one face key point only: head side = shoulder width / 2
 FRAME_FRACTION_PER_HEAD = 0.1  # ... and without shoulders: a tenth of the frame height
-# Depth at a key point: the median of the valid pixels of a (2 r + 1)^2 window, r =
-# max(DEPTH_WINDOW_MIN, round(DEPTH_WINDOW_FRACTION * head side)), pooled over the key
-# points of a group, valid when at least MIN_VALID_DEPTH of the pooled pixels are.
-DEPTH_WINDOW_FRACTION = 0.08
+# Depth at a group of key points: the valid pixels of (2 r + 1)^2 windows around them, r =
+# max(DEPTH_WINDOW_MIN, round(DEPTH_WINDOW_FRACTION * head side)), pooled (valid when at
+# least MIN_VALID_DEPTH of the pooled pixels are); the estimate is the median of the
+# nearest surface among them: the pixels within NEAR_BAND_M of their NEAR_PERCENTILE-th
+# percentile. A window around a face key point straddles the face and whatever is behind
+# it (and the sensor's flying pixels between the two); the face is the nearest surface.
+# Chosen on synthgaze's valid split (detector-like key points, Kinect-like depth): eye depth
+# error 7.0 cm mean, 2 % beyond 20 cm, against 24.9 cm and 16 % for the plain median.
+DEPTH_WINDOW_FRACTION = 0.15
 DEPTH_WINDOW_MIN = 2
 MIN_VALID_DEPTH = 0.3
+NEAR_PERCENTILE = 5
+NEAR_BAND_M = 0.1
 # --vis: the blur covers the head box grown by this fraction of its size on each side.
 VIS_BLUR_GROW = 0.1
 VIS_JPEG_QUALITY = 90
@@ -284,6 +291,8 @@ class PersonEstimate:
     None; eye_depth_source: ``"eyes"``, ``"nose"``, ``"ears"`` or ``"head_box"``.
     face_score: mean confidence of the face key points used for the eye, clipped to [0, 1].
     reason: why the person is rejected (None = accepted).
+    person_box: the box the key points came from, or None. source_index: the person's place
+    in its source (the detection, or ``persons[i]`` of the key-point file).
     """
 
     keypoints: np.ndarray
@@ -296,11 +305,21 @@ class PersonEstimate:
     face_score: float
     reason: str | None
     person_box: np.ndarray | None = None
+    source_index: int | None = None
+
+
+def nearest_surface(values: np.ndarray) -> float:
+    """The depth of the nearest surface among valid depth values (1D, metres, non-empty): the
+    median of those within :data:`NEAR_BAND_M` of their :data:`NEAR_PERCENTILE`-th percentile."""
+    v = np.asarray(values, dtype=np.float64)
+    ref = np.percentile(v, NEAR_PERCENTILE, method="lower")  # one of the values
+    return float(np.median(v[np.abs(v - ref) <= NEAR_BAND_M]))
 
 
 def _window_depth(depth: np.ndarray, points: np.ndarray, radius: int) -> float | None:
-    """Median of the valid depth pooled over (2 r + 1)^2 windows around ``points`` (N, 2) px,
-    or None when fewer than :data:`MIN_VALID_DEPTH` of the pooled pixels are valid."""
+    """:func:`nearest_surface` of the valid depth pooled over (2 r + 1)^2 windows around
+    ``points`` (N, 2) px, or None when fewer than :data:`MIN_VALID_DEPTH` of the pooled
+    pixels are valid."""
     h, w = depth.shape
     vals = []
     total = 0
@@ -315,9 +334,9 @@ def _window_depth(depth: np.ndarray, points: np.ndarray, radius: int) -> float |
     if total == 0:
         return None
     good = np.concatenate(vals)
-    if good.size < MIN_VALID_DEPTH * total:
+    if good.size == 0 or good.size < MIN_VALID_DEPTH * total:
         return None
-    return float(np.median(good))
+    return nearest_surface(good)
 
 
 def _box(center: tuple[float, float], width: float, height: float) -> np.ndarray:
@@ -326,7 +345,8 @@ def _box(center: tuple[float, float], width: float, height: float) -> np.ndarray
 
 
 def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.ndarray,
-                    min_conf: float, person_box: np.ndarray | None = None) -> PersonEstimate:
+                    min_conf: float, person_box: np.ndarray | None = None, source_index: int | None = None
+                    ) -> PersonEstimate:
     """Head box and 3D eye of one person from its key points and the depth map.
 
     The rules, in order (a key point counts when :func:`gtd.geometry.keypoint_valid` passes
@@ -339,10 +359,11 @@ def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.nda
        / :data:`FACE_SPREAD_PER_HEAD`; with one face key point: the shoulder width /
        :data:`SHOULDER_WIDTH_PER_HEAD`, else :data:`FRAME_FRACTION_PER_HEAD` of the frame
        height.
-    4. Eye depth ``Z``, the first that exists: the median valid depth around the valid eyes,
-       around the nose, around the valid ears (windows of :func:`_window_depth`, radius
-       ``max(2, round(0.08 s0))``), then over the central half of the depth-free head box of
-       rule 5. None: rejected ("no valid depth at the head"), with the depth-free head box.
+    4. Eye depth ``Z``, the first that exists: the nearest surface (:func:`nearest_surface`)
+       in windows around the valid eyes, around the nose, around the valid ears
+       (:func:`_window_depth`, radius ``max(2, round(0.15 s0))``), then over the depth-free
+       head box of rule 5 (as valid as the windows must be). None: rejected ("no valid depth
+       at the head"), with the depth-free head box.
     5. Head box: ``HEAD_BOX_WIDTH_M x HEAD_BOX_HEIGHT_M`` projected at ``Z``
        (``0.22 fx / Z`` by ``0.25 fy / Z`` px); depth-free: ``s0 x s0``. Centred on the middle
        of the valid face key points' column range and on the eye row, grown to hold every
@@ -352,7 +373,7 @@ def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.nda
     Args:
         keypoints: (17, 3) ``[u, v, conf]`` frame pixels. depth: (H, W) metres, NaN/<= 0
         invalid. intrinsics: (4,) ``[fx, fy, cx, cy]``. min_conf: the validity threshold.
-        person_box: the box the key points came from (recorded only).
+        person_box, source_index: where the key points came from (recorded only).
     """
     kp = np.asarray(keypoints, dtype=np.float64)
     h, w = depth.shape
@@ -362,7 +383,7 @@ def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.nda
     if not face:
         return PersonEstimate(kp, None, None, None, None, None, None, 0.0,
                               "no face key point (nose, eyes, ears) with confidence >= "
-                              f"{min_conf:g}", person_box)
+                              f"{min_conf:g}", person_box, source_index)
     eyes = [j for j in (LEFT_EYE, RIGHT_EYE) if valid[j]]
     ears = [j for j in (LEFT_EAR, RIGHT_EAR) if valid[j]]
     used, uv_source = (eyes, "eyes") if eyes else (([NOSE], "nose") if valid[NOSE] else (ears, "ears"))
@@ -395,20 +416,19 @@ def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.nda
                 z_source = name
                 break
     if z is None:
-        bw, bh = free_box[2] - free_box[0], free_box[3] - free_box[1]
-        c0, r0 = int(free_box[0] + bw / 4), int(free_box[1] + bh / 4)
-        c1, r1 = max(math.ceil(free_box[2] - bw / 4), c0 + 1), max(math.ceil(free_box[3] - bh / 4), r0 + 1)
+        c0, r0 = int(free_box[0]), int(free_box[1])
+        c1, r1 = max(math.ceil(free_box[2]) + 1, c0 + 1), max(math.ceil(free_box[3]) + 1, r0 + 1)
         region = np.asarray(depth[r0:r1, c0:c1], dtype=np.float64)
         good = region[np.isfinite(region) & (region > 0)]
-        if region.size and good.size >= MIN_VALID_DEPTH * region.size:
-            z, z_source = float(np.median(good)), "head_box"
+        if good.size and good.size >= MIN_VALID_DEPTH * region.size:
+            z, z_source = nearest_surface(good), "head_box"
     if z is None:
         return PersonEstimate(kp, free_box, "face_spread", eye_uv, uv_source, None, None, face_score,
-                              "no valid depth at the head", person_box)
+                              "no valid depth at the head", person_box, source_index)
     head_box = finish(_box(center, HEAD_BOX_WIDTH_M * fx / z, HEAD_BOX_HEIGHT_M * fy / z))
     eye_xyz = np.array([(eye_uv[0] - cx) * z / fx, (eye_uv[1] - cy) * z / fy, z])
     return PersonEstimate(kp, head_box, "depth", eye_uv, uv_source, eye_xyz, z_source, face_score, None,
-                          person_box)
+                          person_box, source_index)
 
 
 # ---------------------------------------------------------------------------------------
@@ -514,7 +534,8 @@ def confidence(heatmap_peak: float, est: PersonEstimate) -> float:
 
 def person_json(est: PersonEstimate, res: dict[str, Any] | None) -> dict[str, Any]:
     """The JSON record of one person (``res`` None for a rejected one)."""
-    d: dict[str, Any] = {"keypoints": keypoints_list(est.keypoints), "person_box": _r(est.person_box, 2),
+    d: dict[str, Any] = {"source_index": est.source_index, "keypoints": keypoints_list(est.keypoints),
+                         "person_box": _r(est.person_box, 2),
                          "head_box": _r(est.head_box, 2), "head_box_source": est.head_box_source,
                          "eye_uv": _r(est.eye_uv, 2), "eye_uv_source": est.eye_uv_source}
     if res is None:
@@ -654,8 +675,8 @@ def _digest(path: str) -> str:
     return h.hexdigest()[:16]
 
 
-def _read_keypoints(path: Path, key: str) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
-    """Every person of an extras-layout file that has ``key``: key points and pose boxes."""
+def _read_keypoints(path: Path, key: str) -> tuple[list[np.ndarray], list[np.ndarray | None], list[int]]:
+    """Every person of an extras-layout file that has ``key``: key points, pose boxes, indices."""
     try:
         ex = read_extras(path)
     except DatasetError as e:
@@ -663,7 +684,7 @@ def _read_keypoints(path: Path, key: str) -> tuple[list[np.ndarray], list[np.nda
     persons = ex.get("persons")
     if not isinstance(persons, list):
         raise PredictError(f"{path} has no persons list (expected the extras layout, docs/format.md)")
-    kps, boxes = [], []
+    kps, boxes, index = [], [], []
     for i, p in enumerate(persons):
         if isinstance(p, dict) and key in p:
             try:
@@ -672,7 +693,8 @@ def _read_keypoints(path: Path, key: str) -> tuple[list[np.ndarray], list[np.nda
                 raise PredictError(str(e)) from None
             pb = p.get("pose_box")
             boxes.append(np.asarray(pb, dtype=np.float64) if pb is not None else None)
-    return kps, boxes
+            index.append(i)
+    return kps, boxes, index
 
 
 def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = True) -> dict[str, Any]:
@@ -786,11 +808,11 @@ def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = Tr
         if pose is not None:
             boxes = det(bgr)[:, :4] if det is not None else np.array([[0.0, 0.0, w, h]])
             kps = list(pose(bgr, boxes)) if len(boxes) else []
-            pboxes = list(boxes)
+            pboxes, index = list(boxes), list(range(len(boxes)))
         else:
-            kps, pboxes = _read_keypoints(fr.keypoints, KEYPOINT_KEYS[cfg.keypoints_key])
-        estimates = [estimate_person(kp, depth, intrinsics, data_cfg.keypoint_min_conf, pb)
-                     for kp, pb in zip(kps, pboxes, strict=True)]
+            kps, pboxes, index = _read_keypoints(fr.keypoints, KEYPOINT_KEYS[cfg.keypoints_key])
+        estimates = [estimate_person(kp, depth, intrinsics, data_cfg.keypoint_min_conf, pb, n)
+                     for kp, pb, n in zip(kps, pboxes, index, strict=True)]
         results, heat = predict_frame(model, data_cfg, scene_bgr, depth, intrinsics, estimates, device)
         it = iter(results)
         per = [next(it) if e.reason is None else None for e in estimates]

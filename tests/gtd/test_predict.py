@@ -84,19 +84,37 @@ def test_eye_depth_is_robust_to_holes_and_flying_pixels():
     assert e.eye_depth_source == "eyes" and e.eye_xyz[2] == pytest.approx(2.0)
 
 
+def test_eye_depth_is_the_face_not_the_background_behind_it():
+    d = plane(5.0)  # a wall at 5 m
+    yy, xx = np.mgrid[0:90, 0:160]
+    disk = (xx - 73) ** 2 + (yy - 30) ** 2 <= 3.2 ** 2
+    d[disk] = 2.0 + 0.01 * (xx[disk] - 73)  # a small face at 2 m, a minority of the windows' pixels
+    e = estimate_person(face(), d, K, 0.3)
+    assert e.eye_xyz[2] == pytest.approx(2.0, abs=0.03)
+    r = 4  # the windows' radius here: round(0.15 * 14 / 0.6)
+    pooled = np.concatenate([d[30 - r:30 + r + 1, u - r:u + r + 1].ravel() for u in (70, 76)])
+    assert np.median(pooled) == 5.0  # the plain median would give the wall
+
+
+def window(d, u, v, r=4):
+    """The depth window (radius 4 here) of a key point at (u, v), as a view."""
+    return d[v - r:v + r + 1, u - r:u + r + 1]
+
+
 def test_eye_depth_fallbacks_nose_ears_head_box_then_rejection():
     d = plane(2.5)
-    d[26:35, 66:81] = np.nan  # eyes and their windows
-    d[32:37, 71:76] = 3.0  # the nose's window keeps depth
+    for u in (70, 76):
+        window(d, u, 30)[:] = np.nan  # the eyes' windows
+    d[35:39, 69:78] = 3.0  # the part of the nose's window below them
     e = estimate_person(face(), d, K, 0.3)
     assert e.eye_depth_source == "nose" and e.eye_xyz[2] == pytest.approx(3.0) and np.allclose(e.eye_uv, [73, 30])
-    d[32:37, 71:76] = np.nan
-    d[29:34, 64:69] = 1.5  # the left ear's window
+    window(d, 73, 34)[:] = np.nan
+    d[27:36, 62:66] = d[27:36, 81:85] = 1.5  # the parts of the ears' windows beside the eyes'
     e = estimate_person(face(), d, K, 0.3)
     assert e.eye_depth_source == "ears" and e.eye_xyz[2] == pytest.approx(1.5)
     d = plane(2.5)
     for u, v in ((70, 30), (76, 30), (73, 34), (66, 31), (80, 31)):
-        d[v - 2:v + 3, u - 2:u + 3] = np.nan  # every face window, the rest of the head is valid
+        window(d, u, v)[:] = np.nan  # every face window; the rest of the head is valid
     e = estimate_person(face(), d, K, 0.3)
     assert e.eye_depth_source == "head_box" and e.eye_xyz[2] == pytest.approx(2.5)
     e = estimate_person(face(), np.full((90, 160), np.nan, np.float32), K, 0.3)
