@@ -21,10 +21,9 @@ from typing import Any
 import numpy as np
 
 from synthgaze.camera import Intrinsics, project, world_to_camera
-from synthgaze.frame import COCO17, Frame
+from synthgaze.frame import COCO17, Frame, RenderResult
 from synthgaze.gfie import GFIE_COLUMNS
 from synthgaze.options import FORMAT_VERSION
-from synthgaze.render import RenderResult
 from synthgaze.sensor import detect_keypoints
 
 EXTRA_COLUMNS = ("person_index", "person_id", "frame_index")
