@@ -136,7 +136,9 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vis", action="store_true", help="also write a picture per frame (faces blurred)")
     p.add_argument("--save-heatmaps", action="store_true", help="also write OUT/{frame}.heatmaps.npy (P, Hm, Hm)")
     p.add_argument("--max-frames", type=int, default=0, help="only the first N frames (0 = all)")
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda (torch and ONNX Runtime)")
+    p.add_argument("--device", default="auto",
+                   help="auto (the GPU when torch finds one, and ONNX Runtime's CUDA provider when "
+                        "onnxruntime-gpu offers it), cpu, or cuda (both on the GPU)")
     p.add_argument("--threads", type=int, default=0, help="CPU threads (0 = default)")
     p.add_argument("--overwrite", action="store_true", help="recompute frames already written, or other settings")
 

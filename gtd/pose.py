@@ -137,6 +137,11 @@ def _providers(device: str) -> list[str]:
     raise PoseError(f"--device must be cpu or cuda, got {device!r}")
 
 
+def onnx_cuda_available() -> bool:
+    """Whether the installed ONNX Runtime offers the CUDA execution provider (onnxruntime-gpu)."""
+    return "CUDAExecutionProvider" in _onnxruntime().get_available_providers()
+
+
 def load_session(path: str | os.PathLike, device: str = "cpu", threads: int = 0, what: str = "pose"):
     """An ONNX Runtime session of the model file ``path`` on ``device`` ("cpu" or "cuda").
 

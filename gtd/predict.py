@@ -740,9 +740,9 @@ def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = Tr
     model, data_cfg, ckpt = load_pipeline(cfg.model, device)
     pose = det = None
     if cfg.pose_weights:
-        from gtd.pose import PersonDetector, RTMPose
+        from gtd.pose import PersonDetector, RTMPose, onnx_cuda_available
 
-        ort_device = "cuda" if device.type == "cuda" else "cpu"
+        ort_device = "cuda" if device.type == "cuda" and (cfg.device != "auto" or onnx_cuda_available()) else "cpu"
         pose = RTMPose(cfg.pose_weights, device=ort_device, channel_order=cfg.channel_order, threads=cfg.threads)
         if cfg.det_weights:
             det = PersonDetector(cfg.det_weights, kind=cfg.det_kind, device=ort_device, threads=cfg.threads)

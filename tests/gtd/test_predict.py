@@ -31,15 +31,12 @@ K = np.array([100.0, 100.0, 80.0, 45.0])  # intrinsics of the synthetic 160 x 90
 
 
 @pytest.fixture(scope="module")
-def runs(tiny_dataset, tmp_path_factory):
-    base = tmp_path_factory.mktemp("predict_runs")
-    out = {}
-    for name, extra in (("full", {"stage": "full"}), ("gaze", {"stage": "gaze"}),
-                        ("headcrop", {"stage": "full", "variant": "headcrop"})):
-        cfg = TrainConfig(root=str(tiny_dataset), out=str(base / name), **extra, **FAST)
-        train(cfg, progress=False)
-        out[name] = base / name / "model.pt"
-    return out
+def runs(full_checkpoint, gaze_checkpoint, tiny_dataset, tmp_path_factory):
+    """Tiny checkpoints: a pose+depth pipeline, a gaze module alone and a head-crop pipeline."""
+    out = tmp_path_factory.mktemp("predict_runs") / "headcrop"
+    train(TrainConfig(root=str(tiny_dataset), out=str(out), stage="full", variant="headcrop", **FAST),
+          progress=False)
+    return {"full": full_checkpoint, "gaze": gaze_checkpoint, "headcrop": out / "model.pt"}
 
 
 def face(eyes=((70.0, 30.0), (76.0, 30.0)), nose=(73.0, 34.0), ears=((66.0, 31.0), (80.0, 31.0)), conf=0.9):
