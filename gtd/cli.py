@@ -1,4 +1,4 @@
-"""``python -m gtd train|evaluate|visualize|models``: thin entry points (parse, build, run)."""
+"""``python -m gtd train|evaluate|visualize|pose|predict|models``: thin entry points (parse, build, run)."""
 
 from __future__ import annotations
 
@@ -83,6 +83,75 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="auto")
 
 
+def _add_pose(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("pose", help="2D COCO-17 key points for real frames (RTMPose, ONNX Runtime)",
+                       description="Run a top-down RTMPose ONNX model on every annotated person of a "
+                                   "GFIE-layout folder and write extras/{split}/scene{N}/{FFFF}.json "
+                                   "(persons[i].keypoints_2d_detected). Rerunning the same command resumes. "
+                                   "With --compare (synthgaze folders), score it against the exact key "
+                                   "points instead and write nothing into the folder.")
+    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
+    p.add_argument("--weights", required=True, metavar="POSE.onnx",
+                   help="RTMPose COCO-17 ONNX file (e.g. RTMPose-m body7 256x192; see README)")
+    p.add_argument("--det-weights", default="", metavar="DET.onnx",
+                   help="person detector ONNX file (rtmlib's YOLOX/RTMDet, NMS inside); default: the "
+                        "person box is the head box's body prior")
+    p.add_argument("--det-kind", default="yolox", choices=("yolox", "rtmdet"),
+                   help="the detector's input normalisation: yolox (raw pixels, default) or rtmdet")
+    p.add_argument("--split", default="", help="train, valid or test (default: every split present)")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
+                   help="ONNX Runtime device; cuda needs onnxruntime-gpu")
+    p.add_argument("--channel-order", default="rgb", choices=("rgb", "bgr"),
+                   help="colour order fed to RTMPose: rgb (as trained, default) or bgr (as rtmlib feeds it)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace keypoints_2d_detected that other models (or synthgaze) wrote")
+    p.add_argument("--compare", action="store_true",
+                   help="score against the exact key points (synthgaze folders): PCK@0.05 and pixel error")
+    p.add_argument("--report", default="pose_compare.json", metavar="JSON",
+                   help="where --compare writes its report (default pose_compare.json)")
+    p.add_argument("--max-frames", type=int, default=0, help="only the first N frames (0 = all)")
+    p.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0 = its default)")
+
+
+def _add_predict(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("predict", help="3D gaze targets from your own RGB-D frames (no annotations)",
+                       description="Run a pipeline checkpoint on raw RGB-D frames: key points (the pose "
+                                   "stage, or --keypoints-from), a head box and the 3D eye from the face key "
+                                   "points and the depth, the gaze, the heatmap and the 3D target retrieved "
+                                   "from the estimated eye. Writes OUT/{frame}.json (and OUT/{frame}.jpg with "
+                                   "--vis, faces blurred). Rerunning the same command resumes.")
+    p.add_argument("--model", required=True, help="RUN/model.pt (or RUN) of a pose+depth pipeline (--stage full)")
+    p.add_argument("--input", required=True,
+                   help="an RGB image (depth beside it: NAME.npy, NAME_depth.npy or NAME_depth.png), a folder "
+                        "of such pairs, or a GFIE/synthgaze folder (annotations are not read)")
+    p.add_argument("--depth", default="", help="the depth of a single --input image (.npy metres or 16-bit PNG)")
+    p.add_argument("--intrinsics", default="", metavar="fx,fy,cx,cy|FILE",
+                   help="pinhole intrinsics of the RGB frame in pixels, or a CameraKinect.npy file "
+                        "(default: the GFIE folder's CameraKinect.npy)")
+    p.add_argument("--depth-scale", type=float, default=0.001,
+                   help="metres per unit of 16-bit PNG depth (default 0.001: millimetres)")
+    p.add_argument("--pose-weights", default="", metavar="POSE.onnx", help="RTMPose COCO-17 ONNX file")
+    p.add_argument("--det-weights", default="", metavar="DET.onnx",
+                   help="person detector ONNX file (rtmlib's YOLOX/RTMDet); default: the whole frame is one person")
+    p.add_argument("--det-kind", default="yolox", choices=("yolox", "rtmdet"))
+    p.add_argument("--channel-order", default="rgb", choices=("rgb", "bgr"), help="colour order fed to RTMPose")
+    p.add_argument("--keypoints-from", default="", metavar="DIR",
+                   help="read key points in the extras layout instead of running the pose model: "
+                        "DIR/extras/{split}/scene{N}/{FFFF}.json (GFIE folders) or DIR/NAME.json (pairs)")
+    p.add_argument("--keypoints-key", default="detected", choices=("detected", "exact"),
+                   help="with --keypoints-from: keypoints_2d_detected (default) or synthgaze's exact keypoints_2d")
+    p.add_argument("--split", default="", help="GFIE folders: train, valid or test (default: all present)")
+    p.add_argument("--out", default="predictions", help="output folder (default ./predictions)")
+    p.add_argument("--vis", action="store_true", help="also write a picture per frame (faces blurred)")
+    p.add_argument("--save-heatmaps", action="store_true", help="also write OUT/{frame}.heatmaps.npy (P, Hm, Hm)")
+    p.add_argument("--max-frames", type=int, default=0, help="only the first N frames (0 = all)")
+    p.add_argument("--device", default="auto",
+                   help="auto (the GPU when torch finds one, and ONNX Runtime's CUDA provider when "
+                        "onnxruntime-gpu offers it), cpu, or cuda (both on the GPU)")
+    p.add_argument("--threads", type=int, default=0, help="CPU threads (0 = default)")
+    p.add_argument("--overwrite", action="store_true", help="recompute frames already written, or other settings")
+
+
 def _add_visualize(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("visualize", help="draw predictions in the paper's four-panel figure",
                        description="Per chosen sample: the depth input, the normalised skeleton, the "
@@ -132,6 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train(sub)
     _add_evaluate(sub)
     _add_visualize(sub)
+    _add_pose(sub)
+    _add_predict(sub)
     sub.add_parser("models", help="list the registered models")
     return parser
 
@@ -202,6 +273,40 @@ def _run_evaluate(a: argparse.Namespace) -> int:
     return 0
 
 
+def _run_pose(a: argparse.Namespace) -> int:
+    from gtd.pose import PersonDetector, RTMPose, compare_pose, compare_text, report_json, run_pose
+
+    if a.max_frames < 0 or a.threads < 0:
+        raise ValueError("--max-frames and --threads must be >= 0")
+    pose = RTMPose(a.weights, device=a.device, channel_order=a.channel_order, threads=a.threads)
+    det = PersonDetector(a.det_weights, kind=a.det_kind, device=a.device, threads=a.threads) if a.det_weights \
+        else None
+    if a.compare:
+        report = compare_pose(a.root, pose, det, split=a.split or None, max_frames=a.max_frames,
+                              progress=not a.quiet)
+        atomic_write(a.report, report_json(report))
+        print(compare_text(report))
+        print(f"report written to {a.report}")
+        return 0
+    counts = run_pose(a.root, pose, det, split=a.split or None, overwrite=a.overwrite, max_frames=a.max_frames,
+                      progress=not a.quiet)
+    print(json.dumps(counts))
+    return 0
+
+
+def _run_predict(a: argparse.Namespace) -> int:
+    from gtd.predict import PredictConfig, run_predict
+
+    cfg = PredictConfig(model=a.model, input=a.input, out=a.out, intrinsics=a.intrinsics, depth=a.depth,
+                        depth_scale=a.depth_scale, keypoints_from=a.keypoints_from, keypoints_key=a.keypoints_key,
+                        pose_weights=a.pose_weights, det_weights=a.det_weights, det_kind=a.det_kind,
+                        channel_order=a.channel_order, split=a.split, vis=a.vis, save_heatmaps=a.save_heatmaps,
+                        max_frames=a.max_frames, device=a.device, threads=a.threads)
+    counts = run_predict(cfg, overwrite=a.overwrite, progress=not a.quiet)
+    print(json.dumps(counts))
+    return 0
+
+
 def _run_visualize(a: argparse.Namespace) -> int:
     import torch
 
@@ -237,6 +342,10 @@ def main(argv: list[str] | None = None) -> int:
             return _run_evaluate(a)
         if a.command == "visualize":
             return _run_visualize(a)
+        if a.command == "pose":
+            return _run_pose(a)
+        if a.command == "predict":
+            return _run_predict(a)
         from gtd.models import list_models
 
         print("\n".join(list_models()))
