@@ -168,7 +168,7 @@ _REDUCED_FLAGS = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMR
                   8: cv2.IMREAD_REDUCED_COLOR_8}
 
 
-def _decode_rgb(path: Path, scale: int) -> np.ndarray:
+def decode_rgb(path: Path, scale: int) -> np.ndarray:
     """(h, w, 3) uint8 BGR, decoded at 1/scale."""
     img = cv2.imread(str(path), _REDUCED_FLAGS[scale])
     if img is None:
@@ -464,7 +464,7 @@ class GFIEDataset(Dataset):
             scale = 1  # a crop off the decoding grid: decode at full resolution to stay exact
 
         # scene image: decode (maybe reduced), cut, resize, flip; blur and jitter in frame_inputs
-        bgr = _decode_rgb(self._path("rgb", i, ".jpg"), scale)
+        bgr = decode_rgb(self._path("rgb", i, ".jpg"), scale)
         want = (-(-h_full // scale), -(-w_full // scale))
         if bgr.shape[:2] != want:
             raise DatasetError(f"image {self._path('rgb', i, '.jpg')} is {bgr.shape[1] * scale}x"

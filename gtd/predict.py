@@ -38,7 +38,7 @@ import torch
 from tqdm import tqdm
 
 from gtd import transforms as T
-from gtd.data import DataConfig, _decode_rgb, decode_scale, frame_inputs, scene_image
+from gtd.data import DataConfig, decode_rgb, decode_scale, frame_inputs, scene_image
 from gtd.geometry import keypoint_valid
 from gtd.retrieval import argmax_cell, retrieve_target
 from synthgaze.gfie import (
@@ -798,7 +798,7 @@ def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = Tr
             scene_bgr = bgr
         else:
             try:
-                scene_bgr = _decode_rgb(fr.rgb, scale)
+                scene_bgr = decode_rgb(fr.rgb, scale)
             except DatasetError as e:
                 raise PredictError(str(e)) from None
             want = (-(-h // scale), -(-w // scale))
