@@ -1,55 +1,68 @@
-"""Reproduce the README's results table (paper Tables 1-2, on a synthgaze test split).
+"""Reproduce the README's results table (the paper's Tables 1-2, on a synthgaze test split).
 
-Runs, in order, every command of the table through the public CLI (``python -m gtd``),
-each into its own folder under ``--runs``, then prints the table in Markdown and writes
-it (with the commands, timings and hardware) to ``RUNS/results.json`` and ``RUNS/results.md``.
-Rerunning skips finished runs (training resumes where it stopped).
-
-    python generate.py --n 5000 --out data/synthgaze
+    python generate.py --n 5000
     python bench/results_table.py --root data/synthgaze --runs runs/table
 
-Rows: Random, Center (reference predictors), the GFIE head-crop baseline ("Hu et al."),
-ours multi-stage (gaze module on the train split, then the pipeline from it), ours
-end-to-end, the 17-joint ablation (multi-stage), the no-blur ablation (multi-stage from
-the same gaze module), and the oracle (true gaze + true heatmap through retrieval).
+Every row is run through the public CLI (``python -m gtd``), each into its own folder under
+``--runs``; rerunning skips finished runs (training resumes where it stopped). Learned rows
+are trained with ``--seeds`` seeds (default 0 and 1) and reported as the mean with the
+spread (half the range) of the seeds; the table is printed in Markdown and written, with every
+command and its wall/CPU time, to RUNS/results.json and RUNS/results.md.
+
+Rows:
+
+- references: Random and Center (the paper's baselines), the field-of-view cone of the true
+  gaze used as the heatmap (what the FoV maps hold at best), and kp-MLP (an MLP on the key
+  points alone, with its cone): every learned row must beat them;
+- GFIE's head-crop baseline, trained end to end on the unblurred scene as in GFIE;
+- ours, multi-stage (gaze module, then the pipeline from it), and the cone of its own gaze
+  (what its heatmap module adds);
+- ours, end-to-end (from scratch, the heatmap loss reaching the gaze module: the paper's
+  coupling) and the stop-gradient variant (``--no-heatmap-grad``: the gaze module learns
+  from its own loss only);
+- ablations: the 17-joint pose and the unblurred scene (multi-stage);
+- the oracle (true gaze and true heatmap through retrieval: the protocol's ceiling).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
-import shlex
-import subprocess
 import sys
-import time
 from pathlib import Path
 
-ROWS = [  # (label, modalities, privacy-preserving, gaze stage run or None, full run options or predictor)
-    ("Random", "S", "no", None, "random"),
-    ("Center", "S", "no", None, "center"),
-    ("Head crop (GFIE baseline)", "H, S, D", "no", None, ["--variant", "headcrop"]),
-    ("Ours, multi-stage", "UP, D, S (blurred)", "yes", "gaze_upper", ["--variant", "posedepth"]),
-    ("Ours, end-to-end", "UP, D, S (blurred)", "yes", None, ["--variant", "posedepth"]),
-    ("Ablation: full body (17 joints), multi-stage", "P, D, S (blurred)", "yes", "gaze_full",
-     ["--variant", "posedepth_full"]),
-    ("Ablation: no blur, multi-stage", "UP, D, S", "no", "gaze_upper",
-     ["--variant", "posedepth", "--no-blur"]),
-    ("Oracle (true gaze and heatmap)", "-", "-", None, "oracle"),
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _runs import Runner, write_json
+
+KEYS = ("dist_3d", "angle_deg", "auc", "dist_2d", "gaze_angle_deg")
+# (label, modalities, privacy, how): how is a reference predictor name, or a dict with the
+# gaze stage to start from (None = end to end) and the full stage's extra options.
+ROWS = [
+    ("Random", "S", "no", "random"),
+    ("Center", "S", "no", "center"),
+    ("Cone of the true gaze (reference)", "D + true gaze", "-", "cone"),
+    ("kp-MLP + its cone (reference)", "UP, D", "yes", "kp-mlp"),
+    ("Head crop (GFIE baseline), end-to-end", "H, S, D", "no",
+     {"gaze": None, "full": ["--variant", "headcrop", "--no-blur"]}),
+    ("Ours, multi-stage", "UP, D, S (blurred)", "yes", {"gaze": "upper", "full": ["--variant", "posedepth"]}),
+    ("Cone of ours (multi-stage)'s gaze", "UP, D", "yes", {"cone_of": 5}),
+    ("Ours, end-to-end", "UP, D, S (blurred)", "yes", {"gaze": None, "full": ["--variant", "posedepth"]}),
+    ("Ours, end-to-end, stop-gradient", "UP, D, S (blurred)", "yes",
+     {"gaze": None, "full": ["--variant", "posedepth", "--no-heatmap-grad"]}),
+    ("Ablation: full body (17 joints), multi-stage", "P, D, S (blurred)", "yes",
+     {"gaze": "full", "full": ["--variant", "posedepth_full"]}),
+    ("Ablation: no blur, multi-stage", "UP, D, S", "no",
+     {"gaze": "upper", "full": ["--variant", "posedepth", "--no-blur"]}),
+    ("Oracle (true gaze and heatmap)", "-", "-", "oracle"),
 ]
-GAZE_RUNS = {"gaze_upper": ["--variant", "posedepth"], "gaze_full": ["--variant", "posedepth_full"]}
+GAZE_RUNS = {"upper": ["--variant", "posedepth"], "full": ["--variant", "posedepth_full"]}
 
 
-def run(cmd: list[str], log: Path) -> float:
-    """Run a command, tee its output to ``log``; returns seconds; exits on failure."""
-    print("$", shlex.join(cmd), flush=True)
-    t0 = time.perf_counter()
-    with open(log, "a") as f:
-        r = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT)
-    if r.returncode != 0:
-        sys.exit(f"results_table: command failed (exit {r.returncode}), see {log}: {shlex.join(cmd)}")
-    return time.perf_counter() - t0
+def cell(values: list[float], fmt: str) -> str:
+    if len(values) == 1:
+        return format(values[0], fmt)
+    return f"{format(float(np.mean(values)), fmt)} ± {format((max(values) - min(values)) / 2, fmt)}"
 
 
 def main() -> int:
@@ -57,66 +70,58 @@ def main() -> int:
     ap.add_argument("--root", required=True, help="synthgaze dataset (GFIE layout)")
     ap.add_argument("--runs", required=True, help="folder for the runs and the table")
     ap.add_argument("--preset", default="cpu", choices=("cpu", "paper"))
-    ap.add_argument("--gaze-epochs", type=int, default=8)
-    ap.add_argument("--full-epochs", type=int, default=6)
-    ap.add_argument("--max-train", type=int, default=1600, help="pipeline training rows per epoch (0 = all)")
-    ap.add_argument("--gaze-max-train", type=int, default=3000, help="gaze-module training rows per epoch")
-    ap.add_argument("--max-val", type=int, default=200, help="validation rows per epoch (0 = all)")
+    ap.add_argument("--seeds", default="0,1", help="seeds of every learned row (comma-separated)")
     ap.add_argument("--split", default="test")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
-    ap.add_argument("--num-workers", type=int, default=0)
+    ap.add_argument("--num-workers", type=int, default=1)
+    ap.add_argument("--extra", default="", help="more train options for every run, e.g. '--max-train 800'")
     a = ap.parse_args()
-    runs = Path(a.runs)
-    runs.mkdir(parents=True, exist_ok=True)
-    log = runs / "log.txt"
-    py = [sys.executable, "-m", "gtd", "-q"]
-    common = ["--root", a.root, "--preset", a.preset, "--max-train", str(a.max_train), "--max-val",
-              str(a.max_val), "--threads", str(a.threads), "--num-workers", str(a.num_workers)]
-    timings: dict[str, float] = {}
-    commands: list[str] = []
+    seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
+    r = Runner(Path(a.runs))
+    common = ["--root", a.root, "--preset", a.preset, "--threads", str(a.threads), "--num-workers",
+              str(a.num_workers), *a.extra.split()]
 
-    def train(name: str, extra: list[str]) -> Path:
-        out = runs / name
-        cmd = [*py, "train", *common, "--out", str(out), *extra]
-        commands.append(shlex.join(cmd))
-        timings[name] = run(cmd, log)
-        return out
-
-    for name, extra in GAZE_RUNS.items():
-        if any(r[3] == name for r in ROWS):
-            train(name, ["--stage", "gaze", "--epochs", str(a.gaze_epochs), *extra,
-                         "--max-train", str(a.gaze_max_train)])
-    results = []
-    for i, (label, modalities, private, init, what) in enumerate(ROWS):
-        metrics_path = runs / f"metrics_{i}.json"
-        if isinstance(what, str):
-            predictor = what
+    results, per_seed = [], {}
+    for i, (label, modalities, private, how) in enumerate(ROWS):
+        runs = []
+        if isinstance(how, str):
+            runs.append(r.evaluate(f"eval_{i}", a.root, how, a.split, ["--threads", str(a.threads)]))
+        elif "cone_of" in how:
+            for s in seeds:
+                ckpt = per_seed[(how["cone_of"], s)]
+                runs.append(r.evaluate(f"eval_{i}_seed{s}", a.root, f"cone:{ckpt}", a.split))
         else:
-            extra = ["--stage", "full", "--epochs", str(a.full_epochs), *what]
-            if init:
-                extra += ["--init-from", str(runs / init / "model.pt")]
-            predictor = str(train(f"full_{i}", extra) / "model.pt")
-        cmd = [*py, "evaluate", "--root", a.root, "--split", a.split, "--predictor", predictor,
-               "--out", str(metrics_path), "--threads", str(a.threads)]
-        commands.append(shlex.join(cmd))
-        timings[f"evaluate_{i}"] = run(cmd, log)
-        m = json.loads(metrics_path.read_text())
-        results.append({"method": label, "modalities": modalities, "privacy": private, **m})
+            for s in seeds:
+                extra = ["--stage", "full", "--seed", str(s), *how["full"]]
+                if how["gaze"] is not None:
+                    gaze = r.train(f"gaze_{how['gaze']}_seed{s}", [*common, "--stage", "gaze", "--seed", str(s),
+                                                                   *GAZE_RUNS[how["gaze"]]])
+                    extra += ["--init-from", str(gaze)]
+                ckpt = r.train(f"full_{i}_seed{s}", [*common, *extra])
+                per_seed[(i, s)] = ckpt
+                runs.append(r.evaluate(f"eval_{i}_seed{s}", a.root, str(ckpt), a.split))
+        row = {"method": label, "modalities": modalities, "privacy": private, "n": runs[0]["n"],
+               "seeds": len(runs), "runs": runs}
+        for k in KEYS:
+            vals = [x[k] for x in runs if k in x]
+            if vals:
+                row[k] = float(np.mean(vals))
+                row[f"{k}_spread"] = (max(vals) - min(vals)) / 2
+                row[f"{k}_cell"] = cell(vals, ".3f" if k in ("dist_3d", "auc", "dist_2d") else ".1f")
+        results.append(row)
 
-    lines = ["| Method | Modalities | Privacy | 3D dist. (m) | Angle (deg) | AUC | 2D dist. "
-             "| gaze-module angle (deg) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for r in results:
-        raw = f"{r['gaze_angle_deg']:.1f}" if "gaze_angle_deg" in r else "-"
-        lines.append(f"| {r['method']} | {r['modalities']} | {r['privacy']} | {r['dist_3d']:.3f} | "
-                     f"{r['angle_deg']:.1f} | {r['auc']:.3f} | {r['dist_2d']:.3f} | {raw} |")
+    lines = [("| Method | Modalities | Privacy | 3D dist. (m) | Angle (deg) | AUC | 2D dist. "
+              "| gaze-module angle (deg) |"), "|---|---|---|---|---|---|---|---|"]
+    for x in results:
+        lines.append(f"| {x['method']} | {x['modalities']} | {x['privacy']} | {x['dist_3d_cell']} | "
+                     f"{x['angle_deg_cell']} | {x['auc_cell']} | {x['dist_2d_cell']} | "
+                     f"{x.get('gaze_angle_deg_cell', '-')} |")
     table = "\n".join(lines)
     print(table)
-    info = {"hardware": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-            "python": platform.python_version(), "root": a.root, "split": a.split, "n": results[0]["n"],
-            "args": vars(a), "timings_s": timings, "commands": commands, "results": results}
-    (runs / "results.json").write_text(json.dumps(info, indent=2) + "\n")
-    (runs / "results.md").write_text(table + "\n")
+    runs_dir = Path(a.runs)
+    write_json(runs_dir / "results.json", {"root": a.root, "split": a.split, "args": vars(a), "results": results,
+                                           **r.info()})
+    (runs_dir / "results.md").write_text(table + "\n")
     return 0
 
 

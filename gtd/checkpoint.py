@@ -79,3 +79,24 @@ def model_from_checkpoint(ckpt: dict[str, Any]) -> nn.Module:
         first = str(e).strip().splitlines()[0]
         raise CheckpointError(f"checkpoint {ckpt.get('path', '?')} does not rebuild: {first}") from e
     return model
+
+
+def data_config_of(ckpt: dict[str, Any]):
+    """The :class:`gtd.data.DataConfig` a checkpoint was trained with.
+
+    Raises:
+        CheckpointError: its data configuration has fields this version does not know, or bad values.
+    """
+    import dataclasses
+
+    from gtd.data import DataConfig
+
+    known = {f.name for f in dataclasses.fields(DataConfig)}
+    unknown = sorted(set(ckpt["data_config"]) - known)
+    if unknown:
+        raise CheckpointError(f"checkpoint {ckpt.get('path', '?')} has data configuration field(s) {unknown} "
+                              "that this version of gtd does not know; use the gtd version that wrote it")
+    try:
+        return DataConfig(**ckpt["data_config"])
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"checkpoint {ckpt.get('path', '?')}: bad data configuration: {e}") from None

@@ -50,6 +50,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-blur", action="store_true",
                    help="do not blur the head in the scene image (ablation)")
     p.add_argument("--no-augment", action="store_true", help="no crop/flip/colour/head-box augmentation")
+    p.add_argument("--no-heatmap-grad", action="store_true",
+                   help="the heatmap loss does not reach the gaze module (a stop-gradient variant of the "
+                        "paper's end-to-end coupling; the gaze module learns from its cosine loss only)")
     p.add_argument("--max-train", type=int, default=0, help="train on at most this many rows (0 = all)")
     p.add_argument("--max-val", type=int, default=0, help="validate on at most this many rows (0 = all)")
     p.add_argument("--seed", type=int, default=0)
@@ -57,6 +60,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
     p.add_argument("--overwrite", action="store_true", help="start afresh in a non-empty --out")
+    p.add_argument("--snapshots", action="store_true",
+                   help="also keep each epoch's weights as RUN/epochNNN.pt (for learning curves)")
 
 
 def _add_evaluate(sub: argparse._SubParsersAction) -> None:
@@ -214,8 +219,10 @@ def _run_train(a: argparse.Namespace) -> int:
                       model=a.model, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, schedule=a.schedule,
                       weight_decay=a.weight_decay, w_heat=a.w_heat, w_gaze=a.w_gaze, seed=a.seed,
                       num_workers=a.num_workers, init_from=a.init_from, pretrained=a.pretrained,
-                      blur_head=False if a.no_blur else None, augment=not a.no_augment, keypoints=a.keypoints,
-                      max_train=a.max_train, max_val=a.max_val, threads=a.threads, device=a.device)
+                      blur_head=False if a.no_blur else None, heatmap_grad=False if a.no_heatmap_grad else None,
+                      augment=not a.no_augment, keypoints=a.keypoints,
+                      max_train=a.max_train, max_val=a.max_val, threads=a.threads, device=a.device,
+                      snapshots=a.snapshots)
     res = train(cfg, overwrite=a.overwrite, progress=not a.quiet)
     last = res["history"][-1] if res["history"] else {}
     shown = {k: round(v, 4) for k, v in last.items() if k.startswith("val_")}
@@ -226,12 +233,18 @@ def _run_train(a: argparse.Namespace) -> int:
 def _run_evaluate(a: argparse.Namespace) -> int:
     import torch
 
-    from gtd.checkpoint import model_from_checkpoint, read_checkpoint
+    from gtd.checkpoint import data_config_of, model_from_checkpoint, read_checkpoint
     from gtd.data import DataConfig, GFIEDataset
     from gtd.evaluate import REFERENCES, evaluate_baseline, evaluate_model, summarize
+    from gtd.outputs import check_output_file
+    from gtd.train import parse_device
 
-    if a.max_samples < 0 or a.batch_size < 1 or a.num_workers < 0:
-        raise ValueError("--max-samples and --num-workers must be >= 0, --batch-size >= 1")
+    if a.max_samples < 0 or a.batch_size < 1 or a.num_workers < 0 or a.threads < 0:
+        raise ValueError("--max-samples, --num-workers and --threads must be >= 0, --batch-size >= 1")
+    for flag, path in (("--out", a.out), ("--per-sample", a.per_sample)):
+        if path:
+            check_output_file(path, flag)  # before the evaluation, not after it
+    device = parse_device(a.device)
     if a.threads:
         torch.set_num_threads(a.threads)
     report = None
@@ -245,6 +258,9 @@ def _run_evaluate(a: argparse.Namespace) -> int:
         ds = GFIEDataset(a.root, a.split, DataConfig(keypoints=kp, head_crop_size=None), train=False)
         train_ds = (GFIEDataset(a.root, "train", DataConfig(keypoints=kp, head_crop_size=None), train=False)
                     if a.predictor == "kp-mlp" else None)
+        for d in (ds, train_ds):
+            if d is not None:
+                d.preflight(progress=not a.quiet)
         rows = evaluate_baseline(a.predictor, ds, seed=a.seed, max_samples=a.max_samples,
                                  progress=not a.quiet, train_ds=train_ds, on_sample=hook)
         info = {"predictor": a.predictor}
@@ -252,11 +268,10 @@ def _run_evaluate(a: argparse.Namespace) -> int:
         cone = a.predictor.startswith("cone:")
         ckpt = read_checkpoint(a.predictor[5:] if cone else a.predictor)
         model = model_from_checkpoint(ckpt)
-        device = torch.device("cuda" if a.device == "auto" and torch.cuda.is_available() else
-                              ("cpu" if a.device == "auto" else a.device))
         model.to(device)
-        data_cfg = DataConfig(**ckpt["data_config"])
+        data_cfg = data_config_of(ckpt)
         ds = GFIEDataset(a.root, a.split, data_cfg, train=False)
+        ds.preflight(progress=not a.quiet)
         rows = evaluate_model(model, ds, ckpt["kind"], batch_size=a.batch_size, num_workers=a.num_workers,
                               max_samples=a.max_samples, progress=not a.quiet, device=device,
                               heatmap="cone" if cone else "model", on_sample=hook)

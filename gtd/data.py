@@ -99,6 +99,8 @@ class DataConfig:
         probability ``aug_prob`` (only for ``train=True`` datasets).
     reduced_decode: decode JPEGs at 1/2, 1/4 or 1/8 resolution when ``image_size`` is much
         smaller than the frame (never when a head crop is needed); labels stay exact.
+    scene: make the scene image and head mask (False for a model that reads neither, e.g. a
+        pose + depth gaze module: its samples then skip the JPEG decoding).
     """
 
     image_size: int = 224
@@ -115,6 +117,7 @@ class DataConfig:
     aug_color: bool = True
     aug_prob: float = 0.5
     reduced_decode: bool = True
+    scene: bool = True
 
     def __post_init__(self) -> None:
         for name in ("image_size", "heatmap_size"):
@@ -259,6 +262,7 @@ class GFIEDataset(Dataset):
                 self._frame_rows[r] = g
         self._rows: list[dict[str, Any]] | None = None
         self._extras_cache: OrderedDict[Path, dict | None] = OrderedDict()
+        self._tables: dict[str, np.ndarray | None] | None = None
         self.has_extras = (self.root / "extras" / self.split).is_dir()
         self._depth_ext = ".npy"
         self.image_size: tuple[int, int] | None = None  # (W, H) of the first frame
@@ -281,7 +285,14 @@ class GFIEDataset(Dataset):
             if not self.has_extras:
                 raise DatasetError(f"DataConfig.keypoints={config.keypoints!r} needs key points, but "
                                    f"{self.root / 'extras' / self.split} does not exist. {KEYPOINTS_HOWTO}")
-            self.keypoints(0)
+            p0 = self._path("extras", 0, ".json")
+            if not p0.is_file():
+                raise DatasetError(f"missing extras file {p0} (row 0). {KEYPOINTS_HOWTO}")
+            try:
+                person_keypoints(read_extras(p0), int(self._person_index[0]), KEYPOINT_KEYS[config.keypoints],
+                                 where=f"{p0} (row 0)")
+            except DatasetError as e:
+                raise DatasetError(f"{e}. {KEYPOINTS_HOWTO}") from None
         depth0 = read_depth(self._path("depth", 0, self._depth_ext), mmap=True)
         self.image_size = (int(depth0.shape[1]), int(depth0.shape[0]))
         log.info("GFIE %s split of %s: %d rows, %dx%d, depth %s, extras %s, train=%s", self.split, self.root,
@@ -319,9 +330,7 @@ class GFIEDataset(Dataset):
                     raise DatasetError(f"image {rgb} is {size[0]}x{size[1]} but its depth map {depth_path} "
                                        f"is {d.shape[1]}x{d.shape[0]} (row {i})")
                 seen[rgb] = size
-            if self.config.keypoints is not None:
-                self.keypoints(i)
-        self._extras_cache.clear()
+        self._row_tables(progress=progress)
 
     # -- bookkeeping -------------------------------------------------------------------
 
@@ -385,26 +394,56 @@ class GFIEDataset(Dataset):
             self._extras_cache.popitem(last=False)
         return data
 
+    def _row_tables(self, progress: bool = False) -> dict[str, np.ndarray | None]:
+        """What the extras say about every row, parsed once per dataset (not per sample):
+        ``intrinsics`` (N, 4) (the frame's own, else ``CameraKinect.npy``'s), ``keypoints``
+        (N, 17, 3) or None when the config reads none, ``image_size`` (N, 2) declared (W, H), -1
+        when not declared. Build it before starting loader workers (``preflight`` does), so
+        that they inherit it instead of parsing every JSON again each epoch."""
+        if self._tables is not None:
+            return self._tables
+        n = self._n
+        intr = np.tile(self._intrinsics, (n, 1))
+        size = np.full((n, 2), -1, dtype=np.int64)
+        kp = np.full((n, 17, 3), np.nan) if self.config.keypoints is not None else None
+        key = KEYPOINT_KEYS[self.config.keypoints] if kp is not None else None
+        groups = {id(g): g for g in self._frame_rows}.values()
+        for g in tqdm(groups, desc=f"reading {self.split} extras", unit="frame", disable=not progress):
+            p = self._path("extras", int(g[0]), ".json")
+            ex = read_extras(p) if self.has_extras and p.is_file() else None
+            if ex is None and kp is not None:
+                raise DatasetError(f"missing extras file {p} (row {int(g[0])}). {KEYPOINTS_HOWTO}")
+            if ex is None:
+                continue
+            if "intrinsics" in ex:
+                k = np.asarray(ex["intrinsics"], dtype=np.float64).reshape(-1)
+                if k.size != 4 or not np.all(np.isfinite(k)):
+                    raise DatasetError(f"{p}: intrinsics must be [fx, fy, cx, cy]")
+                intr[g] = k
+            if "image_size" in ex:
+                size[g] = np.asarray(ex["image_size"], dtype=np.int64).reshape(2)
+            for r in g:
+                if kp is not None:
+                    try:
+                        kp[r] = person_keypoints(ex, int(self._person_index[r]), key, where=f"{p} (row {r})")
+                    except DatasetError as e:
+                        raise DatasetError(f"{e}. {KEYPOINTS_HOWTO}") from None
+        self._tables = {"intrinsics": intr, "keypoints": kp, "image_size": size}
+        return self._tables
+
     def _frame_intrinsics(self, i: int) -> np.ndarray:
-        ex = self._extras(i)
-        if ex is not None and "intrinsics" in ex:
-            k = np.asarray(ex["intrinsics"], dtype=np.float64).reshape(-1)
-            if k.size != 4 or not np.all(np.isfinite(k)):
-                raise DatasetError(f"{self._path('extras', i, '.json')}: intrinsics must be [fx, fy, cx, cy]")
-            return k
-        return self._intrinsics.copy()
+        return self._row_tables()["intrinsics"][i].copy()
 
     def keypoints(self, i: int) -> np.ndarray:
-        """(17, 3) float64 [u, v, conf] pixels of row ``i``'s person, NaN where missing."""
-        p = self._path("extras", i, ".json")
-        ex = self._extras(i)
-        if ex is None:
-            raise DatasetError(f"missing extras file {p} (row {i}). {KEYPOINTS_HOWTO}")
-        try:
-            return person_keypoints(ex, int(self._person_index[i]), KEYPOINT_KEYS[self.config.keypoints],
-                                    where=f"{p} (row {i})")
-        except DatasetError as e:
-            raise DatasetError(f"{e}. {KEYPOINTS_HOWTO}") from None
+        """(17, 3) float64 [u, v, conf] pixels of row ``i``'s person, NaN where missing.
+
+        Raises:
+            DatasetError: the split's config reads no key points, or they are missing.
+        """
+        kp = self._row_tables()["keypoints"]
+        if kp is None:
+            raise DatasetError("this dataset's config reads no key points (DataConfig.keypoints is None)")
+        return kp[self._check_index(i)].copy()
 
     def geometry(self, i: int, size: tuple[int, int] | None = None) -> T.Geometry:
         """Labels of row ``i`` in full-resolution pixels, before augmentation.
@@ -443,11 +482,11 @@ class GFIEDataset(Dataset):
         by one drawn from ``rng`` if given, else not augmented (whatever ``train`` says)."""
         i = self._check_index(i)
         cfg = self.config
-        depth_full = read_depth(self._depth_path(i), mmap=True)  # (H, W), NaN invalid
+        depth_full = read_depth(self._depth_path(i))  # (H, W) float32, NaN invalid
         h_full, w_full = depth_full.shape
-        ex = self._extras(i)
-        if ex is not None and "image_size" in ex and tuple(ex["image_size"]) != (w_full, h_full):
-            raise DatasetError(f"{self._path('extras', i, '.json')} says image_size {ex['image_size']}, "
+        declared = self._row_tables()["image_size"][i]
+        if declared[0] >= 0 and tuple(declared) != (w_full, h_full):
+            raise DatasetError(f"{self._path('extras', i, '.json')} says image_size {declared.tolist()}, "
                                f"the depth map is {w_full}x{h_full}")
         g0 = self.geometry(i, size=(w_full, h_full))
         scale = decode_scale(w_full, h_full, cfg)
@@ -464,20 +503,22 @@ class GFIEDataset(Dataset):
             scale = 1  # a crop off the decoding grid: decode at full resolution to stay exact
 
         # scene image: decode (maybe reduced), cut, resize, flip; blur and jitter in frame_inputs
-        bgr = decode_rgb(self._path("rgb", i, ".jpg"), scale)
-        want = (-(-h_full // scale), -(-w_full // scale))
-        if bgr.shape[:2] != want:
-            raise DatasetError(f"image {self._path('rgb', i, '.jpg')} is {bgr.shape[1] * scale}x"
-                               f"{bgr.shape[0] * scale} but its depth map is {w_full}x{h_full}")
-        scene = scene_image(bgr[y0 // scale:-(-y1 // scale), x0 // scale:-(-x1 // scale)], cfg.image_size,
-                            aug.flip)
-        head_crop = None
-        if cfg.head_crop_size is not None:
-            box = T.head_crop_box(g_pre.head_box) + np.array([x0, y0, x0, y0], dtype=np.float64)
-            hc = cv2.cvtColor(T.crop_resize(bgr, box, cfg.head_crop_size, scale), cv2.COLOR_BGR2RGB)
-            if aug.flip:
-                hc = hc[:, ::-1]
-            head_crop = hc.astype(np.float32) * np.float32(1.0 / 255.0)
+        scene = head_crop = None
+        if cfg.scene or cfg.head_crop_size is not None:
+            bgr = decode_rgb(self._path("rgb", i, ".jpg"), scale)
+            want = (-(-h_full // scale), -(-w_full // scale))
+            if bgr.shape[:2] != want:
+                raise DatasetError(f"image {self._path('rgb', i, '.jpg')} is {bgr.shape[1] * scale}x"
+                                   f"{bgr.shape[0] * scale} but its depth map is {w_full}x{h_full}")
+            if cfg.scene:
+                scene = scene_image(bgr[y0 // scale:-(-y1 // scale), x0 // scale:-(-x1 // scale)],
+                                    cfg.image_size, aug.flip)
+            if cfg.head_crop_size is not None:
+                box = T.head_crop_box(g_pre.head_box) + np.array([x0, y0, x0, y0], dtype=np.float64)
+                hc = cv2.cvtColor(T.crop_resize(bgr, box, cfg.head_crop_size, scale), cv2.COLOR_BGR2RGB)
+                if aug.flip:
+                    hc = hc[:, ::-1]
+                head_crop = hc.astype(np.float32) * np.float32(1.0 / 255.0)
         depth = depth_full[y0:y1, x0:x1]
         if aug.flip:
             depth = depth[:, ::-1]
@@ -533,7 +574,7 @@ def scene_image(bgr: np.ndarray, size: int, flip: bool = False) -> np.ndarray:
     return np.ascontiguousarray(scene, dtype=np.float32) * np.float32(1.0 / 255.0)
 
 
-def frame_inputs(scene: np.ndarray, depth: np.ndarray, g: T.Geometry, config: DataConfig,
+def frame_inputs(scene: np.ndarray | None, depth: np.ndarray, g: T.Geometry, config: DataConfig,
                  color: tuple[float, float, float] | None = None,
                  head_crop: np.ndarray | None = None) -> dict[str, torch.Tensor]:
     """Everything a model reads about one person in one frame; no ground truth is used.
@@ -542,7 +583,8 @@ def frame_inputs(scene: np.ndarray, depth: np.ndarray, g: T.Geometry, config: Da
     raw frames without annotations (``gtd predict``).
 
     Args:
-        scene: (S, S, 3) float32 RGB in [0, 1], unblurred (:func:`scene_image`); modified in place.
+        scene: (S, S, 3) float32 RGB in [0, 1], unblurred (:func:`scene_image`), modified in place;
+            or None for a model that reads no scene (no ``image`` nor ``head_mask`` then).
         depth: (H, W) float metres of the same (cut, flipped) frame at full resolution; NaN,
             inf and values <= 0 are invalid; a memory map is fine.
         g: the person's geometry in that frame's pixels (``target_*`` are not read).
@@ -564,16 +606,17 @@ def frame_inputs(scene: np.ndarray, depth: np.ndarray, g: T.Geometry, config: Da
     w, h = g.size
     norm = np.array([w, h, w, h], dtype=np.float64)
     box_n = g.head_box / norm
-    if config.blur_head:
-        T.blur_boxes(scene, np.vstack([box_n[None], g.other_boxes / norm]))
-    images = [scene] if head_crop is None else [scene, head_crop]
-    if color is not None:
-        T.color_jitter(images, color)
-    out = {
-        "image": torch.from_numpy(T.to_chw_normalized(images[0])),
-        "head_mask": torch.from_numpy(T.head_mask(box_n, s)[None]),
-        "depth": torch.from_numpy(T.resize_depth(depth, s)[None]),
-    }
+    out = {"depth": torch.from_numpy(T.resize_depth(depth, s)[None])}
+    if scene is not None:
+        if config.blur_head:
+            T.blur_boxes(scene, np.vstack([box_n[None], g.other_boxes / norm]))
+        images = [scene] if head_crop is None else [scene, head_crop]
+        if color is not None:
+            T.color_jitter(images, color)
+        out["image"] = torch.from_numpy(T.to_chw_normalized(scene))
+        out["head_mask"] = torch.from_numpy(T.head_mask(box_n, s)[None])
+    elif head_crop is not None and color is not None:
+        T.color_jitter([head_crop], color)
     if g.keypoints is not None:
         kp, valid = normalize_pose(g.keypoints, config.joints, config.keypoint_min_conf)
         conf = np.clip(np.nan_to_num(g.keypoints[:len(valid), 2]), 0.0, 1.0) * valid
@@ -583,7 +626,7 @@ def frame_inputs(scene: np.ndarray, depth: np.ndarray, g: T.Geometry, config: Da
                    keypoints_conf=torch.from_numpy(conf.astype(np.float32)),
                    keypoints_3d=torch.from_numpy(k3), keypoints_3d_valid=torch.from_numpy(v3))
     if head_crop is not None:
-        out["head_crop"] = torch.from_numpy(T.to_chw_normalized(images[1]))
+        out["head_crop"] = torch.from_numpy(T.to_chw_normalized(head_crop))
     size2 = np.array([w, h], dtype=np.float64)
     f32 = {"eye_xyz": g.eye_xyz, "eye_uv": g.eye_uv / size2, "head_box": box_n, "intrinsics": g.intrinsics,
            "full_size": size2}

@@ -15,6 +15,7 @@ shapes on entry.
 
 from __future__ import annotations
 
+import warnings
 from typing import overload
 
 import numpy as np
@@ -191,26 +192,29 @@ def keypoints_3d(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.ndarra
     """
     n_j = POSE_JOINTS[joints]
     kp = np.asarray(keypoints, dtype=np.float64)[:n_j]
-    ok = keypoint_valid(kp, min_conf)
     h, w = depth.shape
     r = max(1, round(2 * w / 640))
+    col = np.floor(np.nan_to_num(kp[:, 0], nan=-1.0) + 0.5).astype(np.int64)  # (J,)
+    row = np.floor(np.nan_to_num(kp[:, 1], nan=-1.0) + 0.5).astype(np.int64)
+    ok = keypoint_valid(kp, min_conf) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    off = np.arange(-r, r + 1)
+    rr = np.clip(row[:, None, None] + off[None, :, None], 0, h - 1)  # (J, 2r+1, 1)
+    cc = np.clip(col[:, None, None] + off[None, None, :], 0, w - 1)  # (J, 1, 2r+1)
+    # clipping repeats border pixels; mark those repeats invalid so each pixel counts once
+    inside = ((row[:, None, None] + off[None, :, None] >= 0) & (row[:, None, None] + off[None, :, None] < h)
+              & (col[:, None, None] + off[None, None, :] >= 0) & (col[:, None, None] + off[None, None, :] < w))
+    win = np.asarray(depth[rr, cc], dtype=np.float64).reshape(n_j, -1)  # (J, (2r+1)^2)
+    good = (np.isfinite(win) & (win > 0) & inside.reshape(n_j, -1))
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: handled below
+        z = np.nanmedian(np.where(good, win, np.nan), axis=1)  # (J,)
+    ok &= np.isfinite(z)
     fx, fy, cx, cy = (float(x) for x in np.asarray(intrinsics, dtype=np.float64).reshape(4))
-    eye = np.asarray(eye_xyz, dtype=np.float64).reshape(3)
-    out = np.zeros((n_j, 3), dtype=np.float32)
-    valid = np.zeros(n_j, dtype=bool)
-    for j in np.flatnonzero(ok):
-        c, row = int(np.floor(kp[j, 0] + 0.5)), int(np.floor(kp[j, 1] + 0.5))
-        if not (0 <= c < w and 0 <= row < h):
-            continue
-        win = np.asarray(depth[max(row - r, 0):row + r + 1, max(c - r, 0):c + r + 1], dtype=np.float64)
-        win = win[np.isfinite(win) & (win > 0)]
-        if win.size == 0:
-            continue
-        z = float(np.median(win))
-        p = np.array([(kp[j, 0] - cx) / fx * z, (kp[j, 1] - cy) / fy * z, z]) - eye
-        if np.linalg.norm(p) <= MAX_JOINT_DISTANCE_M:
-            out[j], valid[j] = p, True
-    return out, valid
+    zz = np.where(ok, z, 0.0)
+    p = np.stack([(kp[:, 0] - cx) / fx * zz, (kp[:, 1] - cy) / fy * zz, zz], axis=1)
+    p = p - np.asarray(eye_xyz, dtype=np.float64).reshape(1, 3)
+    ok &= np.linalg.norm(np.nan_to_num(p, nan=np.inf), axis=1) <= MAX_JOINT_DISTANCE_M
+    return np.where(ok[:, None], p, 0.0).astype(np.float32), ok
 
 
 def _pose_numpy(kp: np.ndarray, n_joints: int, min_conf: float) -> tuple[np.ndarray, np.ndarray]:

@@ -57,3 +57,23 @@ def staged_dir(path: str | os.PathLike, marker: str) -> Iterator[Path]:
         os.replace(p, old)
     os.replace(tmp, p)
     shutil.rmtree(old, ignore_errors=True)
+
+
+def check_output_file(path: str | os.PathLike, flag: str) -> Path:
+    """Validate a file path to be written later, before any work: not a folder, and its folder
+    exists (or can be created) and is writable. ``flag`` names the option in the message.
+
+    Raises:
+        ValueError: one line saying what is wrong.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{flag} {p} is a folder; give a file path (e.g. {p / 'metrics.json'})")
+    parent = p.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{flag} {p}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {p}: {parent} is not writable")
+    return p

@@ -23,6 +23,7 @@ whose gaze module reads the unblurred face, are refused.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -442,13 +443,13 @@ def load_pipeline(path: str | os.PathLike, device: torch.device) -> tuple[torch.
         PredictError: not a pipeline (``kind != "full"``), or a head-crop pipeline.
         CheckpointError: not a readable checkpoint.
     """
-    from gtd.checkpoint import model_from_checkpoint, read_checkpoint
+    from gtd.checkpoint import data_config_of, model_from_checkpoint, read_checkpoint
 
     ckpt = read_checkpoint(path)
     if ckpt["kind"] != "full":
         raise PredictError(f"{ckpt['path']} is a {ckpt['kind']!r} checkpoint (a gaze module alone); predict needs "
                            f"a whole pipeline: train with --stage full")
-    cfg = dict(ckpt["data_config"])
+    cfg = dataclasses.asdict(data_config_of(ckpt))
     if cfg.get("head_crop_size") is not None:
         raise PredictError(f"{ckpt['path']} is a head-crop pipeline: its gaze module reads the unblurred face, "
                            f"and predict runs only the privacy-preserving pose models (train --variant posedepth)")

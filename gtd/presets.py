@@ -60,7 +60,7 @@ PRESETS: dict[str, Preset] = {
         models={"posedepth": ("gaze_posedepth_r18_96", "gtd_posedepth_r18_96"),
                 "posedepth_full": ("gaze_posedepth_r18_96_full", "gtd_posedepth_r18_96_full"),
                 "headcrop": ("gaze_headcrop_r18_96", "gtd_headcrop_r18_96")},
-        epochs={"gaze": 10, "full": 10}, batch_size={"gaze": 32, "full": 16},
+        epochs={"gaze": 10, "full": 5}, batch_size={"gaze": 32, "full": 16},
         lr=5e-4, weight_decay=1e-4, pretrained="none", schedule="cosine", warmup=0.05),
 }
 VARIANTS = tuple(PRESETS["paper"].models)

@@ -41,7 +41,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
-from gtd.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from gtd.checkpoint import CheckpointError, data_config_of, read_checkpoint, save_checkpoint
 from gtd.data import DataConfig, GFIEDataset, make_loader
 from gtd.evaluate import evaluate_model, summarize
 from gtd.models import PretrainedWeightsError, build_from_config, canonical_model_name, create_model
@@ -90,17 +90,19 @@ class TrainConfig:
     init_from: str = ""
     pretrained: str = ""  # "imagenet" | "none" | path to a .pth state_dict; "" = the preset's
     blur_head: bool | None = None  # None = from init_from, else True
+    heatmap_grad: bool | None = None  # False: the heatmap loss does not reach the gaze module; None = the model's
     augment: bool = True
     keypoints: str = ""  # "detected" | "exact"; "" = from init_from, else detected
     max_train: int = 0  # cap on training rows (0 = all)
     max_val: int = 0  # cap on validation rows (0 = all)
     threads: int = 0  # torch CPU threads (0 = torch's default)
     device: str = "auto"
+    snapshots: bool = False  # also keep every epoch's weights as epoch{N:03d}.pt (learning curves)
 
 
 RUN_FILES = ("last.pt", "model.pt", "metrics.csv", "curves.png")
 # Fields that do not change what a run computes (a resumed run may change them).
-_RUNTIME_FIELDS = ("out", "epochs", "num_workers", "threads", "device")
+_RUNTIME_FIELDS = ("out", "epochs", "num_workers", "threads", "device", "snapshots")
 
 
 def _checkpoint_variant(ck: Mapping[str, Any]) -> str:
@@ -207,6 +209,7 @@ def data_config_for(model: nn.Module, cfg: TrainConfig, base: Mapping[str, Any] 
     spec = model.input_spec
     needs = set(spec.inputs)
     run = {"keypoints": cfg.keypoints if "keypoints" in needs else None, "blur_head": bool(cfg.blur_head),
+           "scene": "image" in needs,
            "aug_head_jitter": cfg.augment, "aug_crop": cfg.augment, "aug_flip": cfg.augment,
            "aug_color": cfg.augment}
     if base is not None:
@@ -240,7 +243,8 @@ def losses(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], cfg: Tr
     return {"loss": cfg.w_heat * lh + cfg.w_gaze * lg, "gaze": lg, "heat": lh}
 
 
-def _device(name: str) -> torch.device:
+def parse_device(name: str) -> torch.device:
+    """``--device``: auto (CUDA when available, else CPU), cpu, cuda or cuda:N, checked to exist here."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
@@ -264,6 +268,15 @@ def _subset(ds: GFIEDataset, cap: int, seed: int) -> torch.utils.data.Dataset:
 
 
 def build_model(cfg: TrainConfig, init: dict[str, Any] | None) -> tuple[nn.Module, DataConfig]:
+    """:func:`_build_model` with ``cfg.heatmap_grad`` applied to a pipeline (a training choice, not
+    an architecture: it only says whether the heatmap loss reaches the gaze module)."""
+    model, data_cfg = _build_model(cfg, init)
+    if cfg.heatmap_grad is not None and hasattr(model.config, "heatmap_trains_gaze"):
+        model.config = dataclasses.replace(model.config, heatmap_trains_gaze=bool(cfg.heatmap_grad))
+    return model, data_cfg
+
+
+def _build_model(cfg: TrainConfig, init: dict[str, Any] | None) -> tuple[nn.Module, DataConfig]:
     """The run's model, initialised (ImageNet, a file, random, or ``init``'s weights), and its data config.
 
     - no ``init``: ``create_model(cfg.model)`` with the run's backbone initialisation;
@@ -356,6 +369,8 @@ def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] |
     if overwrite:
         for name in RUN_FILES:
             (out / name).unlink(missing_ok=True)
+        for snap in out.glob("epoch[0-9][0-9][0-9].pt") if out.is_dir() else ():
+            snap.unlink()
         return None
     if last.exists():
         try:
@@ -384,7 +399,7 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
     cfg, init = resolve(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    device = _device(cfg.device)
+    device = parse_device(cfg.device)
     out = Path(cfg.out)
     resume = _start_run(out, cfg, overwrite)
 
@@ -393,8 +408,8 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
     np.random.seed(cfg.seed)
     model, data_cfg = build_model(cfg, init if resume is None else None)
     if resume is not None:  # the resumed model is the checkpoint's, whatever init_from holds now
-        model = build_from_config(resume["model_config"], load_pretrained=False)
-        data_cfg = DataConfig(**resume["data_config"])
+        model = build_from_config(resume["model_config"], load_pretrained=False)  # (heatmap_grad included)
+        data_cfg = data_config_of(resume)
     train_ds = GFIEDataset(cfg.root, "train", data_cfg, train=True, seed=cfg.seed)
     val_ds = GFIEDataset(cfg.root, "valid", data_cfg, train=False, seed=cfg.seed)
     for ds in (train_ds, val_ds):
@@ -462,6 +477,8 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
         score = _score(val, cfg.stage)
         log.info("epoch %d: %s", epoch + 1, ", ".join(f"{k} {v:.4g}" for k, v in rec.items() if k != "epoch"))
         state = {**payload, "state_dict": model.state_dict(), "epoch": epoch + 1, "history": history}
+        if cfg.snapshots:
+            save_checkpoint(out / f"epoch{epoch + 1:03d}.pt", {**state, "best": best})
         if score < best:
             best = score
             save_checkpoint(out / "model.pt", {**state, "best": best})

@@ -454,7 +454,7 @@ def visualize(root: str | os.PathLike, split: str, predictor: str, out: str | os
     from tqdm import tqdm
 
     from gtd import evaluate as E
-    from gtd.checkpoint import model_from_checkpoint, read_checkpoint
+    from gtd.checkpoint import data_config_of, model_from_checkpoint, read_checkpoint
     from gtd.outputs import check_output_dir, staged_dir
     from gtd.pointcloud_view import PointCloudViewer, depth_points, view_stride, write_ply
 
@@ -473,7 +473,7 @@ def visualize(root: str | os.PathLike, split: str, predictor: str, out: str | os
                                  "heatmap or 3D target to draw; give a full pipeline checkpoint "
                                  "(or use 'evaluate' for its gaze angle)")
         model = model_from_checkpoint(ckpt)
-        ds = GFIEDataset(root, split, DataConfig(**ckpt["data_config"]), train=False)
+        ds = GFIEDataset(root, split, data_config_of(ckpt), train=False)
         info = {"predictor": ckpt["path"], "model": ckpt.get("model_name"), "kind": ckpt["kind"],
                 "epoch": ckpt.get("epoch")}
     n_eval = len(ds) if max_samples <= 0 else min(max_samples, len(ds))

@@ -30,9 +30,19 @@ __all__ = [
     "HeadCropGazeConfig",
     "PoseDepthGaze",
     "PoseDepthGazeConfig",
+    "resize_valid_area",
 ]
 
 TOKEN_POOLING = ("flatten", "mean")
+
+
+def resize_valid_area(depth: Tensor, size: int) -> Tensor:
+    """(B, 1, H, W) metres, 0 = invalid -> (B, 1, size, size): each output cell is the mean of
+    the valid input pixels it covers (area weights), 0 where it covers none."""
+    valid = (depth > 0).to(depth.dtype)
+    num = F.adaptive_avg_pool2d(depth * valid, size)
+    den = F.adaptive_avg_pool2d(valid, size)
+    return torch.where(den > 0, num / den.clamp_min(1e-12), torch.zeros((), dtype=depth.dtype, device=depth.device))
 
 
 def _check_pretrained(pretrained: str) -> None:
@@ -52,8 +62,12 @@ class PoseDepthGazeConfig:
     backbone: ResNet of the depth branch (``"resnet50"`` in the paper).
     pretrained / strict_pretrained: initialisation of that ResNet (see
         :mod:`gtd.models.backbones`); its first conv is adapted to 1 channel.
-    image_size: S, the side of the square depth map, metres, resized (bicubic) from full
-        resolution with the aspect ratio ignored, invalid = 0 (224 in the paper).
+    image_size: S, the side of the square depth map it reads, metres, resized (bicubic) from
+        full resolution with the aspect ratio ignored, invalid = 0 (224 in the paper).
+    depth_size: the side at which the ResNet reads that map, or None for S (the paper). A
+        smaller side makes the depth branch cheaper while a pipeline's heatmap module reads
+        the scene at S; the map is resized by averaging its valid pixels
+        (:func:`resize_valid_area`), the same in the gaze stage and in the pipeline.
     joints: ``"upper"`` (the paper's 13 upper-body COCO joints) or ``"full"`` (17); key
         points normalised by :func:`gtd.geometry.normalize_pose`.
     use_valid_mask: append ``keypoints_valid`` (as 0/1) to the pose MLP's input (J*2 + J
@@ -84,6 +98,7 @@ class PoseDepthGazeConfig:
     pretrained: str = "imagenet"
     strict_pretrained: bool = False
     image_size: int = 224
+    depth_size: int | None = None
     joints: str = "upper"
     use_valid_mask: bool = True
     pose_confidence: bool = False
@@ -102,6 +117,8 @@ class PoseDepthGazeConfig:
         check_backbone_name(self.backbone)
         _check_pretrained(self.pretrained)
         _check_size("image_size", self.image_size)
+        if self.depth_size is not None:
+            _check_size("depth_size", self.depth_size)
         if self.joints not in POSE_JOINTS:
             raise ValueError(f"joints must be one of {sorted(POSE_JOINTS)}, got {self.joints!r}")
         if self.feature_dim % self.num_heads != 0:
@@ -204,7 +221,9 @@ class PoseDepthGaze(nn.Module):
         b = pose_in.shape[0]
         depth = get_input(batch, "depth", (b, 1, s, s), type(self).__name__)
         pose_tok = self.pose_mlp(pose_in)  # (B, d)
-        feat = self.depth_backbone(depth)  # (B, C, S/32, S/32)
+        if self.config.depth_size is not None and self.config.depth_size != s:
+            depth = resize_valid_area(depth, self.config.depth_size)  # (B, 1, Sd, Sd)
+        feat = self.depth_backbone(depth)  # (B, C, Sd/32, Sd/32)
         depth_tok = self.depth_head(F.adaptive_avg_pool2d(feat, 1).flatten(1))  # (B, d)
         tokens = self.attention(torch.stack([pose_tok, depth_tok], dim=1))  # (B, 2, d)
         pooled = tokens.flatten(1) if self.config.token_pooling == "flatten" else tokens.mean(dim=1)
@@ -286,8 +305,8 @@ class HeadCropGaze(nn.Module):
 
 POSEDEPTH_R50: dict[str, Any] = {"backbone": "resnet50", "image_size": 224, "joints": "upper"}
 CPU_IMAGE_SIZE = 96
-POSEDEPTH_R18: dict[str, Any] = {"backbone": "resnet18", "image_size": CPU_IMAGE_SIZE, "joints": "upper",
-                                 "pose_confidence": True, "pose_depth": True, "eye_ray": True}
+POSEDEPTH_R18: dict[str, Any] = {"backbone": "resnet18", "image_size": CPU_IMAGE_SIZE, "depth_size": 64,
+                                 "joints": "upper", "pose_confidence": True, "pose_depth": True, "eye_ray": True}
 HEADCROP_R50: dict[str, Any] = {"backbone": "resnet50", "head_crop_size": 224}
 HEADCROP_R18: dict[str, Any] = {"backbone": "resnet18", "head_crop_size": CPU_IMAGE_SIZE}
 
@@ -312,7 +331,8 @@ def gaze_headcrop_r50(**overrides: Any) -> HeadCropGaze:
 
 @register_model
 def gaze_posedepth_r18_96(**overrides: Any) -> PoseDepthGaze:
-    """CPU recipe: ResNet-18 on a 96x96 depth map, 13 joints with confidences, 3D offsets and the eye ray."""
+    """CPU recipe: ResNet-18 on the 96x96 depth map averaged to 64x64, 13 joints with confidences,
+    3D offsets and the eye ray."""
     return PoseDepthGaze(make_config(PoseDepthGazeConfig, POSEDEPTH_R18, overrides))
 
 

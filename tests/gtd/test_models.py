@@ -8,6 +8,7 @@ import logging
 import urllib.error
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
@@ -399,3 +400,55 @@ def test_preset_priors_and_old_boolean_configs() -> None:
     old = dataclasses.asdict(create_model("gtd_posedepth_r18_96", pretrained="none").config)
     assert build_from_config({**old, "fov_prior": True}).config.fov_prior == "add"
     assert build_from_config({**old, "fov_prior": False}).config.fov_prior == "none"
+
+
+def test_resize_valid_area_averages_valid_pixels_only() -> None:
+    from gtd.models.gaze import resize_valid_area
+
+    d = torch.tensor([[[[1.0, 3.0, 0.0, 0.0], [5.0, 0.0, 0.0, 0.0], [2.0, 2.0, 4.0, 4.0], [2.0, 2.0, 4.0, 0.0]]]])
+    out = resize_valid_area(d, 2)
+    torch.testing.assert_close(out, torch.tensor([[[[3.0, 0.0], [2.0, 4.0]]]]))
+    model = create_model("gaze_posedepth_r18_96", pretrained="none").eval()
+    assert model.config.depth_size == 64 and model.config.image_size == 96
+    with torch.no_grad():
+        assert model(random_batch(model))["gaze"].shape == (2, 3)
+
+
+@pytest.mark.parametrize("name", list_models())
+def test_every_model_overfits_a_fixed_batch(name: str) -> None:
+    """A few Adam steps on one fixed batch lower the training loss (the losses of gtd.train)."""
+    from gtd.train import TrainConfig, losses, resolve
+
+    torch.manual_seed(0)
+    model = create_model(name, **small_overrides(name)).train()
+    b = 2 if "_r50" in name else 4
+    batch = random_batch(model, b, seed=1)
+    if isinstance(model, GazeTargetPipeline):
+        hm = model.input_spec.heatmap_size
+        target = torch.zeros(b, 1, hm, hm)
+        target[:, :, hm // 3, hm // 2] = 1.0
+        batch["heatmap"] = F.avg_pool2d(target, 5, 1, 2) * 25  # a blob peaking at 1
+    cfg, _ = resolve(TrainConfig(root="", out="", stage="full" if name.startswith("gtd_") else "gaze"))
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    history = []
+    for _ in range(8):
+        loss = losses(model(batch), batch, cfg)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        history.append(loss.item())
+    assert np.isfinite(history).all()
+    assert min(history[-3:]) < 0.7 * history[0], history
+
+
+def test_paper_pipeline_at_its_native_size_gives_64x64() -> None:
+    """The paper's 224-px ResNet-50 pipeline, no resize anywhere: the GFIE decoder's own 64x64."""
+    from gtd.presets import PRESETS
+
+    model = create_model(PRESETS["paper"].models["posedepth"][1], pretrained="none").eval()
+    assert model.config.heatmap.image_size == 224 and native_heatmap_size(224) == 64
+    batch = random_batch(model, 1)
+    with torch.no_grad():
+        out = model(batch)
+    assert out["heatmap"].shape == (1, 1, 64, 64) and out["fov"].shape == (1, 2, 224, 224)
+    assert torch.isfinite(out["heatmap"]).all()

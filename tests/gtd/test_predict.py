@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from gtd import cli
-from gtd.data import DataConfig, GFIEDataset, _decode_rgb, decode_scale
+from gtd.data import DataConfig, GFIEDataset, decode_rgb, decode_scale
 from gtd.evaluate import evaluate_model
 from gtd.predict import (
     HEAD_BOX_HEIGHT_M,
@@ -152,7 +152,7 @@ def test_retrieval_from_the_exact_eye_equals_the_protocol(runs, tiny_dataset):
         ests = [PersonEstimate(person_keypoints(extras, int(c["person_index"][i]), KEYPOINT_KEYS["detected"]),
                                e["head_box"] * [w, h, w, h], "gt", e["eye_uv"] * [w, h], "gt", e["eye_xyz"], "gt",
                                1.0, None) for i, e in zip(idx, ev, strict=True)]
-        bgr = _decode_rgb(tiny_dataset / "rgb" / "valid" / f"scene{s}" / f"{f:04d}.jpg", decode_scale(w, h, cfg))
+        bgr = decode_rgb(tiny_dataset / "rgb" / "valid" / f"scene{s}" / f"{f:04d}.jpg", decode_scale(w, h, cfg))
         depth = read_depth(tiny_dataset / "depth" / "valid" / f"scene{s}" / f"{f:04d}.npy")
         res, heat = predict_frame(model, cfg, bgr, depth, ev[0]["intrinsics"], ests, torch.device("cpu"))
         for i, r in zip(idx, res, strict=True):
