@@ -18,8 +18,8 @@ Rows:
 - ours, multi-stage (gaze module, then the pipeline from it), and the cone of its own gaze
   (what its heatmap module adds);
 - ours, end-to-end (from scratch, the heatmap loss reaching the gaze module: the paper's
-  coupling) and the stop-gradient variant (``--no-heatmap-grad``: the gaze module learns
-  from its own loss only);
+  coupling, ``--heatmap-grad on``) and the stop-gradient variant (``--heatmap-grad off``,
+  the CPU recipe's default: the gaze module learns from its own loss only);
 - ablations: the 17-joint pose and the unblurred scene (multi-stage);
 - the oracle (true gaze and true heatmap through retrieval: the protocol's ceiling).
 """
@@ -47,9 +47,10 @@ ROWS = [
      {"gaze": None, "full": ["--variant", "headcrop", "--no-blur"]}),
     ("Ours, multi-stage", "UP, D, S (blurred)", "yes", {"gaze": "upper", "full": ["--variant", "posedepth"]}),
     ("Cone of ours (multi-stage)'s gaze", "UP, D", "yes", {"cone_of": 5}),
-    ("Ours, end-to-end", "UP, D, S (blurred)", "yes", {"gaze": None, "full": ["--variant", "posedepth"]}),
+    ("Ours, end-to-end", "UP, D, S (blurred)", "yes",
+     {"gaze": None, "full": ["--variant", "posedepth", "--heatmap-grad", "on"]}),
     ("Ours, end-to-end, stop-gradient", "UP, D, S (blurred)", "yes",
-     {"gaze": None, "full": ["--variant", "posedepth", "--no-heatmap-grad"]}),
+     {"gaze": None, "full": ["--variant", "posedepth", "--heatmap-grad", "off"]}),
     ("Ablation: full body (17 joints), multi-stage", "P, D, S (blurred)", "yes",
      {"gaze": "full", "full": ["--variant", "posedepth_full"]}),
     ("Ablation: no blur, multi-stage", "UP, D, S", "no",

@@ -50,9 +50,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-blur", action="store_true",
                    help="do not blur the head in the scene image (ablation)")
     p.add_argument("--no-augment", action="store_true", help="no crop/flip/colour/head-box augmentation")
-    p.add_argument("--no-heatmap-grad", action="store_true",
-                   help="the heatmap loss does not reach the gaze module (a stop-gradient variant of the "
-                        "paper's end-to-end coupling; the gaze module learns from its cosine loss only)")
+    p.add_argument("--heatmap-grad", default="", choices=("on", "off"),
+                   help="on: the heatmap loss reaches the gaze module through the FoV maps (the paper's "
+                        "end-to-end coupling); off: a stop-gradient, the gaze module learns from its cosine "
+                        "loss only (default: the model's; paper on, cpu off)")
     p.add_argument("--max-train", type=int, default=0, help="train on at most this many rows (0 = all)")
     p.add_argument("--max-val", type=int, default=0, help="validate on at most this many rows (0 = all)")
     p.add_argument("--seed", type=int, default=0)
@@ -219,8 +220,8 @@ def _run_train(a: argparse.Namespace) -> int:
                       model=a.model, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, schedule=a.schedule,
                       weight_decay=a.weight_decay, w_heat=a.w_heat, w_gaze=a.w_gaze, seed=a.seed,
                       num_workers=a.num_workers, init_from=a.init_from, pretrained=a.pretrained,
-                      blur_head=False if a.no_blur else None, heatmap_grad=False if a.no_heatmap_grad else None,
-                      augment=not a.no_augment, keypoints=a.keypoints,
+                      blur_head=False if a.no_blur else None,
+                      heatmap_grad={"on": True, "off": False}.get(a.heatmap_grad), augment=not a.no_augment, keypoints=a.keypoints,
                       max_train=a.max_train, max_val=a.max_val, threads=a.threads, device=a.device,
                       snapshots=a.snapshots)
     res = train(cfg, overwrite=a.overwrite, progress=not a.quiet)

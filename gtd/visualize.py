@@ -169,13 +169,14 @@ def display_dataset(ds: GFIEDataset) -> GFIEDataset:
     Its scene image is square with the frame's longer side (at most
     :data:`MAX_DISPLAY_SIDE`), blurred by the same rule as ``ds``; it reads key points even
     when ``ds`` does not (a head-crop model, a reference predictor), from the detector-like
-    ones of the extras, when the split has extras; no head crop.
+    ones of the extras, when the split has extras; it makes the scene image even for a model
+    that reads none (a gaze-only checkpoint); no head crop.
     """
     w, h = ds.image_size or (MAX_DISPLAY_SIDE, MAX_DISPLAY_SIDE)
     cfg = ds.config
     kp = cfg.keypoints if cfg.keypoints is not None else ("detected" if ds.has_extras else None)
     side = int(min(max(w, h), MAX_DISPLAY_SIDE))
-    return GFIEDataset(ds.root, ds.split, replace(cfg, image_size=side, head_crop_size=None, keypoints=kp),
+    return GFIEDataset(ds.root, ds.split, replace(cfg, image_size=side, head_crop_size=None, keypoints=kp, scene=True),
                        train=False)
 
 

@@ -76,7 +76,15 @@ class GazeTargetPipelineConfig:
         which lie along the gaze: the product of the two factors of ``p(target | gaze,
         scene)``. Not in the paper. ``P`` is detached from the gaze either way (the FoV maps
         fed to the encoder are not): the heatmap loss must not turn the gaze away from every
-        point to empty the prior. Booleans of older checkpoints read as "add" / "none".    """
+        point to empty the prior. Booleans of older checkpoints read as "add" / "none".
+    heatmap_trains_gaze: let the heatmap loss reach the gaze module through the FoV maps
+        (the paper's end-to-end coupling, True in the paper presets). The CPU presets set it
+        False (a stop-gradient: the gaze module learns from its cosine loss alone, in the same
+        run): on the CPU recipe the 10000-weighted heatmap loss, reaching the gaze module
+        through a heatmap encoder still far from trained, undid it (measured: a gaze module at
+        22 deg was at 48 deg after one epoch of the full stage). ``gtd train --heatmap-grad
+        on|off`` sets it per run.
+    """
 
     arch: str = "GazeTargetPipeline"
     gaze: PoseDepthGazeConfig | HeadCropGazeConfig = field(default_factory=PoseDepthGazeConfig)
@@ -260,7 +268,7 @@ def pipeline_config(
 HEATMAP_R50: dict[str, Any] = {"backbone": "resnet50", "image_size": 224, "heatmap_size": 64}
 HEATMAP_R18: dict[str, Any] = {"backbone": "resnet18", "image_size": CPU_IMAGE_SIZE, "heatmap_size": 64,
                                "decoder": "fpn"}
-CPU_PIPELINE: dict[str, Any] = {"fov_prior": "gate"}
+CPU_PIPELINE: dict[str, Any] = {"fov_prior": "gate", "heatmap_trains_gaze": False}
 
 
 def _build(gaze_cls: type, gaze_defaults: Mapping[str, Any], heatmap_defaults: Mapping[str, Any],
