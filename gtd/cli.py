@@ -54,6 +54,11 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                    help="on: the heatmap loss reaches the gaze module through the FoV maps (the paper's "
                         "end-to-end coupling); off: a stop-gradient, the gaze module learns from its cosine "
                         "loss only (default: the model's; paper on, cpu off)")
+    p.add_argument("--amp", default="off", choices=("off", "bf16", "fp16"),
+                   help="mixed-precision training step (bf16 on recent GPUs; fp16 uses a loss scaler); "
+                        "validation stays in float32 (default off)")
+    p.add_argument("--channels-last", action="store_true",
+                   help="NHWC memory layout for the convolutions (faster with AMP on recent GPUs)")
     p.add_argument("--max-train", type=int, default=0, help="train on at most this many rows (0 = all)")
     p.add_argument("--max-val", type=int, default=0, help="validate on at most this many rows (0 = all)")
     p.add_argument("--seed", type=int, default=0)
@@ -223,7 +228,7 @@ def _run_train(a: argparse.Namespace) -> int:
                       blur_head=False if a.no_blur else None,
                       heatmap_grad={"on": True, "off": False}.get(a.heatmap_grad), augment=not a.no_augment, keypoints=a.keypoints,
                       max_train=a.max_train, max_val=a.max_val, threads=a.threads, device=a.device,
-                      snapshots=a.snapshots)
+                      snapshots=a.snapshots, amp=a.amp, channels_last=a.channels_last)
     res = train(cfg, overwrite=a.overwrite, progress=not a.quiet)
     last = res["history"][-1] if res["history"] else {}
     shown = {k: round(v, 4) for k, v in last.items() if k.startswith("val_")}

@@ -98,11 +98,14 @@ class TrainConfig:
     threads: int = 0  # torch CPU threads (0 = torch's default)
     device: str = "auto"
     snapshots: bool = False  # also keep every epoch's weights as epoch{N:03d}.pt (learning curves)
+    amp: str = "off"  # mixed precision of the training step: off | bf16 | fp16 (fp16 with a loss scaler)
+    channels_last: bool = False  # NHWC tensors for the convolutions (faster on recent GPUs)
 
 
+AMP_MODES = {"off": None, "bf16": torch.bfloat16, "fp16": torch.float16}
 RUN_FILES = ("last.pt", "model.pt", "metrics.csv", "curves.png")
 # Fields that do not change what a run computes (a resumed run may change them).
-_RUNTIME_FIELDS = ("out", "epochs", "num_workers", "threads", "device", "snapshots")
+_RUNTIME_FIELDS = ("out", "epochs", "num_workers", "threads", "device", "snapshots", "channels_last")
 
 
 def _checkpoint_variant(ck: Mapping[str, Any]) -> str:
@@ -184,6 +187,8 @@ def resolve(cfg: TrainConfig) -> tuple[TrainConfig, dict[str, Any] | None]:
         raise TrainError("--lr must be > 0 and --weight-decay, --w-heat, --w-gaze >= 0")
     if out.num_workers < 0 or out.max_train < 0 or out.max_val < 0 or out.threads < 0 or out.seed < 0:
         raise TrainError("--num-workers, --max-train, --max-val, --threads and --seed must be >= 0")
+    if out.amp not in AMP_MODES:
+        raise TrainError(f"--amp must be one of {', '.join(AMP_MODES)}, got {out.amp!r}")
     if out.pretrained not in ("imagenet", "none") and not Path(out.pretrained).is_file():
         raise TrainError(f"--pretrained {out.pretrained!r}: no such file (give imagenet, none or a .pth "
                          "state_dict of a torchvision ResNet)")
@@ -377,7 +382,9 @@ def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] |
             resume = read_checkpoint(last)
         except CheckpointError as e:
             raise TrainError(f"{e}; use --overwrite to start afresh") from None
-        old = dict(resume.get("train_config") or {})
+        defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)
+                    if f.default is not dataclasses.MISSING}
+        old = {**defaults, **(resume.get("train_config") or {})}  # fields newer than the run: defaults
         mine = dataclasses.asdict(cfg)
         diff = [k for k in mine if k not in _RUNTIME_FIELDS and old.get(k) != mine[k]]
         if diff:
@@ -418,6 +425,11 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
                              "a header only); training needs both a train and a valid split")
         ds.preflight(progress=progress)
     model.to(device)
+    memory_format = torch.channels_last if cfg.channels_last else torch.preserve_format
+    if cfg.channels_last:
+        model.to(memory_format=torch.channels_last)
+    amp_dtype = AMP_MODES[cfg.amp]
+    scaler = torch.amp.GradScaler(device.type, enabled=cfg.amp == "fp16")
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     train_set = _subset(train_ds, cfg.max_train, cfg.seed)
     drop_last = len(train_set) > cfg.batch_size
@@ -432,6 +444,8 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
     if resume is not None:
         model.load_state_dict(resume["state_dict"])
         opt.load_state_dict(resume["optimizer"])
+        if "scaler" in resume:
+            scaler.load_state_dict(resume["scaler"])
         sched.load_state_dict(resume["scheduler"])
         start, best, history = int(resume["epoch"]), float(resume["best"]), list(resume["history"])
         _set_rng_state(resume["rng"])
@@ -455,11 +469,14 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
         n_seen, t0 = 0, time.perf_counter()
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, unit="batch")
         for batch in bar:
-            batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-            ls = losses(model(batch), batch, cfg)
+            batch = {k: v.to(device, non_blocking=True, memory_format=memory_format) if v.dim() == 4
+                     else v.to(device, non_blocking=True) for k, v in batch.items()}
+            with torch.autocast(device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
+                ls = losses(model(batch), batch, cfg)
             opt.zero_grad(set_to_none=True)
-            ls["loss"].backward()
-            opt.step()
+            scaler.scale(ls["loss"]).backward()
+            scaler.step(opt)
+            scaler.update()
             sched.step()
             b = batch["gaze_vec"].shape[0]
             n_seen += b
@@ -483,7 +500,8 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
             best = score
             save_checkpoint(out / "model.pt", {**state, "best": best})
         save_checkpoint(out / "last.pt", {**state, "best": best, "optimizer": opt.state_dict(),
-                                          "scheduler": sched.state_dict(), "rng": _rng_state()})
+                                          "scheduler": sched.state_dict(), "rng": _rng_state(),
+                                          **({"scaler": scaler.state_dict()} if scaler.is_enabled() else {})})
         _write_log(out, history)
         if on_epoch is not None:
             on_epoch(epoch + 1)

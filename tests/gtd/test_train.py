@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -79,6 +80,20 @@ def test_resume_is_exact(tiny_dataset, tmp_path):
     train(one, progress=False)
     sc = read_checkpoint(tmp_path / "c" / "last.pt")["state_dict"]
     assert any(not torch.equal(sa[k], sc[k]) for k in sa)  # the second epoch did change the weights
+
+
+@pytest.mark.parametrize("amp", ["bf16", "fp16"])
+def test_mixed_precision_and_channels_last_train_the_full_pipeline(amp, tiny_dataset, tmp_path):
+    """The GPU options run on the CPU too: the step is autocast (fp16 through a loss scaler
+    whose state is checkpointed), the weights stay float32 and the loss is finite."""
+    cfg = TrainConfig(root=str(tiny_dataset), out=str(tmp_path / amp), stage="full", amp=amp,
+                      channels_last=True, epochs=1, **FAST)
+    res = train(cfg, progress=False)
+    assert math.isfinite(res["history"][0]["train_loss"])
+    last = read_checkpoint(tmp_path / amp / "last.pt")
+    assert all(v.dtype != torch.bfloat16 and v.dtype != torch.float16 for v in last["state_dict"].values())
+    assert ("scaler" in last) == (amp == "fp16")
+    assert last["train_config"]["amp"] == amp
 
 
 def test_run_files_stay_consistent_after_a_kill(gaze_run, tmp_path):
