@@ -9,7 +9,7 @@ so that ``loop / in-memory`` shows what the data loader costs (1.0 = never the b
 and the evaluation protocol's time per sample at 1920x1080 (window retrieval + AUC + 2D
 distance on a full-resolution depth map).
 
-    python bench/bench_train.py --root data/synthgaze --model gtd_posedepth_r50_cpu --steps 20
+    python bench/bench_train.py --root data/synthgaze --model gtd_posedepth_r18_96 --steps 20
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def _timeit(fn, steps: int, warmup: int = 2) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description="training/evaluation throughput")
     ap.add_argument("--root", required=True, help="GFIE-layout dataset (e.g. synthgaze output)")
-    ap.add_argument("--model", default="gtd_posedepth_r50_cpu")
+    ap.add_argument("--model", default="gtd_posedepth_r18_96")
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--num-workers", type=int, default=1)

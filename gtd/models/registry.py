@@ -3,7 +3,7 @@
 Two registries live here:
 
 - **presets**: :func:`register_model` decorates a small builder named after its
-  configuration (``gaze_posedepth_r50``, ``gtd_headcrop_r50_cpu``, ...);
+  configuration (``gaze_posedepth_r50``, ``gtd_headcrop_r18_96``, ...);
   :func:`create_model` calls it by name with keyword overrides of the config fields.
 - **architectures**: :func:`register_arch` decorates a model class whose frozen config
   dataclass names it in its ``arch`` field; :func:`build_from_config` dispatches on that
