@@ -161,6 +161,23 @@ def _person_of_instance(frame: Frame, instance: np.ndarray) -> np.ndarray:
     return lut
 
 
+def person_mask(person_of: np.ndarray, instance: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 person mask (0: no person, ``p + 1``: person_index ``p``) of an instance map.
+
+    person_of: (max_id + 1,) int lookup from :func:`_person_of_instance`; instance: (H, W)
+    int32 ids, all in ``0..max_id``. One table lookup per pixel (OpenCV's 8-bit LUT when
+    every id fits in 8 bits, as in every generated frame with fewer than 256 objects).
+    """
+    table = (np.asarray(person_of) + 1).astype(np.uint8)  # (max_id + 1,)
+    if len(table) <= 256:
+        import cv2
+
+        lut = np.zeros(256, dtype=np.uint8)
+        lut[:len(table)] = table
+        return cv2.LUT(np.asarray(instance).astype(np.uint8), lut)
+    return table[instance]
+
+
 def joint_visibility(kp3d: np.ndarray, kp2d: np.ndarray, own: np.ndarray, instance: np.ndarray,
                      depth: np.ndarray) -> np.ndarray:
     """COCO-style visibility of a person's joints in an exact render.
@@ -218,7 +235,7 @@ def make_labels(frame: Frame, result: RenderResult, sensed_depth: np.ndarray,
     k = frame.camera.intrinsics
     pose = frame.camera.world_from_cam
     person_of = _person_of_instance(frame, result.instance)
-    mask = (person_of[result.instance] + 1).astype(np.uint8)
+    mask = person_mask(person_of, result.instance)
 
     rows, persons = [], []
     for p, person in enumerate(frame.persons):
@@ -275,7 +292,7 @@ def make_labels(frame: Frame, result: RenderResult, sensed_depth: np.ndarray,
         "scene_family": str(frame.scene_family),
         "image_size": [w, h],
         "intrinsics": [float(x) for x in k.as_gfie()],
-        "depth_valid_fraction": float(np.isfinite(sensed).mean()) if sensed.size else 0.0,
+        "depth_valid_fraction": np.count_nonzero(np.isfinite(sensed)) / sensed.size if sensed.size else 0.0,
         "factors": dict(frame.factors),
         "persons": persons,
     }

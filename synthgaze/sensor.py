@@ -19,8 +19,8 @@ specification), chosen because it covers room-sized scenes. In this order:
    integrates both surfaces);
 2. lateral jitter: every pixel is resampled at a Gaussian pixel shift of std
    :data:`KINECT_SHIFT_STD_PX` (nearest neighbour, so values are never blended);
-3. axial noise: Gaussian, std ``0.5 mm + 1 mm per metre beyond 0.5 m``
-   (:func:`kinect_noise_std`);
+3. axial noise: Gaussian (:func:`standard_normal`), std ``0.5 mm + 1 mm per metre beyond
+   0.5 m`` (:func:`kinect_noise_std`);
 4. dark surfaces: pixels whose RGB luminance (0-255) is below
    :data:`KINECT_DARK_LUMA` are lost with a probability rising linearly from 0 there to 1
    at :data:`KINECT_BLACK_LUMA` (too little reflected infrared; the visible colour is the
@@ -28,6 +28,11 @@ specification), chosen because it covers room-sized scenes. In this order:
 5. range: depth outside :data:`KINECT_RANGE_M` is invalid.
 
 Invalid depth is NaN, as GFIE stores it.
+
+Speed: every step is a few whole-image NumPy/OpenCV passes, in place where possible; the
+per-pixel Gaussian noise (depth and RGB) comes from :func:`standard_normal`, a 16-bit
+quantile table, about four times cheaper than NumPy's float32 ziggurat (format version 2;
+version 1 drew ``rng.standard_normal``).
 """
 
 from __future__ import annotations
@@ -90,30 +95,71 @@ def _luma(rgb: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
 
 
+def _normal_table() -> np.ndarray:
+    """(65536,) float32: the standard normal's quantiles at the centres of 65536 equally likely
+    bins, symmetric, scaled to unit variance (the bins' own variance is 0.99985)."""
+    from scipy.special import ndtri
+
+    half = ndtri((np.arange(NORMAL_LEVELS // 2, NORMAL_LEVELS, dtype=np.float64) + 0.5) / NORMAL_LEVELS)
+    table = np.concatenate([-half[::-1], half])
+    return (table / np.sqrt(np.mean(table * table))).astype(np.float32)
+
+
+NORMAL_LEVELS = 1 << 16
+_NORMAL_TABLE: np.ndarray | None = None
+
+
+def standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """Standard normal float32 noise of ``shape`` at about a quarter of the cost of
+    ``rng.standard_normal(shape, dtype=np.float32)`` (numpy's ziggurat), for per-pixel noise.
+
+    Each value is one 16-bit uniform draw (``rng.bit_generator.random_raw`` split into four
+    16-bit words, little-endian) looked up in a table of the normal's quantiles at the centres
+    of :data:`NORMAL_LEVELS` equally likely bins (:func:`_normal_table`): mean 0, variance 1,
+    symmetric, resolution 1/65536 in probability, tails cut at 4.32 standard deviations (a
+    true normal exceeds that with probability 1.5e-5). Draws ``ceil(size / 4)`` raw words.
+    """
+    global _NORMAL_TABLE
+    if _NORMAL_TABLE is None:
+        _NORMAL_TABLE = _normal_table()
+    size = int(np.prod(shape))
+    words = rng.bit_generator.random_raw((size + 3) // 4).view("<u2")[:size]
+    return np.take(_NORMAL_TABLE, words).reshape(shape)
+
+
 def _pixel_shift(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Resample each pixel at a N(0, KINECT_SHIFT_STD_PX) shift per axis, nearest neighbour.
+    """Resample each pixel at a N(0, KINECT_SHIFT_STD_PX) shift per axis, nearest neighbour
+    (image borders replicated).
 
     Rounding a N(0, s) shift moves a pixel by one along an axis with probability
     2 * P(N > 0.5 / s) (4.6 % for s = 0.25; by two pixels: 6e-14, neglected), so only the
     moved pixels are drawn (their number, then which ones, with replacement: a pixel drawn
-    twice moves once), which is far cheaper than a normal draw per pixel.
+    twice moves once, by its last draw), which is far cheaper than a normal draw per pixel.
+    Returns a new array.
     """
     from scipy.special import ndtr
 
     h, w = depth.shape
     n = h * w
     p_move = 2.0 * float(ndtr(-0.5 / KINECT_SHIFT_STD_PX))
-    steps = []
+    steps, drawn = [], []
     for _ in range(2):  # rows, then columns
         k = int(rng.binomial(n, p_move))
+        where = rng.integers(0, n, size=k)
         step = np.zeros(n, dtype=np.int8)
-        step[rng.integers(0, n, size=k)] = rng.integers(0, 2, size=k, dtype=np.int8) * 2 - 1
+        step[where] = rng.integers(0, 2, size=k, dtype=np.int8) * 2 - 1  # the last draw of a pixel wins
         steps.append(step)
-    moved = np.flatnonzero(steps[0] | steps[1])
-    rows = np.clip(moved // w + steps[0][moved], 0, h - 1)
-    cols = np.clip(moved % w + steps[1][moved], 0, w - 1)
-    out = depth.copy()
-    out.reshape(-1)[moved] = depth[rows, cols]
+        drawn.append(where)
+    moved = np.concatenate(drawn)  # a pixel drawn twice is moved twice, to the same place
+    rows = moved // w  # (no float shortcut: exact for any size)
+    cols = moved - rows * w
+    rows += steps[0][moved]
+    cols += steps[1][moved]
+    np.clip(rows, 0, h - 1, out=rows)
+    np.clip(cols, 0, w - 1, out=cols)
+    out = np.array(depth, copy=True)
+    flat = out.reshape(-1)
+    flat[moved] = flat[rows * w + cols]  # every source value is read before any is written
     return out
 
 
@@ -123,34 +169,44 @@ def _exact_depth(depth: np.ndarray, rgb: np.ndarray, rng: np.random.Generator) -
 
 
 def _kinect_depth(depth: np.ndarray, rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """The "kinect" model of this module's docstring."""
+    """The "kinect" model of this module's docstring. Whole-image NumPy/OpenCV passes, in
+    place where possible (no per-pixel Python)."""
     import cv2
 
     h, w = depth.shape
-    n = h * w
-    z = depth.astype(np.float32)
-    valid = np.isfinite(z)
+    z = np.array(depth, dtype=np.float32)  # (H, W), a fresh copy: becomes the output
+    invalid = ~np.isfinite(z)
 
     # Depth edges: the 3x3 spread of valid depths; a pixel next to invalid depth is an edge.
     kernel = np.ones((3, 3), np.uint8)
-    zmax = cv2.dilate(np.where(valid, z, np.float32(0.0)), kernel, borderType=cv2.BORDER_REPLICATE)
-    zmin = cv2.erode(np.where(valid, z, np.float32(np.inf)), kernel, borderType=cv2.BORDER_REPLICATE)
-    near_invalid = cv2.erode(valid.astype(np.uint8), kernel, borderType=cv2.BORDER_REPLICATE) == 0
-    threshold = np.maximum(np.float32(KINECT_EDGE_THRESHOLD_M), np.float32(KINECT_EDGE_SLOPE_PX / w) * zmin)
-    edge = valid & ((zmax - zmin > threshold) | near_invalid)
+    filled = z.copy()
+    np.copyto(filled, np.float32(0.0), where=invalid)
+    zmax = cv2.dilate(filled, kernel, borderType=cv2.BORDER_REPLICATE)
+    np.copyto(filled, np.float32(np.inf), where=invalid)
+    zmin = cv2.erode(filled, kernel, borderType=cv2.BORDER_REPLICATE)
+    edge = cv2.dilate(invalid.view(np.uint8), kernel, borderType=cv2.BORDER_REPLICATE).view(bool)
+    threshold = np.multiply(zmin, np.float32(KINECT_EDGE_SLOPE_PX / w), out=filled)
+    np.maximum(threshold, np.float32(KINECT_EDGE_THRESHOLD_M), out=threshold)
+    spread = np.subtract(zmax, zmin, out=zmax)  # -inf where every neighbour is invalid
+    edge |= spread > threshold
+    edge &= ~invalid
     edge_idx = np.flatnonzero(edge)
     drop = rng.random(edge_idx.size) < KINECT_EDGE_DROP_PROB
     mix = rng.random(edge_idx.size).astype(np.float32)
-    out = z.reshape(-1)  # z is a fresh copy
-    lo, hi = zmin.reshape(-1)[edge_idx], zmax.reshape(-1)[edge_idx]  # finite: the pixel itself is valid
-    out[edge_idx] = np.where(drop, np.float32(np.nan), lo + mix * (hi - lo))
+    out = z.reshape(-1)
+    lo, hi = zmin.reshape(-1)[edge_idx], spread.reshape(-1)[edge_idx]  # finite: the pixel is valid
+    out[edge_idx] = np.where(drop, np.float32(np.nan), lo + mix * hi)
 
     # Lateral jitter (after the edges, which belong to the scene's true discontinuities).
     out = _pixel_shift(out.reshape(h, w), rng).reshape(-1)
 
-    # Axial noise, growing with distance.
-    noise = rng.standard_normal(n, dtype=np.float32)
-    out += noise * kinect_noise_std(out).astype(np.float32)
+    # Axial noise, growing with distance: out += N(0, 1) * kinect_noise_std(out), float32.
+    std = np.subtract(out, np.float32(0.5), out=filled.reshape(-1))
+    np.maximum(std, np.float32(0.0), out=std)
+    std *= np.float32(KINECT_NOISE_SLOPE)
+    std += np.float32(KINECT_NOISE_BASE_M)
+    std *= standard_normal(rng, (out.size,))
+    out += std
 
     # Dark surfaces.
     luma = _luma(rgb).reshape(-1)
@@ -159,9 +215,10 @@ def _kinect_depth(depth: np.ndarray, rgb: np.ndarray, rng: np.random.Generator) 
     p_drop = np.clip((KINECT_DARK_LUMA - dark) / (KINECT_DARK_LUMA - KINECT_BLACK_LUMA), 0.0, 1.0)
     out[dark_idx[rng.random(dark_idx.size) < p_drop]] = np.nan
 
-    # Range.
-    with np.errstate(invalid="ignore"):
-        out[(out < KINECT_RANGE_M[0]) | (out > KINECT_RANGE_M[1])] = np.nan
+    # Range (NaN compares false: stays NaN).
+    bad = out < np.float32(KINECT_RANGE_M[0])
+    bad |= out > np.float32(KINECT_RANGE_M[1])
+    np.copyto(out, np.float32(np.nan), where=bad)
     return out.reshape(h, w)
 
 
@@ -207,9 +264,10 @@ def simulate_rgb(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Mild colour-camera noise.
 
     Occasionally (probability :data:`RGB_BLUR_PROB`) a slight Gaussian blur of sigma in
-    :data:`RGB_BLUR_SIGMA_PX`; then luminance noise, one Gaussian value per pixel added to
-    all three channels, of variance ``read**2 + RGB_SHOT_NOISE * luma`` (8-bit levels;
-    ``read`` drawn per frame in :data:`RGB_READ_NOISE`). Luminance only, because the
+    :data:`RGB_BLUR_SIGMA_PX`; then luminance noise, one Gaussian value per pixel
+    (:func:`standard_normal`) of variance ``read**2 + RGB_SHOT_NOISE * luma`` (8-bit levels;
+    ``read`` drawn per frame in :data:`RGB_READ_NOISE`), rounded to a whole level and added
+    to all three channels with saturation. Luminance only, because the
     camera's demosaicing and the JPEG's chroma subsampling leave little per-pixel chroma
     noise, and it costs a third of per-channel noise.
 
@@ -226,10 +284,16 @@ def simulate_rgb(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     img = np.ascontiguousarray(rgb)
     if blur:
         img = cv2.GaussianBlur(img, (0, 0), sigmaX=sigma)
-    luma = _luma(img).astype(np.float32)
-    std = np.sqrt(np.float32(read * read) + np.float32(RGB_SHOT_NOISE) * luma)
-    noise = std * rng.standard_normal(luma.shape, dtype=np.float32)  # (H, W)
-    return cv2.add(img, cv2.merge([noise, noise, noise]), dtype=cv2.CV_8U)  # rounds, saturates
+    std = _luma(img).astype(np.float32)  # (H, W)
+    std *= np.float32(RGB_SHOT_NOISE)
+    std += np.float32(read * read)
+    noise = np.sqrt(std, out=std)
+    noise *= standard_normal(rng, noise.shape)
+    # Rounded once per pixel, added to every channel with saturation: the positive and the
+    # negative part as 8-bit images (at most one of them is non-zero at a pixel).
+    up = cv2.cvtColor(cv2.convertScaleAbs(np.maximum(noise, np.float32(0.0))), cv2.COLOR_GRAY2RGB)
+    down = cv2.cvtColor(cv2.convertScaleAbs(np.minimum(noise, np.float32(0.0))), cv2.COLOR_GRAY2RGB)
+    return cv2.subtract(cv2.add(img, up), down)
 
 
 def detect_keypoints(kp2d: np.ndarray, visibility: np.ndarray, person_scale: float,

@@ -143,7 +143,7 @@ def test_extras_match_the_format(made) -> None:
     _frame, _result, labels = made
     ex = labels.extras
     json.dumps(ex, allow_nan=False)  # plain JSON, no NaN
-    assert ex["format_version"] == 1 and ex["frame_index"] == 12 and ex["seed"] == 3 and ex["attempt"] == 1
+    assert ex["format_version"] == 2 and ex["frame_index"] == 12 and ex["seed"] == 3 and ex["attempt"] == 1
     assert (ex["split"], ex["scene_id"], ex["frame_id"], ex["scene_family"]) == ("valid", 4, 2, "test")
     assert ex["image_size"] == [W, H] and ex["intrinsics"] == [K.fx, K.fy, K.cx, K.cy]
     assert ex["factors"] == {"attempt": 1, "light_level": 0.5, "camera_height": 1.5}
@@ -365,3 +365,14 @@ def test_sampled_frames_pass_their_checks(renderer: Renderer) -> None:
                     json.dumps(labels.extras, allow_nan=False)
                     break
     assert passed >= 2
+
+
+def test_person_mask_maps_ids_to_persons() -> None:
+    instance = np.array([[0, 1, 2], [3, 2, 0]], dtype=np.int32)
+    person_of = np.array([-1, -1, 0, 1])  # ids 2 and 3 are persons 0 and 1
+    np.testing.assert_array_equal(L.person_mask(person_of, instance), [[0, 0, 1], [2, 1, 0]])
+    # more than 256 ids: the same answer without the 8-bit table
+    big = np.full(300, -1)
+    big[299], big[2] = 4, 0
+    mask = L.person_mask(big, np.array([[299, 2, 0]], dtype=np.int32))
+    assert mask.dtype == np.uint8 and mask.tolist() == [[5, 1, 0]]

@@ -27,6 +27,31 @@ def flat(z: float, shape: tuple[int, int] = (120, 160)) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------- depth
+def test_standard_normal_has_the_normal_statistics() -> None:
+    g = rng(11)
+    x = sensor.standard_normal(g, (400, 1000)).astype(np.float64)
+    assert x.shape == (400, 1000)
+    se = 1 / np.sqrt(x.size)
+    assert abs(x.mean()) < 4 * se and abs(x.std() - 1) < 4 * se * np.sqrt(0.5)
+    assert abs(np.mean(x**4) - 3.0) < 0.05  # kurtosis of a normal
+    assert np.mean(np.abs(x) < 1) == pytest.approx(0.6827, abs=0.003)
+    assert np.mean(np.abs(x) < 2) == pytest.approx(0.9545, abs=0.002)
+    table = sensor._normal_table()
+    assert table.shape == (sensor.NORMAL_LEVELS,) and np.all(np.diff(table) > 0)
+    np.testing.assert_array_equal(table, -table[::-1])  # symmetric
+    assert float(np.mean(table.astype(np.float64) ** 2)) == pytest.approx(1.0, abs=1e-6)
+    assert 4.3 < table.max() < 4.35  # the tails are cut at the last bin's centre (p = 1 - 2**-17)
+
+
+def test_standard_normal_draws_a_quarter_word_per_value() -> None:
+    a, b = rng(12), rng(12)
+    x = sensor.standard_normal(a, (7, 3))  # 21 values: 6 raw 64-bit words
+    b.bit_generator.random_raw(6)
+    assert a.bit_generator.state == b.bit_generator.state
+    np.testing.assert_array_equal(x, sensor.standard_normal(rng(12), (7, 3)))
+    assert x.dtype == np.float32
+
+
 def test_none_is_an_exact_copy() -> None:
     d = np.linspace(0.1, 9.0, 120 * 160, dtype=np.float64).reshape(120, 160)
     d[5:9, 7:20] = np.nan

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from synthgaze import writer
-from synthgaze.options import GeneratorConfig
+from synthgaze.options import FORMAT_VERSION, GeneratorConfig
 from synthgaze.seeding import SPLITS
 
 
@@ -169,7 +169,7 @@ def test_write_aggregates_orders_and_counts(tmp_path):
     assert (tmp_path / "test_annotation.txt").read_text().strip() == ",".join(writer.ANNOTATION_COLUMNS)
     assert np.load(tmp_path / "CameraKinect.npy").tolist() == k.tolist()
     m = json.loads((tmp_path / "manifest.json").read_text())
-    assert m["format_version"] == 1 and m["counts"] == counts and m["config"] == {"seed": 0}
+    assert m["format_version"] == FORMAT_VERSION == 2 and m["counts"] == counts and m["config"] == {"seed": 0}
 
 
 def _identity(**kw) -> dict:
@@ -244,3 +244,19 @@ def test_generated_dataset_round_trip(tiny_dataset):
     assert sum(c["frames"] for c in m["counts"].values()) == 40
     assert m["config"]["persons"] == [1, 2] and m["config"]["resolution"] == [160, 90]
     assert (tiny_dataset / "preview.png").stat().st_size > 0
+
+
+def test_image_encodings_round_trip():
+    import cv2
+
+    g = np.random.default_rng(0)
+    rgb = g.integers(0, 256, (30, 40, 3), dtype=np.uint8)
+    jpg = writer.encode_rgb(rgb)
+    # the bytes of OpenCV's JPEG of the BGR image, decoded back to (nearly) the same RGB
+    assert jpg == cv2.imencode(".jpg", np.ascontiguousarray(rgb[:, :, ::-1]),
+                               [cv2.IMWRITE_JPEG_QUALITY, writer.JPEG_QUALITY])[1].tobytes()
+    mask = np.zeros((30, 40), dtype=np.uint8)
+    mask[5:20, 10:30] = 1
+    mask[12:25, 20:35] = 2
+    back = cv2.imdecode(np.frombuffer(writer.encode_mask(mask), np.uint8), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(back, mask)
