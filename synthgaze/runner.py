@@ -222,14 +222,43 @@ class FrameMaker:
         """Make, encode and write one frame under ``config.out``."""
         t0 = time.perf_counter()
         made = self.make(slot)
+        return self._finish(slot, made, time.perf_counter() - t0)
+
+    def _finish(self, slot: Slot, made: MadeFrame, seconds: float) -> FrameOutcome:
+        """Encode and write a made frame (:meth:`produce`'s second half); ``seconds``: its making time."""
+        t0 = time.perf_counter()
         encoded = self.encode(made)
         if (encoded.split, encoded.scene_id, encoded.frame_id) != (slot.split, slot.scene_id, slot.frame_id):
             raise GenerationError(f"frame {slot.index}: labels place it at {encoded.split}/scene"
                                   f"{encoded.scene_id}/{encoded.frame_id}, the schedule at {slot.split}/scene"
                                   f"{slot.scene_id}/{slot.frame_id}")
         writer.write_frame(self.config.out, encoded)
-        return FrameOutcome(slot.index, slot.split, encoded.n_rows, made.attempt, time.perf_counter() - t0,
-                            os.getpid(), _peak_rss_kib())
+        return FrameOutcome(slot.index, slot.split, encoded.n_rows, made.attempt,
+                            seconds + time.perf_counter() - t0, os.getpid(), _peak_rss_kib())
+
+    def produce_many(self, slots: Sequence[Slot]) -> Iterator[FrameOutcome]:
+        """:meth:`produce` each of ``slots``, in order, with the encoding and writing of one
+        frame on a second thread while the next frame is made (OpenCV's encoders, the file
+        writes and OpenGL's wait for the rasteriser release the GIL). Yields each outcome once
+        its frame is on disk; at most one frame waits to be written. A failure stops the
+        sequence after the frame being written is finished."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        if len(slots) <= 1:
+            for slot in slots:
+                yield self.produce(slot)
+            return
+        with ThreadPoolExecutor(1, thread_name_prefix="synthgaze-write") as pool:
+            pending: Future | None = None
+            for slot in slots:
+                t0 = time.perf_counter()
+                made = self.make(slot)
+                seconds = time.perf_counter() - t0
+                if pending is not None:
+                    yield pending.result()
+                pending = pool.submit(self._finish, slot, made, seconds)
+            if pending is not None:
+                yield pending.result()
 
 
 # --------------------------------------------------------------------------- worker processes
@@ -257,10 +286,29 @@ def _init_worker(config: GeneratorConfig, specs: dict[str, Any], log_level: int,
         _worker["error"] = e
 
 
-def _work(slot: Slot) -> FrameOutcome:
+def _work(chunk: list[Slot]) -> list[FrameOutcome]:
     if "error" in _worker:
         raise _worker["error"]
-    return _worker["maker"].produce(slot)
+    return list(_worker["maker"].produce_many(chunk))
+
+
+def layout_chunks(slots: Sequence[Slot], workers: int) -> Iterator[list[Slot]]:
+    """``slots`` as the worker tasks take them: grouped by layout (split, scene_id), in the
+    order of each layout's first slot, and cut into chunks that shrink as the work runs out
+    (each at most a ``2 * workers``-th of the slots not yet handed out), so that a layout is
+    mostly built, and its vertex buffers filled, by one worker, while the last tasks are
+    small enough to end the run together. Every slot appears once."""
+    groups: dict[tuple[str, int], list[Slot]] = {}
+    for s in slots:
+        groups.setdefault((s.split, s.scene_id), []).append(s)
+    remaining = len(slots)
+    for group in groups.values():
+        i = 0
+        while i < len(group):
+            size = max(1, min(len(group) - i, -(-remaining // (2 * max(1, workers)))))
+            yield group[i:i + size]
+            i += size
+            remaining -= size
 
 
 def llvmpipe_threads(workers: int, cores: int | None = None) -> int:
@@ -273,8 +321,10 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
     """Make and write ``slots``; yields one outcome per frame as it completes (any order).
 
     ``config.workers == 1`` (or a single slot): in this process, with ``renderer`` if given.
-    Otherwise a spawn process pool of ``min(workers, len(slots))`` workers, fed a few frames
-    ahead. If the consumer stops early (an exception, Ctrl-C) or a frame fails, the frames
+    Otherwise a spawn process pool of ``min(workers, len(slots))`` workers, fed chunks of
+    frames of one layout (:func:`layout_chunks`) a few ahead; outcomes arrive per chunk.
+    Either way each process encodes and writes a frame while it makes the next
+    (:meth:`FrameMaker.produce_many`). If the consumer stops early (an exception, Ctrl-C) or a frame fails, the frames
     not started are cancelled and the pool shuts down once the running ones are written
     (every worker ignores SIGINT); finished frames stay on disk. A worker that dies (killed,
     out of memory) raises GenerationError instead of hanging the run.
@@ -284,26 +334,25 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
     workers = min(config.workers, len(slots))
     if workers == 1:
         with FrameMaker(config, specs, renderer) as maker:
-            for slot in slots:
-                yield maker.produce(slot)
+            yield from maker.produce_many([s for chunk in layout_chunks(slots, 1) for s in chunk])
         return
     lp = None if "LP_NUM_THREADS" in os.environ else llvmpipe_threads(workers)
     level = logging.getLogger("synthgaze").getEffectiveLevel()
     pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
                                initargs=(config, specs, level, lp))
-    queue = iter(slots)
+    queue = layout_chunks(slots, workers)
     pending: set[Future] = set()
     try:
-        for slot in itertools.islice(queue, 3 * workers):
-            pending.add(pool.submit(_work, slot))
+        for chunk in itertools.islice(queue, 2 * workers):
+            pending.add(pool.submit(_work, chunk))
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
-                outcome = future.result()  # re-raises a worker's exception here
+                outcomes = future.result()  # re-raises a worker's exception here
                 nxt = next(queue, None)
                 if nxt is not None:
                     pending.add(pool.submit(_work, nxt))
-                yield outcome
+                yield from outcomes
     except BrokenProcessPool:
         raise GenerationError("a worker process died (killed, or out of memory?); the finished frames are "
                               "kept: run the same command again to resume") from None

@@ -136,6 +136,20 @@ def test_resampling_on_failed_checks_is_deterministic(tmp_path, monkeypatch):
     assert "3 attempts" in str(e.value) and "head box empty" in str(e.value)
 
 
+def test_layout_chunks_keep_layouts_together_and_shrink():
+    slots = split_schedule(200)  # frames_per_scene 25: 8 layouts of 25 or fewer frames
+    chunks = list(runner.layout_chunks(slots, 2))
+    assert sorted(s.index for c in chunks for s in c) == list(range(200))  # every slot once
+    assert all(len({(s.split, s.scene_id) for s in c}) == 1 for c in chunks)  # one layout each
+    # A chunk is at most a quarter (2 workers) of what was left: 200 -> 25 (a whole layout), ...
+    left = 200
+    for c in chunks:
+        assert len(c) <= -(-left // 4)
+        left -= len(c)
+    assert len(chunks[0]) == 25 and len(chunks[-1]) == 1
+    assert [len(c) for c in runner.layout_chunks(slots[:3], 1)] == [2, 1]  # one layout (train 0): 3 -> 2, 1
+
+
 def test_llvmpipe_threads_never_oversubscribe():
     assert runner.llvmpipe_threads(1, cores=2) == 2
     assert runner.llvmpipe_threads(2, cores=2) == 1
