@@ -144,6 +144,8 @@ class FrameMaker:
         self._own_renderer = renderer is None
         gl = None if config.gl == "auto" else config.gl
         self.renderer = renderer if renderer is not None else Renderer(config.width, config.height, gl)
+        if self._own_renderer:
+            log.info("rendering on %s: %s", self.renderer.device, self.renderer.gl_renderer)
 
     def close(self) -> None:
         """Close the Renderer if this maker made it (idempotent)."""

@@ -50,7 +50,9 @@ class Renderer:
         ``MAX_SHININESS["vertex"]``; ``"fragment"`` at every pixel (about twice the
         rasterisation time on llvmpipe, 1.4 times a whole frame's). Both share one lighting
         model (see the module); ids and depth do not depend on it.
-    Attributes: ``platform`` (the platform in use), ``gl_renderer`` (the GL_RENDERER string).
+    Attributes: ``platform`` (the platform in use), ``device`` (which device renders: the EGL
+    device index and why it was chosen, see :func:`~synthgaze.render.platform.choose_egl_device`),
+    ``gl_renderer`` (the GL_RENDERER string, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)").
     """
 
     def __init__(self, width: int, height: int, platform: str | None = None, antialias: bool = False,
@@ -81,9 +83,11 @@ class Renderer:
             ) from e
         _live_renderers.add(self)
         self.gl_renderer = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
+        self.device = getattr(self._platform, "synthgaze_device", self.platform)
         self._prepared: OrderedDict[bytes, list] = OrderedDict()  # LRU, object key -> [data, pose, block]
         self._static_key: bytes | None = None  # content of vertex buffer 1
-        logger.debug("Renderer %dx%d on %s (%s)", self.width, self.height, self.platform, self.gl_renderer)
+        logger.debug("Renderer %dx%d on %s, %s (%s)", self.width, self.height, self.platform, self.device,
+                     self.gl_renderer)
 
     # -- life cycle -------------------------------------------------------------------
     def close(self) -> None:

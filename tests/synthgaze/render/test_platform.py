@@ -113,3 +113,36 @@ def test_probe_runs_a_real_context() -> None:
     P._probe_results.pop(name, None)
     assert P._probe(name) is None
     assert P._probe_results[name] is None
+
+
+MESA = "EGL_MESA_device_software EGL_EXT_device_drm_render_node"
+NV = "EGL_NV_device_cuda EGL_EXT_device_drm EGL_EXT_device_drm_render_node"
+
+
+def test_egl_device_choice_prefers_an_nvidia_gpu() -> None:
+    assert P.choose_egl_device([MESA], {}) == (0, "no NVIDIA GPU found")
+    assert P.choose_egl_device([], {}) == (0, "no EGL device list (default display)")
+    assert P.choose_egl_device([NV, NV, MESA], {})[0] == 0
+    assert P.choose_egl_device([MESA, NV, NV], {}) == (1, "the first NVIDIA GPU")
+    # CUDA_VISIBLE_DEVICES picks among the NVIDIA devices, or hides them
+    assert P.choose_egl_device([MESA, NV, NV], {"CUDA_VISIBLE_DEVICES": "1,0"})[0] == 2
+    assert P.choose_egl_device([NV, NV, MESA], {"CUDA_VISIBLE_DEVICES": ""})[0] == 2
+    assert P.choose_egl_device([NV, NV, MESA], {"CUDA_VISIBLE_DEVICES": "-1"})[0] == 2
+    assert P.choose_egl_device([MESA, NV], {"CUDA_VISIBLE_DEVICES": "GPU-3f2a"})[0] == 1  # a UUID: the first
+    assert P.choose_egl_device([MESA, NV], {"CUDA_VISIBLE_DEVICES": "5"})[0] == 1  # out of range: the first
+    assert P.choose_egl_device([MESA], {"CUDA_VISIBLE_DEVICES": "0"})[0] == 0  # no GPU at all
+    # EGL_DEVICE_ID wins, and must be a device's index
+    assert P.choose_egl_device([MESA, NV], {"EGL_DEVICE_ID": "0", "CUDA_VISIBLE_DEVICES": "0"}) == (
+        0, "EGL_DEVICE_ID")
+    for bad in ("2", "x", "-1"):
+        with pytest.raises(RenderBackendError, match="EGL_DEVICE_ID"):
+            P.choose_egl_device([MESA, NV], {"EGL_DEVICE_ID": bad})
+
+
+def test_renderer_says_which_device_renders(renderer: Renderer) -> None:
+    if renderer.platform == "egl":
+        extensions = P.egl_device_extensions()
+        index, reason = P.choose_egl_device(extensions, dict(os.environ))
+        assert renderer.device == f"EGL device {index} of {max(len(extensions), 1)} ({reason})"
+    else:
+        assert renderer.device == "OSMesa (CPU)"
