@@ -1,33 +1,45 @@
-"""Generation speed, memory and disk size, measured in one run.
+"""Generation speed, start-up, memory and disk size, measured in one run.
 
 Measures, at the given resolution and default settings:
 
-1. the whole command: ``generate.py --n N --workers K`` as a subprocess into a temporary
-   folder (start-up, GL probe, every frame, aggregates and preview included): frames/s,
-   and, from a second run of K frames (start-up and finish only), its steady state;
-2. the bare render loop of the same frames with the same number of processes: frames are
-   sampled first (not timed), then only ``Renderer.render_bare`` (scene update + colour
-   pass; no instance pass, labels, noise, encoding or files) is timed, all processes
-   starting together: frames/s;
-3. pyrender's own ``OffscreenRenderer.render`` (its default PBR shading) of the same
+1. per-worker start-up: a spawned process that does what a pool worker does before its
+   first frame (imports, OpenGL context, shaders), timed from ``Process.start``;
+2. the whole command: ``generate.py --n N --workers K`` as a subprocess into a temporary
+   folder (start-up, GL probe, every frame, aggregates and preview included): frames/s, the
+   time to its first written frame and, from a second run of K frames (start-up and finish
+   only), its steady state;
+3. the bare render loop of the same frames with the same number of processes, each taking
+   the frames the command's workers take (whole layouts, :func:`synthgaze.runner.layout_chunks`):
+   frames are sampled first (not timed), then only ``Renderer.render_bare`` (scene update +
+   the colour/id/depth pass and its read-back; no labels, noise, encoding or files) is
+   timed, all processes starting together: frames/s;
+4. pyrender's own ``OffscreenRenderer.render`` (its default PBR shading) of the same
    frames, with the same processes: the render loop synthgaze's renderer replaced;
-4. their ratios (by wall time, and by CPU time per frame, which a busy shared machine
+5. their ratios (by wall time, and by CPU time per frame, which a busy shared machine
    distorts less), the peak resident memory of the largest process of each, the disk bytes per
    frame (npy as written; png16 estimated by re-encoding the depth files) and the size of a
    5000-frame dataset;
-5. (``--stages K``) the time per stage of one frame, in this process, over K frames.
+6. (``--stages K``) CPU time per stage of one frame, in this process, over K frames, as
+   :class:`synthgaze.runner.FrameMaker` runs them, and the sampler's CPU time per frame
+   with warm caches (layouts and identities built).
 
-``python bench/bench_generate.py --n 300 --workers 2``
+Steps 2 and 3 run ``--repeat`` times (alternating), so that one run shows the spread of the
+ratio on a noisy machine. ``--json`` prints every figure as one JSON object instead of the
+table (the ratios under ``ratio_whole_to_bare`` and ``ratio_whole_to_bare_cpu``).
+
+``python bench/bench_generate.py --n 300 --workers 2 [--resolution 1920x1080] [--json]``
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import logging
 import multiprocessing as mp
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -39,11 +51,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from synthgaze import writer  # noqa: E402
-from synthgaze.camera import Intrinsics  # noqa: E402
-from synthgaze.options import GeneratorConfig, available_cores  # noqa: E402
-from synthgaze.runner import llvmpipe_threads, resolve_specs, spec_name_for  # noqa: E402
-from synthgaze.seeding import split_schedule  # noqa: E402
+from synthgaze import writer
+from synthgaze.camera import Intrinsics
+from synthgaze.options import GeneratorConfig, available_cores
+from synthgaze.runner import layout_chunks, llvmpipe_threads, resolve_specs, spec_name_for
+from synthgaze.seeding import split_schedule
 
 log = logging.getLogger("bench_generate")
 
@@ -84,7 +96,7 @@ def _bare_worker(config: GeneratorConfig, specs: dict, indices: list[int], lp_th
     slots = split_schedule(config.n, config.shares, config.frames_per_scene)
     names = list(specs)
     frames = []
-    for i in indices:
+    for i in indices:  # in the order this process renders them
         s = slots[i]
         for attempt in range(config.max_attempts):
             try:
@@ -126,6 +138,47 @@ def _cpu(who: int) -> float:
     return u.ru_utime + u.ru_stime
 
 
+def worker_shares(config: GeneratorConfig) -> list[list[int]]:
+    """The frame indices of each of ``config.workers`` processes, in rendering order: the
+    command's chunks (:func:`~synthgaze.runner.layout_chunks`), each to the process with the
+    fewest frames so far (the command's pool hands them to whichever worker is free)."""
+    slots = split_schedule(config.n, config.shares, config.frames_per_scene)
+    shares: list[list[int]] = [[] for _ in range(config.workers)]
+    for chunk in layout_chunks(slots, config.workers):
+        min(shares, key=len).extend(s.index for s in chunk)
+    return [part for part in shares if part]
+
+
+def _startup_worker(config: GeneratorConfig, lp_threads: int | None, results) -> None:
+    """What a pool worker does before its first frame (see runner._init_worker)."""
+    if lp_threads is not None:
+        os.environ["LP_NUM_THREADS"] = str(lp_threads)
+    import cv2
+
+    from synthgaze.runner import FrameMaker
+
+    cv2.setNumThreads(1)
+    with FrameMaker(config, resolve_specs(config.scene)) as maker:
+        results.put((time.perf_counter(), maker.renderer.device, maker.renderer.gl_renderer))
+
+
+def worker_startup(config: GeneratorConfig) -> tuple[float, str, str]:
+    """(seconds from ``Process.start`` to a ready FrameMaker in a spawned process, the EGL
+    device, GL_RENDERER)."""
+    from synthgaze.render import select_platform
+
+    select_platform(None if config.gl == "auto" else config.gl)
+    ctx = mp.get_context("spawn")
+    results = ctx.Queue()
+    lp = None if "LP_NUM_THREADS" in os.environ else llvmpipe_threads(config.workers)
+    proc = ctx.Process(target=_startup_worker, args=(config, lp, results))
+    t0 = time.perf_counter()
+    proc.start()
+    t1, device, gl = results.get()
+    proc.join()
+    return t1 - t0, device, gl
+
+
 def bare_loop(config: GeneratorConfig, specs: dict, reference: bool = False) -> tuple[float, float, float]:
     """(frames/s, peak RSS MiB of the largest process, CPU ms per frame) of the bare render loop
     (``reference``: of pyrender's own ``OffscreenRenderer.render`` of the same frames instead)."""
@@ -136,8 +189,8 @@ def bare_loop(config: GeneratorConfig, specs: dict, reference: bool = False) -> 
     k = config.workers
     barrier, results = ctx.Barrier(k), ctx.Queue()
     lp = None if k == 1 or "LP_NUM_THREADS" in os.environ else llvmpipe_threads(k)
-    procs = [ctx.Process(target=_bare_worker, args=(config, specs, list(range(w, config.n, k)), lp, barrier,
-                                                     results, reference)) for w in range(k)]
+    procs = [ctx.Process(target=_bare_worker, args=(config, specs, part, lp, barrier, results, reference))
+             for part in worker_shares(config)]
     for p in procs:
         p.start()
     got = [results.get() for _ in procs]
@@ -148,9 +201,10 @@ def bare_loop(config: GeneratorConfig, specs: dict, reference: bool = False) -> 
     return frames / (end - start), max(g[3] for g in got) / 1024.0, 1000.0 * sum(g[4] for g in got) / frames
 
 
-def whole_command(config: GeneratorConfig, out: Path) -> tuple[float, float, float]:
-    """(wall seconds, peak RSS MiB of the largest process, CPU seconds of all its processes)
-    of ``generate.py`` with ``config`` into ``out``."""
+def whole_command(config: GeneratorConfig, out: Path) -> tuple[float, float, float, float]:
+    """(wall seconds, peak RSS MiB of the largest process, CPU seconds of all its processes,
+    seconds from the launch to the first frame on disk) of ``generate.py`` with ``config``
+    into ``out``."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     cpu0 = _cpu(resource.RUSAGE_CHILDREN)
     cmd = [sys.executable, str(ROOT / "generate.py"), "--n", str(config.n), "--out", str(out),
@@ -158,12 +212,13 @@ def whole_command(config: GeneratorConfig, out: Path) -> tuple[float, float, flo
            "--scene", config.scene, "--seed", str(config.seed), "-q"]
     if config.gl != "auto":
         cmd += ["--gl", config.gl]
-    t0 = time.perf_counter()
+    t0, launched_ns = time.perf_counter(), time.time_ns()
     subprocess.run(cmd, check=True)
     seconds = time.perf_counter() - t0
     cpu = _cpu(resource.RUSAGE_CHILDREN) - cpu0
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return seconds, max(peak, before) / 1024.0, cpu
+    first_ns = min(p.stat().st_mtime_ns for p in (out / "extras").rglob("*.json"))  # a frame's last file
+    return seconds, max(peak, before) / 1024.0, cpu, (first_ns - launched_ns) / 1e9
 
 
 def disk_figures(out: Path, n: int) -> dict[str, float]:
@@ -178,108 +233,211 @@ def disk_figures(out: Path, n: int) -> dict[str, float]:
 
 
 def stage_times(config: GeneratorConfig, specs: dict, k: int) -> dict[str, float]:
-    """Milliseconds per frame of each stage, in this process, over the first ``k`` frames."""
+    """CPU milliseconds per frame of each stage, in this process (rasteriser threads included),
+    over the first ``k`` frames taken in the workers' order, as FrameMaker.make/encode run
+    them; ``render_bare`` is timed on its own, beside ``render`` (the same frame again)."""
     from synthgaze.labels import check_frame, make_labels
-    from synthgaze.render import Renderer
+    from synthgaze.runner import FrameMaker, MadeFrame
     from synthgaze.sampler import sample_frame
     from synthgaze.seeding import sensor_rng
     from synthgaze.sensor import simulate_depth, simulate_rgb
 
-    slots = split_schedule(k, config.shares, config.frames_per_scene)
+    slots = [s for c in layout_chunks(split_schedule(k, config.shares, config.frames_per_scene), 1) for s in c]
     names = list(specs)
-    intr = Intrinsics.kinect(config.width, config.height)
-    stages = ("sample", "render", "render_bare", "sensor", "labels", "check", "encode", "write")
+    stages = ("sample", "render", "render_bare", "sensor_depth", "sensor_rgb", "labels", "checks", "encode",
+              "write")
     acc = dict.fromkeys(stages, 0.0)
-    with tempfile.TemporaryDirectory() as tmp, Renderer(config.width, config.height) as r:
-        for s in slots:
-            t = [time.perf_counter()]
-            frame = sample_frame(specs[spec_name_for(s, names)], s, config.seed, 0, config.persons, intr)
-            t.append(time.perf_counter())
-            res = r.render(frame)
-            t.append(time.perf_counter())
-            r.render_bare(frame)
-            t.append(time.perf_counter())
-            rng = sensor_rng(config.seed, s.index, 0)
-            depth = simulate_depth(res.depth, res.rgb, config.depth_noise, rng)
-            rgb = simulate_rgb(res.rgb, rng)
-            t.append(time.perf_counter())
-            labels = make_labels(frame, res, depth, rng)
-            t.append(time.perf_counter())
-            check_frame(frame, res, labels)
-            t.append(time.perf_counter())
-            enc = writer.encode_frame(rgb, depth, labels.mask, labels.extras, config.depth_format)
-            t.append(time.perf_counter())
-            writer.write_frame(Path(tmp), enc)
-            t.append(time.perf_counter())
-            for name, a, b in zip(stages, t[:-1], t[1:], strict=True):
-                acc[name] += b - a
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = dataclasses.replace(config, out=Path(tmp), workers=1)
+        with FrameMaker(cfg, specs) as maker:
+            r = maker.renderer
+            for s in slots:
+                t = [time.process_time()]
+                frame = sample_frame(specs[spec_name_for(s, names)], s, cfg.seed, 0, cfg.persons, maker.intrinsics)
+                t.append(time.process_time())
+                res = r.render(frame)
+                t.append(time.process_time())
+                r.render_bare(frame)
+                t.append(time.process_time())
+                rng = sensor_rng(cfg.seed, s.index, 0)
+                depth = simulate_depth(res.depth, res.rgb, cfg.depth_noise, rng)
+                t.append(time.process_time())
+                rgb = simulate_rgb(res.rgb, rng)
+                t.append(time.process_time())
+                labels = make_labels(frame, res, depth, rng)
+                t.append(time.process_time())
+                check_frame(frame, res, labels)
+                maker.written_problems(labels, depth)
+                t.append(time.process_time())
+                enc = maker.encode(MadeFrame(frame, res, rgb, depth, labels, 0))
+                t.append(time.process_time())
+                writer.write_frame(cfg.out, enc)
+                t.append(time.process_time())
+                for name, a, b in zip(stages, t[:-1], t[1:], strict=True):
+                    acc[name] += b - a
     return {name: 1000.0 * v / len(slots) for name, v in acc.items()}
+
+
+def warm_sampling(config: GeneratorConfig, specs: dict, frames: int = 12) -> float:
+    """CPU ms per sampled frame once the layout and the identities are built (the cached
+    part of sampling excluded): ``frames`` frames of one office layout, 1-3 persons."""
+    from synthgaze.config import load_scene_spec
+    from synthgaze.layout import scene_layout
+    from synthgaze.mannequin import mannequin_for
+    from synthgaze.sampler import sample_frame
+    from synthgaze.seeding import Slot, identity_pool
+
+    spec = load_scene_spec("office")
+    k = Intrinsics.kinect(config.width, config.height)
+    slots = [Slot(i, "train", i, 4, 12, i) for i in range(frames)]  # train scene 12 (layout index 4)
+    scene_layout(spec, config.seed, 12, k)
+    for pid in identity_pool("train", spec.pool_size("train")):
+        mannequin_for(config.seed, pid)
+    t0 = time.process_time()
+    for s in slots:
+        sample_frame(spec, s, config.seed, 0, (1, 3), k)
+    return 1000.0 * (time.process_time() - t0) / frames
+
+
+def _spread(values: list[float]) -> dict[str, float]:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values)}
+
+
+def measure(args: argparse.Namespace) -> dict:
+    """Every figure of one bench run, by name (see the module docstring)."""
+    w, h = (int(x) for x in args.resolution.lower().split("x"))
+    config = GeneratorConfig(n=args.n, workers=args.workers, width=w, height=h, scene=args.scene, gl=args.gl)
+    config.validate()
+    specs = resolve_specs(config.scene)
+    cores = min(args.workers, available_cores())
+    load0 = os.getloadavg()[0]
+    log.info("per-worker start-up ...")
+    startup_s, device, gl_renderer = worker_startup(config)
+    runs = []
+    for rep in range(args.repeat):
+        with tempfile.TemporaryDirectory(prefix="synthgaze-bench-") as tmp:
+            log.info("[%d/%d] start-up and finish: generate.py --n %d --workers %d ...", rep + 1, args.repeat,
+                     args.workers, args.workers)
+            fix_s, _, fix_cpu, _ = whole_command(dataclasses.replace(config, n=args.workers), Path(tmp) / "fixed")
+            log.info("[%d/%d] whole command: generate.py --n %d --workers %d --resolution %s ...", rep + 1,
+                     args.repeat, args.n, args.workers, args.resolution)
+            out = Path(tmp) / "data"
+            cmd_s, cmd_rss, cmd_cpu, first_s = whole_command(config, out)
+            if rep == 0:
+                disk = disk_figures(out, args.n)
+        log.info("[%d/%d] bare render loop: %d processes ...", rep + 1, args.repeat, args.workers)
+        bare_fps, bare_rss, bare_cpu = bare_loop(config, specs)
+        extra = args.n - args.workers
+        steady_fps = extra / max(cmd_s - fix_s, 1e-9)  # frames/s once started (start-up and finish removed)
+        steady_cpu = 1000.0 * (cmd_cpu - fix_cpu) / extra  # CPU ms per frame, start-up and finish removed
+        runs.append({"cmd_s": cmd_s, "fix_s": fix_s, "fix_cpu": fix_cpu, "first_s": first_s, "cmd_rss": cmd_rss,
+                     "steady_fps": steady_fps, "steady_cpu": steady_cpu, "bare_fps": bare_fps,
+                     "bare_rss": bare_rss, "bare_cpu": bare_cpu,
+                     "ratio": steady_fps / bare_fps, "ratio_cpu": bare_cpu / steady_cpu,
+                     "ratio_total": (args.n / cmd_s) / bare_fps})
+    log.info("pyrender's own render loop (PBR), %d processes ...", args.workers)
+    ref_fps, _, ref_cpu = bare_loop(config, specs, reference=True)
+    load1 = os.getloadavg()[0]
+    stages = stage_times(config, specs, args.stages) if args.stages > 0 else {}
+    sampling = warm_sampling(config, specs) if args.stages > 0 else None
+    med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+    return {
+        "resolution": [w, h], "frames": args.n, "processes": args.workers, "repeat": args.repeat,
+        "egl_device": device, "gl_renderer": gl_renderer,
+        "ratio_whole_to_bare": med["ratio"],
+        "ratio_whole_to_bare_cpu": med["ratio_cpu"],
+        "ratio_whole_to_bare_spread": _spread([r["ratio"] for r in runs]),
+        "ratio_whole_to_bare_cpu_spread": _spread([r["ratio_cpu"] for r in runs]),
+        "ratio_whole_to_bare_with_startup": med["ratio_total"],
+        "whole_fps": args.n / med["cmd_s"],
+        "whole_steady_fps": med["steady_fps"],
+        "bare_fps": med["bare_fps"],
+        "whole_steady_cpu_ms_per_frame": med["steady_cpu"],
+        "bare_cpu_ms_per_frame": med["bare_cpu"],
+        "startup_finish_s": med["fix_s"], "startup_finish_cpu_s": med["fix_cpu"],
+        "time_to_first_frame_s": med["first_s"],
+        "worker_startup_s": startup_s,
+        "pyrender_fps": ref_fps, "pyrender_cpu_ms_per_frame": ref_cpu,
+        "ratio_whole_to_pyrender": med["steady_fps"] / ref_fps,
+        "ratio_whole_to_pyrender_cpu": ref_cpu / med["steady_cpu"],
+        "minutes_5000_now": (med["fix_s"] + 5000 / med["steady_fps"]) / 60,
+        "minutes_5000_free_cores": (med["fix_s"] + 5000 * med["steady_cpu"] / 1000 / cores) / 60,
+        "free_cores": cores,
+        "load_average": [load0, load1],
+        "peak_rss_mib_command": max(r["cmd_rss"] for r in runs),
+        "peak_rss_mib_bare": max(r["bare_rss"] for r in runs),
+        "disk_kib_per_frame": {key: v / 1024 for key, v in disk.items()},
+        "disk_mib_5000": {"npy": 5000 * disk["total_npy"] / 2**20, "png16": 5000 * disk["total_png16"] / 2**20},
+        "stage_cpu_ms_per_frame": stages,
+        "sampling_warm_cpu_ms_per_frame": sampling,
+        "runs": runs,
+    }
+
+
+def table(f: dict) -> str:
+    """The figures as an aligned two-column text table."""
+    sp, spc = f["ratio_whole_to_bare_spread"], f["ratio_whole_to_bare_cpu_spread"]
+    d = f["disk_kib_per_frame"]
+    rows = [
+        ("resolution / frames / processes / repeats",
+         f"{f['resolution'][0]}x{f['resolution'][1]} / {f['frames']} / {f['processes']} / {f['repeat']}"),
+        ("rendering on", f"{f['egl_device']}: {f['gl_renderer']}"),
+        ("whole command, start-up to summary (frames/s)", f"{f['whole_fps']:.2f}"),
+        ("start-up + finish of the command (s wall / s CPU)",
+         f"{f['startup_finish_s']:.1f} / {f['startup_finish_cpu_s']:.1f}"),
+        ("time to the first frame on disk (s)", f"{f['time_to_first_frame_s']:.1f}"),
+        ("per-worker start-up: spawn, imports, context (s)", f"{f['worker_startup_s']:.1f}"),
+        ("whole command, steady state (frames/s)", f"{f['whole_steady_fps']:.2f}"),
+        ("bare render loop (frames/s)", f"{f['bare_fps']:.2f}"),
+        ("ratio steady command / bare (median, min-max)",
+         f"{f['ratio_whole_to_bare']:.2f} ({sp['min']:.2f}-{sp['max']:.2f})"),
+        ("CPU per frame, steady command / bare loop (ms)",
+         f"{f['whole_steady_cpu_ms_per_frame']:.1f} / {f['bare_cpu_ms_per_frame']:.1f}"),
+        ("ratio by CPU time (median, min-max)",
+         f"{f['ratio_whole_to_bare_cpu']:.2f} ({spc['min']:.2f}-{spc['max']:.2f})"),
+        ("ratio with start-up, whole command / bare", f"{f['ratio_whole_to_bare_with_startup']:.2f}"),
+        ("pyrender's own render loop, same frames (frames/s)", f"{f['pyrender_fps']:.2f}"),
+        ("ratio steady command / pyrender loop (wall / CPU)",
+         f"{f['ratio_whole_to_pyrender']:.2f} / {f['ratio_whole_to_pyrender_cpu']:.2f}"),
+        ("5000 frames at this machine's current speed (min)", f"{f['minutes_5000_now']:.1f}"),
+        (f"5000 frames with {f['free_cores']} free cores, from CPU time (min)",
+         f"{f['minutes_5000_free_cores']:.1f}"),
+        ("load average before / after (other processes compete)",
+         f"{f['load_average'][0]:.2f} / {f['load_average'][1]:.2f}"),
+        ("peak RSS, largest process of the command (MiB)", f"{f['peak_rss_mib_command']:.0f}"),
+        ("peak RSS, bare loop process (MiB)", f"{f['peak_rss_mib_bare']:.0f}"),
+        ("disk per frame, npy depth (KiB)", f"{d['total_npy']:.1f}"),
+        ("  rgb / depth npy / depth png16 / mask / extras (KiB)",
+         " / ".join(f"{d[k]:.1f}" for k in ("rgb", "depth", "depth_png16", "mask", "extras"))),
+        ("disk per frame, png16 depth (KiB)", f"{d['total_png16']:.1f}"),
+        ("5000 frames, npy / png16 (MiB)", f"{f['disk_mib_5000']['npy']:.0f} / {f['disk_mib_5000']['png16']:.0f}"),
+    ]
+    for name, ms in f["stage_cpu_ms_per_frame"].items():
+        rows.append((f"stage {name} (CPU ms/frame, 1 process)", f"{ms:.1f}"))
+    if f["sampling_warm_cpu_ms_per_frame"] is not None:
+        rows.append(("sampling, warm caches (CPU ms/frame)", f"{f['sampling_warm_cpu_ms_per_frame']:.1f}"))
+    width = max(len(r[0]) for r in rows)
+    return "\n".join(f"{a:<{width}}  {b}" for a, b in rows) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--n", type=int, default=300, help="frames (default 300)")
     p.add_argument("--workers", type=int, default=available_cores(), help="processes (default: all cores)")
-    p.add_argument("--resolution", default="640x360", help="WxH (default 640x360)")
+    p.add_argument("--resolution", default="640x360", help="WxH (default 640x360; GFIE's is 1920x1080)")
     p.add_argument("--scene", default="all", help="scene spec (default all)")
     p.add_argument("--gl", default="auto", choices=("auto", "egl", "osmesa"))
+    p.add_argument("--repeat", type=int, default=1, metavar="R",
+                   help="measure the command and the bare loop R times, alternating (default 1)")
     p.add_argument("--stages", type=int, default=30, metavar="K",
                    help="also time each stage over K frames in this process (0: skip; default 30)")
+    p.add_argument("--json", action="store_true", help="print every figure as one JSON object")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    w, h = (int(x) for x in args.resolution.lower().split("x"))
-    config = GeneratorConfig(n=args.n, workers=args.workers, width=w, height=h, scene=args.scene, gl=args.gl)
-    config.validate()
-    specs = resolve_specs(config.scene)
-    cores = min(args.workers, available_cores())
-    with tempfile.TemporaryDirectory(prefix="synthgaze-bench-") as tmp:
-        load0 = os.getloadavg()[0]
-        log.info("start-up and finish: generate.py --n %d --workers %d ...", args.workers, args.workers)
-        fix_s, _, fix_cpu = whole_command(dataclasses.replace(config, n=args.workers), Path(tmp) / "fixed")
-        log.info("whole command: generate.py --n %d --workers %d --resolution %s ...", args.n, args.workers,
-                 args.resolution)
-        out = Path(tmp) / "data"
-        cmd_s, cmd_rss, cmd_cpu = whole_command(config, out)
-        disk = disk_figures(out, args.n)
-    log.info("bare render loop: %d processes ...", args.workers)
-    bare_fps, bare_rss, bare_cpu = bare_loop(config, specs)
-    log.info("pyrender's own render loop (PBR), %d processes ...", args.workers)
-    ref_fps, _, ref_cpu = bare_loop(config, specs, reference=True)
-    load1 = os.getloadavg()[0]
-    stages = stage_times(config, specs, args.stages) if args.stages > 0 else {}
-
-    extra = args.n - args.workers
-    steady_fps = extra / max(cmd_s - fix_s, 1e-9)  # frames/s once started (start-up and finish removed)
-    steady_cpu = 1000.0 * (cmd_cpu - fix_cpu) / extra  # CPU ms per frame, start-up and finish removed
-    rows = [
-        ("resolution / frames / processes", f"{w}x{h} / {args.n} / {args.workers}"),
-        ("whole command, start-up to summary (frames/s)", f"{args.n / cmd_s:.2f}"),
-        ("start-up + finish of the command (s wall / s CPU)", f"{fix_s:.1f} / {fix_cpu:.1f}"),
-        ("whole command, steady state (frames/s)", f"{steady_fps:.2f}"),
-        ("bare render loop (frames/s)", f"{bare_fps:.2f}"),
-        ("ratio steady command / bare", f"{steady_fps / bare_fps:.2f}"),
-        ("CPU per frame, steady command / bare loop (ms)", f"{steady_cpu:.1f} / {bare_cpu:.1f}"),
-        ("ratio by CPU time (robust to a shared machine)", f"{bare_cpu / steady_cpu:.2f}"),
-        ("pyrender's own render loop, same frames (frames/s)", f"{ref_fps:.2f}"),
-        ("ratio steady command / pyrender loop (wall / CPU)",
-         f"{steady_fps / ref_fps:.2f} / {ref_cpu / steady_cpu:.2f}"),
-        ("5000 frames at this machine's current speed (min)", f"{(fix_s + 5000 / steady_fps) / 60:.1f}"),
-        (f"5000 frames with {cores} free cores, from CPU time (min)",
-         f"{(fix_s + 5000 * steady_cpu / 1000 / cores) / 60:.1f}"),
-        ("load average before / after (other processes compete)", f"{load0:.2f} / {load1:.2f}"),
-        ("peak RSS, largest process of the command (MiB)", f"{cmd_rss:.0f}"),
-        ("peak RSS, bare loop process (MiB)", f"{bare_rss:.0f}"),
-        ("disk per frame, npy depth (KiB)", f"{disk['total_npy'] / 1024:.1f}"),
-        ("  rgb / depth npy / depth png16 / mask / extras (KiB)",
-         " / ".join(f"{disk[k] / 1024:.1f}" for k in ("rgb", "depth", "depth_png16", "mask", "extras"))),
-        ("disk per frame, png16 depth (KiB)", f"{disk['total_png16'] / 1024:.1f}"),
-        ("5000 frames, npy / png16 (MiB)",
-         f"{5000 * disk['total_npy'] / 2**20:.0f} / {5000 * disk['total_png16'] / 2**20:.0f}"),
-    ]
-    for name, ms in stages.items():
-        rows.append((f"stage {name} (ms/frame, 1 process)", f"{ms:.1f}"))
-    width = max(len(r[0]) for r in rows)
-    sys.stdout.write("\n".join(f"{a:<{width}}  {b}" for a, b in rows) + "\n")
+    if args.n <= args.workers or args.repeat < 1:
+        p.error("need --n larger than --workers and --repeat >= 1")
+    figures = measure(args)
+    sys.stdout.write(json.dumps(figures, indent=1) + "\n" if args.json else table(figures))
     return 0
 
 

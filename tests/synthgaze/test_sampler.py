@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 
 import numpy as np
 import pytest
@@ -17,9 +16,8 @@ from synthgaze.config import load_scene_spec, parse_scene_spec, scene_names
 from synthgaze.frame import COCO17, Frame
 from synthgaze.kinematics import PARTS
 from synthgaze.layout import IMAGE_MARGIN_PX, MIN_EYE_DEPTH, scene_layout
-from synthgaze.mannequin import mannequin_for
 from synthgaze.occlusion import Occluder, OccluderSet
-from synthgaze.seeding import SPLITS, Slot, identity_pool, split_schedule
+from synthgaze.seeding import SPLITS, Slot, split_schedule
 
 K = Intrinsics.kinect(640, 360)
 SEED = 11
@@ -245,18 +243,3 @@ def test_impossible_scene_raises_sampling_error() -> None:
     spec = parse_scene_spec(doc, "impossible.yaml")
     with pytest.raises(S.SamplingError, match=r"no valid placement.*most frequent rejections"):
         S.sample_frame(spec, _slot(0), SEED, 0, (1, 1), K)
-
-
-def test_sampling_is_fast() -> None:
-    """The generator's budget: 5000 frames in 5 minutes on 2 cores, rendering included;
-    sampling gets a few ms of it. A loose bound (CPU time, shared machines)."""
-    spec = load_scene_spec("office")
-    slots = [_slot(i, scene_id=12, frame_id=i) for i in range(12)]
-    scene_layout(spec, SEED, 12, K)  # built once per scene and identity, then cached
-    for pid in identity_pool("train", spec.pool_size("train")):
-        mannequin_for(SEED, pid)
-    t0 = time.process_time()
-    for s in slots:
-        S.sample_frame(spec, s, SEED, 0, (1, 3), K)
-    mean = (time.process_time() - t0) / len(slots)
-    assert mean < 0.08
