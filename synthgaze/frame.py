@@ -9,12 +9,14 @@ is in the OpenCV camera frame, see :mod:`synthgaze.camera`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import trimesh
 
 from synthgaze.camera import Intrinsics
+
+if TYPE_CHECKING:  # (a type only: processes that never build a mesh skip trimesh's 1 s import)
+    import trimesh
 
 # COCO-17 keypoint order, as every label file uses it.
 COCO17 = (

@@ -368,7 +368,6 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
 def package_versions() -> dict[str, str]:
     """Versions of Python and of the packages that decide the output's bytes."""
     import cv2
-    import trimesh
 
     def dist(*names: str) -> str:
         for n in names:
@@ -381,7 +380,7 @@ def package_versions() -> dict[str, str]:
     return {
         "python": _platform.python_version(),
         "numpy": np.__version__,
-        "trimesh": trimesh.__version__,
+        "trimesh": dist("trimesh"),  # (trimesh.__version__ is this; its import costs a second)
         "pyrender": dist("pyrender2", "pyrender", "pyrender-maintained"),
         "opencv": cv2.__version__,
         "PyOpenGL": dist("PyOpenGL"),

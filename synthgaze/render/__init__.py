@@ -80,13 +80,15 @@ The package's modules, in the order a frame passes through them:
 - :mod:`~synthgaze.render.renderer`: :class:`Renderer`, which ties them together.
 
 Importing this package does not import pyrender or OpenGL (that happens when a Renderer
-is made); :class:`~synthgaze.frame.RenderResult`, the result container, lives in
+is made), nor trimesh (until :class:`Renderer` is first used);
+:class:`~synthgaze.frame.RenderResult`, the result container, lives in
 :mod:`synthgaze.frame` and is re-exported here.
 """
 
+from typing import Any
+
 from synthgaze.frame import RenderResult
 from synthgaze.render.platform import PLATFORM_ENV, PLATFORMS, RenderBackendError, select_platform
-from synthgaze.render.renderer import MAX_INSTANCE_ID, Renderer
 from synthgaze.render.shaders import MAX_LIGHTS
 from synthgaze.render.shading import (
     EXPOSURE_ADAPTATION,
@@ -101,7 +103,19 @@ from synthgaze.render.shading import (
     srgb_to_linear,
     tone_map,
 )
-from synthgaze.render.vertices import CREASE_ANGLE_DEG, TESSELLATE_EDGE_M
+
+# Loaded on first use (PEP 562), so that choosing a platform does not import trimesh (a second):
+_LAZY = {"Renderer": "renderer", "MAX_INSTANCE_ID": "renderer", "CREASE_ANGLE_DEG": "vertices",
+         "TESSELLATE_EDGE_M": "vertices"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f"synthgaze.render.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'synthgaze.render' has no attribute {name!r}")
+
 
 __all__ = [
     "CREASE_ANGLE_DEG",

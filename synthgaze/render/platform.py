@@ -14,6 +14,8 @@ import subprocess
 import sys
 from typing import Any
 
+from synthgaze.render import egl_probe
+
 logger = logging.getLogger(__name__)
 
 PLATFORMS = ("egl", "osmesa")
@@ -22,9 +24,9 @@ FIX_HINT = (
     "install the Debian/Ubuntu packages libegl1 libgl1-mesa-dri (EGL) or libosmesa6 (OSMesa), "
     f"or choose a platform with {PLATFORM_ENV}=egl|osmesa"
 )
-# The probe makes the context a Renderer would (the same EGL device choice).
-_PROBE_SCRIPT = ("import os; from synthgaze.render.platform import make_platform; "
-                 "make_platform(8, 8, os.environ['PYOPENGL_PLATFORM']).delete_context()")
+# The probes make the context a Renderer would make; EGL's without importing pyrender (see egl_probe).
+_PROBE_SCRIPTS = {"osmesa": ["-c", "import pyrender; r = pyrender.OffscreenRenderer(8, 8); r.delete()"],
+                  "egl": [egl_probe.__file__]}
 _probe_results: dict[str, str | None] = {}  # platform -> None (works) or the failure's last line
 
 
@@ -43,11 +45,9 @@ def _probe(platform: str) -> str | None:
     """
     if platform in _probe_results:
         return _probe_results[platform]
-    package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    path = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH", "")) if p)
-    env = dict(os.environ, PYOPENGL_PLATFORM=platform, PYTHONPATH=path)
+    env = dict(os.environ, PYOPENGL_PLATFORM=platform)
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE_SCRIPT], check=False, env=env,
+        proc = subprocess.run([sys.executable, *_PROBE_SCRIPTS[platform]], check=False, env=env,
                               capture_output=True, text=True, timeout=120)
     except (OSError, subprocess.TimeoutExpired) as e:
         failure: str | None = f"probe did not run ({e})"
@@ -112,55 +112,21 @@ def select_platform(preferred: str | None = None) -> str:
 
 
 # --------------------------------------------------------------------------------------
-# EGL device choice
+# EGL device choice (in egl_probe.py, which the probe runs without importing this package)
 # --------------------------------------------------------------------------------------
-EGL_EXTENSIONS = 0x3055  # eglQueryDeviceStringEXT name: the device's extension list
-NVIDIA_EXTENSION = "EGL_NV_device_cuda"  # what NVIDIA's EGL devices (and no others) report
-
-
 def choose_egl_device(extensions: list[str], env: dict[str, str]) -> tuple[int, str]:
-    """(index, reason) of the EGL device to render on, among devices whose extension strings
-    are ``extensions`` (in EGL's order), given the environment ``env``.
-
-    ``EGL_DEVICE_ID`` (an index) wins; else an NVIDIA GPU when there is one: the
-    ``CUDA_VISIBLE_DEVICES``-th NVIDIA device when that variable starts with an index
-    (NVIDIA's EGL lists the GPUs in CUDA's order), none when it is empty or ``-1`` (no GPU
-    wanted), else the first; else device 0 (Mesa's llvmpipe on a machine without a GPU).
-    Raises RenderBackendError for an ``EGL_DEVICE_ID`` that is not a device's index.
-    """
-    n = len(extensions)
-    chosen = env.get("EGL_DEVICE_ID", "").strip()
-    if chosen:
-        if not chosen.isdigit() or int(chosen) >= max(n, 1):
-            raise RenderBackendError(f"EGL_DEVICE_ID={chosen!r} is not an EGL device index; this machine has "
-                                     f"{max(n, 1)} (0..{max(n, 1) - 1})")
-        return int(chosen), "EGL_DEVICE_ID"
-    nvidia = [i for i, ext in enumerate(extensions) if NVIDIA_EXTENSION in ext.split()]
-    visible = env.get("CUDA_VISIBLE_DEVICES")
-    if nvidia and visible is not None:
-        first = visible.split(",")[0].strip()
-        if first in ("", "-1"):
-            others = [i for i in range(n) if i not in nvidia]
-            return (others[0] if others else 0), "CUDA_VISIBLE_DEVICES hides the GPUs"
-        if first.isdigit() and int(first) < len(nvidia):
-            return nvidia[int(first)], f"NVIDIA GPU {first} of CUDA_VISIBLE_DEVICES"
-    if nvidia:
-        return nvidia[0], "the first NVIDIA GPU"
-    return 0, "no NVIDIA GPU found" if n else "no EGL device list (default display)"
+    """:func:`synthgaze.render.egl_probe.choose_egl_device`, raising RenderBackendError for a
+    bad ``EGL_DEVICE_ID``."""
+    try:
+        return egl_probe.choose_egl_device(extensions, env)
+    except ValueError as e:
+        raise RenderBackendError(str(e)) from None
 
 
 def egl_device_extensions() -> list[str]:
     """The extension string of every EGL device, in EGL's order ([] without the device query
     extension). Needs ``PYOPENGL_PLATFORM=egl``."""
-    from pyrender.platforms import egl
-
-    if egl._eglQueryDevicesEXT is None or egl._eglQueryDeviceStringEXT is None:
-        return []
-    out = []
-    for device in egl.query_devices():
-        raw = egl._eglQueryDeviceStringEXT(device._display, EGL_EXTENSIONS)
-        out.append(raw.decode("ascii", errors="replace") if raw else "")
-    return out
+    return [ext for _, ext in egl_probe.egl_devices()]
 
 
 def make_platform(width: int, height: int, name: str) -> Any:
@@ -171,11 +137,11 @@ def make_platform(width: int, height: int, name: str) -> Any:
     if name == "egl":
         from pyrender.platforms import egl
 
-        extensions = egl_device_extensions()
-        index, reason = choose_egl_device(extensions, dict(os.environ))
-        device = egl.query_devices()[index] if extensions else egl.get_default_device()
+        devices = egl_probe.egl_devices()
+        index, reason = choose_egl_device([ext for _, ext in devices], dict(os.environ))
+        device = egl.EGLDevice(devices[index][0]) if devices else egl.get_default_device()
         platform = egl.EGLPlatform(width, height, device=device)
-        platform.synthgaze_device = f"EGL device {index} of {max(len(extensions), 1)} ({reason})"
+        platform.synthgaze_device = f"EGL device {index} of {max(len(devices), 1)} ({reason})"
     else:
         from pyrender.platforms.osmesa import OSMesaPlatform
 
