@@ -10,19 +10,20 @@ One frame's way (:meth:`FrameMaker.make`)::
           -> any failure: attempt + 1, again (at most ``max_attempts``) -> writer
 
 A frame's files depend only on (configuration, seed, index): the number of workers, the
-order frames are made in and interruptions change nothing. Workers write their own frames
-(atomically, extras JSON last) and send back a few numbers; the parent process writes
-nothing but the aggregate files, rebuilt from the per-frame files at the end of every run.
+order frames are made in and interruptions change nothing. Every process writes its own
+frames (atomically, extras JSON last); pool workers send back a few numbers; the aggregate
+files are rebuilt from the per-frame files at the end of every run.
 
-``workers == 1`` makes every frame in this process (no pool), for debugging and tests.
-Otherwise a ``spawn`` process pool: each worker creates its own :class:`~synthgaze.render.Renderer`
-(an OpenGL context belongs to one process) in its initializer, with ``LP_NUM_THREADS``
-set so that workers x llvmpipe threads do not exceed the cores.
+This process always makes frames itself. ``workers == 1`` (or a short run, see
+:func:`processes_for`) makes every frame here (no pool), for debugging and tests.
+Otherwise a ``spawn`` process pool of ``workers - 1`` more: each worker creates its own
+:class:`~synthgaze.render.Renderer` (an OpenGL context belongs to one process) in its
+initializer, with ``LP_NUM_THREADS`` set (here too) so that processes x llvmpipe threads
+do not exceed the cores, and is handed frames once it has started.
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 import logging
 import multiprocessing as mp
@@ -33,6 +34,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -318,43 +320,92 @@ def llvmpipe_threads(workers: int, cores: int | None = None) -> int:
     return max(1, (cores or available_cores()) // max(1, workers))
 
 
+POOL_FRAMES_PER_WORKER = 16  # frames per spawned worker, at least (its start-up costs seconds)
+
+
+def processes_for(n_frames: int, workers: int) -> int:
+    """How many processes make ``n_frames`` frames with at most ``workers``: this one, plus a
+    spawned worker per :data:`POOL_FRAMES_PER_WORKER` frames beyond it, so that a short run
+    does not start workers it cannot use (their start-up overlaps this process's frames)."""
+    return max(1, min(workers, n_frames, 1 + n_frames // POOL_FRAMES_PER_WORKER))
+
+
+def _ready() -> int:
+    """A pool worker's first task: nothing but its start-up (raises what prevented it)."""
+    if "error" in _worker:
+        raise _worker["error"]
+    return os.getpid()
+
+
+@contextmanager
+def _environment(name: str, value: str | None) -> Iterator[None]:
+    """``os.environ[name] = value`` inside the block (nothing when value is None)."""
+    old = os.environ.get(name)
+    if value is not None:
+        os.environ[name] = value
+    try:
+        yield
+    finally:
+        if value is not None:
+            if old is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = old
+
+
 def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequence[Slot],
                    renderer: Any = None) -> Iterator[FrameOutcome]:
     """Make and write ``slots``; yields one outcome per frame as it completes (any order).
 
-    ``config.workers == 1`` (or a single slot): in this process, with ``renderer`` if given.
-    Otherwise a spawn process pool of ``min(workers, len(slots))`` workers, fed chunks of
-    frames of one layout (:func:`layout_chunks`) a few ahead; outcomes arrive per chunk.
-    Either way each process encodes and writes a frame while it makes the next
-    (:meth:`FrameMaker.produce_many`). If the consumer stops early (an exception, Ctrl-C) or a frame fails, the frames
-    not started are cancelled and the pool shuts down once the running ones are written
-    (every worker ignores SIGINT); finished frames stay on disk. A worker that dies (killed,
-    out of memory) raises GenerationError instead of hanging the run.
+    Frames are taken by layout in chunks (:func:`layout_chunks`); each process encodes and
+    writes a frame while it makes the next (:meth:`FrameMaker.produce_many`). This process
+    makes frames itself (with ``renderer`` if given) from the first moment; with
+    :func:`processes_for` > 1 it also starts a spawn pool of that many minus one workers,
+    which are handed chunks (two each, a chunk's outcomes arriving together) once they have
+    started, so their start-up overlaps this process's first frames. If the consumer stops
+    early (an exception, Ctrl-C) or a frame fails, the frames not started are cancelled and
+    the pool shuts down once the running ones are written (every worker ignores SIGINT);
+    finished frames stay on disk. A worker that dies (killed, out of memory) raises
+    GenerationError instead of hanging the run.
     """
     if not slots:
         return
-    workers = min(config.workers, len(slots))
-    if workers == 1:
+    processes = processes_for(len(slots), config.workers)
+    lp = None if "LP_NUM_THREADS" in os.environ or processes == 1 else llvmpipe_threads(processes)
+    queue = layout_chunks(slots, processes)
+    if processes == 1:
         with FrameMaker(config, specs, renderer) as maker:
-            yield from maker.produce_many([s for chunk in layout_chunks(slots, 1) for s in chunk])
+            yield from maker.produce_many([s for chunk in queue for s in chunk])
         return
-    lp = None if "LP_NUM_THREADS" in os.environ else llvmpipe_threads(workers)
     level = logging.getLogger("synthgaze").getEffectiveLevel()
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+    pool = ProcessPoolExecutor(processes - 1, mp_context=mp.get_context("spawn"), initializer=_init_worker,
                                initargs=(config, specs, level, lp))
-    queue = layout_chunks(slots, workers)
+    starting = {pool.submit(_ready) for _ in range(processes - 1)}
     pending: set[Future] = set()
+    ready = 0
     try:
-        for chunk in itertools.islice(queue, 2 * workers):
-            pending.add(pool.submit(_work, chunk))
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                outcomes = future.result()  # re-raises a worker's exception here
-                nxt = next(queue, None)
-                if nxt is not None:
-                    pending.add(pool.submit(_work, nxt))
-                yield from outcomes
+        with _environment("LP_NUM_THREADS", None if lp is None else str(lp)):
+            maker = FrameMaker(config, specs, renderer)
+        with maker:
+            chunk: list[Slot] | None = []
+            while chunk is not None or pending:
+                for future in [f for f in starting if f.done()]:
+                    starting.discard(future)
+                    future.result()  # a worker's start-up error, with its own message
+                    ready += 1
+                for future in [f for f in pending if f.done()]:
+                    pending.discard(future)
+                    yield from future.result()  # re-raises a worker's exception here
+                while chunk is not None and len(pending) < 2 * ready:
+                    chunk = next(queue, None)
+                    if chunk is not None:
+                        pending.add(pool.submit(_work, chunk))
+                if chunk is not None:
+                    chunk = next(queue, None)
+                    if chunk is not None:
+                        yield from maker.produce_many(chunk)  # this process's share
+                elif pending:
+                    wait(pending, return_when=FIRST_COMPLETED)
     except BrokenProcessPool:
         raise GenerationError("a worker process died (killed, or out of memory?); the finished frames are "
                               "kept: run the same command again to resume") from None
@@ -398,7 +449,8 @@ class RunSummary:
     hold more than n frames from an earlier, larger run); seconds: wall time of the run;
     gen_seconds: time spent making frames; rejected: failed attempts (resampled frames);
     disk_bytes: size of the folder; preview: preview.png path or None; annotations: paths;
-    workers: worker processes used; peak_rss_mib: largest peak memory of a frame-making process.
+    workers: frame-making processes used (this one included, see processes_for); peak_rss_mib:
+    largest peak memory of a frame-making process.
     """
 
     out: Path
@@ -501,7 +553,7 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
         if writer.read_manifest(out) is None:
             writer.write_manifest(out, identity, intrinsics, versions, counts=None)
         todo, kept, redone = missing_slots(config)
-        workers = min(config.workers, max(1, len(todo)))
+        workers = processes_for(len(todo), config.workers)
         if kept:
             log.info("resuming: %d of %d frames already complete, %d to make", kept, config.n, len(todo))
         made, rejected, peak_kib = 0, 0, 0

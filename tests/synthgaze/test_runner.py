@@ -150,6 +150,13 @@ def test_layout_chunks_keep_layouts_together_and_shrink():
     assert [len(c) for c in runner.layout_chunks(slots[:3], 1)] == [2, 1]  # one layout (train 0): 3 -> 2, 1
 
 
+def test_short_runs_spawn_fewer_workers():
+    assert runner.POOL_FRAMES_PER_WORKER == 16
+    assert [runner.processes_for(n, 2) for n in (1, 2, 15, 16, 40, 5000)] == [1, 1, 1, 2, 2, 2]
+    assert [runner.processes_for(n, 8) for n in (15, 16, 47, 48, 5000)] == [1, 2, 3, 4, 8]
+    assert runner.processes_for(100, 1) == 1
+
+
 def test_llvmpipe_threads_never_oversubscribe():
     assert runner.llvmpipe_threads(1, cores=2) == 2
     assert runner.llvmpipe_threads(2, cores=2) == 1
