@@ -6,8 +6,9 @@ Measures, at the given resolution and default settings:
    first frame (imports, OpenGL context, shaders), timed from ``Process.start``;
 2. the whole command: ``generate.py --n N --workers K`` as a subprocess into a temporary
    folder (start-up, GL probe, every frame, aggregates and preview included): frames/s, the
-   time to its first written frame and, from a second run of K frames (start-up and finish
-   only), its steady state;
+   time to its first written frame and, from a second run of the fewest frames for which it
+   starts as many processes (``runner.processes_for``: start-up and finish, mostly), its
+   steady state;
 3. the bare render loop of the same frames with the same number of processes, each taking
    the frames the command's workers take (whole layouts, :func:`synthgaze.runner.layout_chunks`):
    frames are sampled first (not timed), then only ``Renderer.render_bare`` (scene update +
@@ -54,7 +55,14 @@ sys.path.insert(0, str(ROOT))
 from synthgaze import writer
 from synthgaze.camera import Intrinsics
 from synthgaze.options import GeneratorConfig, available_cores
-from synthgaze.runner import layout_chunks, llvmpipe_threads, resolve_specs, spec_name_for
+from synthgaze.runner import (
+    POOL_FRAMES_PER_WORKER,
+    layout_chunks,
+    llvmpipe_threads,
+    processes_for,
+    resolve_specs,
+    spec_name_for,
+)
 from synthgaze.seeding import split_schedule
 
 log = logging.getLogger("bench_generate")
@@ -309,25 +317,31 @@ def measure(args: argparse.Namespace) -> dict:
     config = GeneratorConfig(n=args.n, workers=args.workers, width=w, height=h, scene=args.scene, gl=args.gl)
     config.validate()
     specs = resolve_specs(config.scene)
-    cores = min(args.workers, available_cores())
+    procs = processes_for(args.n, args.workers)  # the command's frame-making processes
+    same = dataclasses.replace(config, workers=procs)  # the bare loops use as many
+    # The start-up-and-finish run: the fewest frames for which the command starts as many processes.
+    n_fixed = max(procs, (procs - 1) * POOL_FRAMES_PER_WORKER)
+    if n_fixed >= args.n:
+        raise SystemExit(f"bench_generate.py: need --n above {n_fixed} for {procs} processes")
+    cores = min(procs, available_cores())
     load0 = os.getloadavg()[0]
     log.info("per-worker start-up ...")
-    startup_s, device, gl_renderer = worker_startup(config)
+    startup_s, device, gl_renderer = worker_startup(same)
     runs = []
     for rep in range(args.repeat):
         with tempfile.TemporaryDirectory(prefix="synthgaze-bench-") as tmp:
             log.info("[%d/%d] start-up and finish: generate.py --n %d --workers %d ...", rep + 1, args.repeat,
-                     args.workers, args.workers)
-            fix_s, _, fix_cpu, _ = whole_command(dataclasses.replace(config, n=args.workers), Path(tmp) / "fixed")
+                     n_fixed, args.workers)
+            fix_s, _, fix_cpu, _ = whole_command(dataclasses.replace(config, n=n_fixed), Path(tmp) / "fixed")
             log.info("[%d/%d] whole command: generate.py --n %d --workers %d --resolution %s ...", rep + 1,
                      args.repeat, args.n, args.workers, args.resolution)
             out = Path(tmp) / "data"
             cmd_s, cmd_rss, cmd_cpu, first_s = whole_command(config, out)
             if rep == 0:
                 disk = disk_figures(out, args.n)
-        log.info("[%d/%d] bare render loop: %d processes ...", rep + 1, args.repeat, args.workers)
-        bare_fps, bare_rss, bare_cpu = bare_loop(config, specs)
-        extra = args.n - args.workers
+        log.info("[%d/%d] bare render loop: %d processes ...", rep + 1, args.repeat, procs)
+        bare_fps, bare_rss, bare_cpu = bare_loop(same, specs)
+        extra = args.n - n_fixed
         steady_fps = extra / max(cmd_s - fix_s, 1e-9)  # frames/s once started (start-up and finish removed)
         steady_cpu = 1000.0 * (cmd_cpu - fix_cpu) / extra  # CPU ms per frame, start-up and finish removed
         runs.append({"cmd_s": cmd_s, "fix_s": fix_s, "fix_cpu": fix_cpu, "first_s": first_s, "cmd_rss": cmd_rss,
@@ -335,14 +349,15 @@ def measure(args: argparse.Namespace) -> dict:
                      "bare_rss": bare_rss, "bare_cpu": bare_cpu,
                      "ratio": steady_fps / bare_fps, "ratio_cpu": bare_cpu / steady_cpu,
                      "ratio_total": (args.n / cmd_s) / bare_fps})
-    log.info("pyrender's own render loop (PBR), %d processes ...", args.workers)
-    ref_fps, _, ref_cpu = bare_loop(config, specs, reference=True)
+    log.info("pyrender's own render loop (PBR), %d processes ...", procs)
+    ref_fps, _, ref_cpu = bare_loop(same, specs, reference=True)
     load1 = os.getloadavg()[0]
     stages = stage_times(config, specs, args.stages) if args.stages > 0 else {}
     sampling = warm_sampling(config, specs) if args.stages > 0 else None
     med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
     return {
-        "resolution": [w, h], "frames": args.n, "processes": args.workers, "repeat": args.repeat,
+        "resolution": [w, h], "frames": args.n, "processes": procs, "workers_option": args.workers,
+        "repeat": args.repeat,
         "egl_device": device, "gl_renderer": gl_renderer,
         "ratio_whole_to_bare": med["ratio"],
         "ratio_whole_to_bare_cpu": med["ratio_cpu"],
@@ -434,8 +449,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print every figure as one JSON object")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    if args.n <= args.workers or args.repeat < 1:
-        p.error("need --n larger than --workers and --repeat >= 1")
+    if args.n < 2 or args.repeat < 1:
+        p.error("need --n >= 2 and --repeat >= 1")
     figures = measure(args)
     sys.stdout.write(json.dumps(figures, indent=1) + "\n" if args.json else table(figures))
     return 0
