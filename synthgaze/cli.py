@@ -99,8 +99,9 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_positive_int("--seed", 0), default=0,
                    help="master seed; every random draw derives from (seed, frame index) (default: 0)")
     p.add_argument("--workers", type=_positive_int("--workers"), default=None, metavar="K",
-                   help="worker processes (default: all cores available, here "
-                        f"{available_cores()}); 1 makes every frame in this process")
+                   help="frame-making processes, at most (default: all cores available, here "
+                        f"{available_cores()}); this process makes frames too, and a worker is "
+                        "started per 16 frames; 1 makes every frame in this process")
     p.add_argument("--scene", default="all", metavar="NAME|PATH",
                    help="'all' (default: every built-in scene family, taking turns per scene layout), "
                         "a built-in scene name (from scenes/) or the path of a scene spec file")
