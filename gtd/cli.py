@@ -1,4 +1,4 @@
-"""``python -m gtd train|evaluate|visualize|models``: thin entry points (parse, build, run)."""
+"""``python -m gtd train|evaluate|visualize|pose|predict|models``: thin entry points (parse, build, run)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import argparse
 import json
 import logging
 import sys
+from typing import NoReturn
 
 from synthgaze.gfie import atomic_write, write_csv
 
@@ -13,34 +14,39 @@ PROG = "python -m gtd"
 
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
+    from gtd.presets import KEYPOINT_SOURCES, PRESETS, SCHEDULES, VARIANTS
+
     p = sub.add_parser("train", help="train a gaze module or the full pipeline",
                        description="Train on a GFIE-layout folder (synthgaze's output or the real GFIE). "
-                                   "Rerunning the same command resumes an interrupted run.")
+                                   "Rerunning the same command resumes an interrupted run, exactly.")
     p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
     p.add_argument("--out", required=True, help="run folder: last.pt, model.pt, metrics.csv, curves.png")
     p.add_argument("--stage", default="full", choices=("gaze", "full"),
                    help="gaze: the gaze module alone (cosine loss); full: the whole pipeline (default)")
-    p.add_argument("--variant", default="posedepth", choices=("posedepth", "posedepth_full", "headcrop"),
+    p.add_argument("--variant", default="", choices=VARIANTS,
                    help="gaze module: upper-body pose + depth (paper), 17-joint pose + depth (ablation), "
-                        "or GFIE's head-crop baseline (default posedepth)")
-    p.add_argument("--preset", default="cpu", choices=("paper", "cpu"),
-                   help="paper: ResNet-50s at 224 px, the paper's batch sizes/epochs (GPU); "
-                        "cpu: ResNet-18s at 64 px (default)")
+                        "or GFIE's head-crop baseline (default posedepth, or --init-from's)")
+    p.add_argument("--preset", default="", choices=tuple(PRESETS),
+                   help="; ".join(f"{k}: {v.description}" for k, v in PRESETS.items())
+                        + " (default cpu). With --init-from it sets the optimisation only")
     p.add_argument("--model", default="", help="registry name overriding stage/variant/preset (see 'models')")
     p.add_argument("--init-from", default="", metavar="CKPT",
                    help="start from a checkpoint: a gaze-stage one for the multi-stage regime, "
-                        "a full one to fine-tune (e.g. synthgaze -> GFIE); none = end-to-end")
+                        "a full one to fine-tune (e.g. synthgaze -> GFIE; its architecture and data "
+                        "configuration are kept); none = end-to-end")
     p.add_argument("--epochs", type=int, default=0, help="default: the preset's")
     p.add_argument("--batch-size", type=int, default=0, help="default: the preset's")
-    p.add_argument("--lr", type=float, default=0.0, help="default: the preset's (paper 1e-4, cpu 5e-4)")
-    p.add_argument("--weight-decay", type=float, default=1e-4)
-    p.add_argument("--w-heat", type=float, default=10000.0, help="heatmap MSE weight")
-    p.add_argument("--w-gaze", type=float, default=10.0, help="cosine gaze loss weight")
+    p.add_argument("--lr", type=float, default=0.0, help="peak learning rate (default: the preset's)")
+    p.add_argument("--schedule", default="", choices=SCHEDULES, help="learning-rate schedule (default: the preset's)")
+    p.add_argument("--weight-decay", type=float, default=-1.0, help="default: the preset's (1e-4)")
+    p.add_argument("--w-heat", type=float, default=-1.0, help="heatmap MSE weight (default: the preset's, 10000)")
+    p.add_argument("--w-gaze", type=float, default=-1.0, help="cosine gaze loss weight (default: the preset's, 10)")
     p.add_argument("--pretrained", default="",
-                   help="backbone weights: imagenet (torchvision; random init with a warning if they "
-                        "cannot be loaded), none, or a .pth file; default: the preset's")
-    p.add_argument("--keypoints", default="detected", choices=("detected", "exact"),
-                   help="which 2D key points to read from the extras (default: detector-like)")
+                   help="backbone weights: imagenet (torchvision's; an error if they cannot be loaded), "
+                        "none (random initialisation) or a .pth file; default: the preset's")
+    p.add_argument("--keypoints", default="", choices=KEYPOINT_SOURCES,
+                   help="which 2D key points to read from the extras (default: detected, the detector-like "
+                        "ones or a pose estimator's)")
     p.add_argument("--no-blur", action="store_true",
                    help="do not blur the head in the scene image (ablation)")
     p.add_argument("--no-augment", action="store_true", help="no crop/flip/colour/head-box augmentation")
@@ -60,7 +66,10 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
     p.add_argument("--split", default="test", help="train, valid or test (default test)")
     p.add_argument("--predictor", required=True,
-                   help="RUN/model.pt (or RUN), or one of: oracle, center, random")
+                   help="RUN/model.pt (or RUN); a reference: oracle, center, random, cone (the true "
+                        "gaze's field-of-view cone as the heatmap), kp-mlp (an MLP on the key points, "
+                        "fitted on the training split, with its cone); or cone:RUN/model.pt (a model's "
+                        "gaze with its cone instead of its heatmap)")
     p.add_argument("--out", default="", help="write the summary JSON here (default: print only)")
     p.add_argument("--per-sample", default="", metavar="CSV", help="also write one row per sample")
     p.add_argument("--report", default="", metavar="DIR",
@@ -72,6 +81,75 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random predictor")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
     p.add_argument("--device", default="auto")
+
+
+def _add_pose(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("pose", help="2D COCO-17 key points for real frames (RTMPose, ONNX Runtime)",
+                       description="Run a top-down RTMPose ONNX model on every annotated person of a "
+                                   "GFIE-layout folder and write extras/{split}/scene{N}/{FFFF}.json "
+                                   "(persons[i].keypoints_2d_detected). Rerunning the same command resumes. "
+                                   "With --compare (synthgaze folders), score it against the exact key "
+                                   "points instead and write nothing into the folder.")
+    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
+    p.add_argument("--weights", required=True, metavar="POSE.onnx",
+                   help="RTMPose COCO-17 ONNX file (e.g. RTMPose-m body7 256x192; see README)")
+    p.add_argument("--det-weights", default="", metavar="DET.onnx",
+                   help="person detector ONNX file (rtmlib's YOLOX/RTMDet, NMS inside); default: the "
+                        "person box is the head box's body prior")
+    p.add_argument("--det-kind", default="yolox", choices=("yolox", "rtmdet"),
+                   help="the detector's input normalisation: yolox (raw pixels, default) or rtmdet")
+    p.add_argument("--split", default="", help="train, valid or test (default: every split present)")
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
+                   help="ONNX Runtime device; cuda needs onnxruntime-gpu")
+    p.add_argument("--channel-order", default="rgb", choices=("rgb", "bgr"),
+                   help="colour order fed to RTMPose: rgb (as trained, default) or bgr (as rtmlib feeds it)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace keypoints_2d_detected that other models (or synthgaze) wrote")
+    p.add_argument("--compare", action="store_true",
+                   help="score against the exact key points (synthgaze folders): PCK@0.05 and pixel error")
+    p.add_argument("--report", default="pose_compare.json", metavar="JSON",
+                   help="where --compare writes its report (default pose_compare.json)")
+    p.add_argument("--max-frames", type=int, default=0, help="only the first N frames (0 = all)")
+    p.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0 = its default)")
+
+
+def _add_predict(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("predict", help="3D gaze targets from your own RGB-D frames (no annotations)",
+                       description="Run a pipeline checkpoint on raw RGB-D frames: key points (the pose "
+                                   "stage, or --keypoints-from), a head box and the 3D eye from the face key "
+                                   "points and the depth, the gaze, the heatmap and the 3D target retrieved "
+                                   "from the estimated eye. Writes OUT/{frame}.json (and OUT/{frame}.jpg with "
+                                   "--vis, faces blurred). Rerunning the same command resumes.")
+    p.add_argument("--model", required=True, help="RUN/model.pt (or RUN) of a pose+depth pipeline (--stage full)")
+    p.add_argument("--input", required=True,
+                   help="an RGB image (depth beside it: NAME.npy, NAME_depth.npy or NAME_depth.png), a folder "
+                        "of such pairs, or a GFIE/synthgaze folder (annotations are not read)")
+    p.add_argument("--depth", default="", help="the depth of a single --input image (.npy metres or 16-bit PNG)")
+    p.add_argument("--intrinsics", default="", metavar="fx,fy,cx,cy|FILE",
+                   help="pinhole intrinsics of the RGB frame in pixels, or a CameraKinect.npy file "
+                        "(default: the GFIE folder's CameraKinect.npy)")
+    p.add_argument("--depth-scale", type=float, default=0.001,
+                   help="metres per unit of 16-bit PNG depth (default 0.001: millimetres)")
+    p.add_argument("--pose-weights", default="", metavar="POSE.onnx", help="RTMPose COCO-17 ONNX file")
+    p.add_argument("--det-weights", default="", metavar="DET.onnx",
+                   help="person detector ONNX file (rtmlib's YOLOX/RTMDet); default: the whole frame is one person")
+    p.add_argument("--det-kind", default="yolox", choices=("yolox", "rtmdet"))
+    p.add_argument("--channel-order", default="rgb", choices=("rgb", "bgr"), help="colour order fed to RTMPose")
+    p.add_argument("--keypoints-from", default="", metavar="DIR",
+                   help="read key points in the extras layout instead of running the pose model: "
+                        "DIR/extras/{split}/scene{N}/{FFFF}.json (GFIE folders) or DIR/NAME.json (pairs)")
+    p.add_argument("--keypoints-key", default="detected", choices=("detected", "exact"),
+                   help="with --keypoints-from: keypoints_2d_detected (default) or synthgaze's exact keypoints_2d")
+    p.add_argument("--split", default="", help="GFIE folders: train, valid or test (default: all present)")
+    p.add_argument("--out", default="predictions", help="output folder (default ./predictions)")
+    p.add_argument("--vis", action="store_true", help="also write a picture per frame (faces blurred)")
+    p.add_argument("--save-heatmaps", action="store_true", help="also write OUT/{frame}.heatmaps.npy (P, Hm, Hm)")
+    p.add_argument("--max-frames", type=int, default=0, help="only the first N frames (0 = all)")
+    p.add_argument("--device", default="auto",
+                   help="auto (the GPU when torch finds one, and ONNX Runtime's CUDA provider when "
+                        "onnxruntime-gpu offers it), cpu, or cuda (both on the GPU)")
+    p.add_argument("--threads", type=int, default=0, help="CPU threads (0 = default)")
+    p.add_argument("--overwrite", action="store_true", help="recompute frames already written, or other settings")
 
 
 def _add_visualize(sub: argparse._SubParsersAction) -> None:
@@ -103,8 +181,19 @@ def _add_visualize(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="auto")
 
 
+class UsageError(Exception):
+    """Bad command-line input; the message is the whole explanation."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors raise :class:`UsageError` (main prints them as one line)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: error: {message}")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="Privacy-preserving 3D gaze target detection "
+    parser = _Parser(prog=PROG, description="Privacy-preserving 3D gaze target detection "
                                      "(upper-body pose + depth) on GFIE-layout datasets.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     parser.add_argument("-q", "--quiet", action="store_true", help="warnings only, no progress bars")
@@ -112,6 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train(sub)
     _add_evaluate(sub)
     _add_visualize(sub)
+    _add_pose(sub)
+    _add_predict(sub)
     sub.add_parser("models", help="list the registered models")
     return parser
 
@@ -120,15 +211,15 @@ def _run_train(a: argparse.Namespace) -> int:
     from gtd.train import TrainConfig, train
 
     cfg = TrainConfig(root=a.root, out=a.out, stage=a.stage, variant=a.variant, preset=a.preset,
-                      model=a.model, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
+                      model=a.model, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, schedule=a.schedule,
                       weight_decay=a.weight_decay, w_heat=a.w_heat, w_gaze=a.w_gaze, seed=a.seed,
                       num_workers=a.num_workers, init_from=a.init_from, pretrained=a.pretrained,
-                      blur_head=not a.no_blur, augment=not a.no_augment, keypoints=a.keypoints,
+                      blur_head=False if a.no_blur else None, augment=not a.no_augment, keypoints=a.keypoints,
                       max_train=a.max_train, max_val=a.max_val, threads=a.threads, device=a.device)
     res = train(cfg, overwrite=a.overwrite, progress=not a.quiet)
     last = res["history"][-1] if res["history"] else {}
     shown = {k: round(v, 4) for k, v in last.items() if k.startswith("val_")}
-    print(f"trained {cfg.model or a.variant} -> {res['out']}/model.pt; last epoch validation: {shown}")
+    print(f"trained {res['config'].model} -> {res['out']}/model.pt; last epoch validation: {shown}")
     return 0
 
 
@@ -137,7 +228,7 @@ def _run_evaluate(a: argparse.Namespace) -> int:
 
     from gtd.checkpoint import model_from_checkpoint, read_checkpoint
     from gtd.data import DataConfig, GFIEDataset
-    from gtd.evaluate import BASELINES, evaluate_baseline, evaluate_model, summarize
+    from gtd.evaluate import REFERENCES, evaluate_baseline, evaluate_model, summarize
 
     if a.max_samples < 0 or a.batch_size < 1 or a.num_workers < 0:
         raise ValueError("--max-samples and --num-workers must be >= 0, --batch-size >= 1")
@@ -149,13 +240,17 @@ def _run_evaluate(a: argparse.Namespace) -> int:
 
         report = ReportBuilder(a.report)  # checks the folder before the evaluation
     hook = report.on_sample if report is not None else None
-    if a.predictor in BASELINES:
-        ds = GFIEDataset(a.root, a.split, DataConfig(keypoints=None, head_crop_size=None), train=False)
+    if a.predictor in REFERENCES:
+        kp = "detected" if a.predictor == "kp-mlp" else None
+        ds = GFIEDataset(a.root, a.split, DataConfig(keypoints=kp, head_crop_size=None), train=False)
+        train_ds = (GFIEDataset(a.root, "train", DataConfig(keypoints=kp, head_crop_size=None), train=False)
+                    if a.predictor == "kp-mlp" else None)
         rows = evaluate_baseline(a.predictor, ds, seed=a.seed, max_samples=a.max_samples,
-                                 progress=not a.quiet, on_sample=hook)
+                                 progress=not a.quiet, train_ds=train_ds, on_sample=hook)
         info = {"predictor": a.predictor}
     else:
-        ckpt = read_checkpoint(a.predictor)
+        cone = a.predictor.startswith("cone:")
+        ckpt = read_checkpoint(a.predictor[5:] if cone else a.predictor)
         model = model_from_checkpoint(ckpt)
         device = torch.device("cuda" if a.device == "auto" and torch.cuda.is_available() else
                               ("cpu" if a.device == "auto" else a.device))
@@ -164,9 +259,9 @@ def _run_evaluate(a: argparse.Namespace) -> int:
         ds = GFIEDataset(a.root, a.split, data_cfg, train=False)
         rows = evaluate_model(model, ds, ckpt["kind"], batch_size=a.batch_size, num_workers=a.num_workers,
                               max_samples=a.max_samples, progress=not a.quiet, device=device,
-                              on_sample=hook)
-        info = {"predictor": ckpt["path"], "model": ckpt.get("model_name"), "kind": ckpt["kind"],
-                "epoch": ckpt.get("epoch")}
+                              heatmap="cone" if cone else "model", on_sample=hook)
+        info = {"predictor": ("cone:" if cone else "") + ckpt["path"], "model": ckpt.get("model_name"),
+                "kind": ckpt["kind"], "epoch": ckpt.get("epoch")}
     summary = {**summarize(rows), **info, "split": a.split, "root": str(a.root)}
     if a.out:
         atomic_write(a.out, json.dumps(summary, indent=2) + "\n")
@@ -175,6 +270,40 @@ def _run_evaluate(a: argparse.Namespace) -> int:
     if report is not None:
         report.write(rows, summary, ds, progress=not a.quiet)
     print(json.dumps(summary))
+    return 0
+
+
+def _run_pose(a: argparse.Namespace) -> int:
+    from gtd.pose import PersonDetector, RTMPose, compare_pose, compare_text, report_json, run_pose
+
+    if a.max_frames < 0 or a.threads < 0:
+        raise ValueError("--max-frames and --threads must be >= 0")
+    pose = RTMPose(a.weights, device=a.device, channel_order=a.channel_order, threads=a.threads)
+    det = PersonDetector(a.det_weights, kind=a.det_kind, device=a.device, threads=a.threads) if a.det_weights \
+        else None
+    if a.compare:
+        report = compare_pose(a.root, pose, det, split=a.split or None, max_frames=a.max_frames,
+                              progress=not a.quiet)
+        atomic_write(a.report, report_json(report))
+        print(compare_text(report))
+        print(f"report written to {a.report}")
+        return 0
+    counts = run_pose(a.root, pose, det, split=a.split or None, overwrite=a.overwrite, max_frames=a.max_frames,
+                      progress=not a.quiet)
+    print(json.dumps(counts))
+    return 0
+
+
+def _run_predict(a: argparse.Namespace) -> int:
+    from gtd.predict import PredictConfig, run_predict
+
+    cfg = PredictConfig(model=a.model, input=a.input, out=a.out, intrinsics=a.intrinsics, depth=a.depth,
+                        depth_scale=a.depth_scale, keypoints_from=a.keypoints_from, keypoints_key=a.keypoints_key,
+                        pose_weights=a.pose_weights, det_weights=a.det_weights, det_kind=a.det_kind,
+                        channel_order=a.channel_order, split=a.split, vis=a.vis, save_heatmaps=a.save_heatmaps,
+                        max_frames=a.max_frames, device=a.device, threads=a.threads)
+    counts = run_predict(cfg, overwrite=a.overwrite, progress=not a.quiet)
+    print(json.dumps(counts))
     return 0
 
 
@@ -195,7 +324,11 @@ def _run_visualize(a: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    a = parser.parse_args(argv)
+    try:
+        a = parser.parse_args(argv)
+    except UsageError as e:
+        print(f"{e} (see --help)", file=sys.stderr)
+        return 2
     level = logging.DEBUG if a.verbose else (logging.WARNING if a.quiet else logging.INFO)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     from gtd.checkpoint import CheckpointError
@@ -209,12 +342,16 @@ def main(argv: list[str] | None = None) -> int:
             return _run_evaluate(a)
         if a.command == "visualize":
             return _run_visualize(a)
+        if a.command == "pose":
+            return _run_pose(a)
+        if a.command == "predict":
+            return _run_predict(a)
         from gtd.models import list_models
 
         print("\n".join(list_models()))
         return 0
-    except (TrainError, DatasetError, CheckpointError, ValueError, FileNotFoundError) as e:
-        print(f"{PROG} {a.command}: error: {e}", file=sys.stderr)
+    except (TrainError, DatasetError, CheckpointError, ValueError, OSError) as e:
+        print(f"{PROG} {a.command}: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{PROG} {a.command}: interrupted; rerun the same command to resume", file=sys.stderr)
