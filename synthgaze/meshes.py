@@ -187,7 +187,13 @@ class MeshParts:
 def to_trimesh(vertices: np.ndarray, faces: np.ndarray, face_colors: np.ndarray) -> trimesh.Trimesh:
     """A :class:`trimesh.Trimesh` with per-face colours, without trimesh's processing (the
     arrays are used as given)."""
-    return trimesh.Trimesh(vertices=vertices, faces=faces, face_colors=face_colors, process=False)
+    from trimesh.visual import ColorVisuals
+
+    # (the same mesh as Trimesh(..., face_colors=...), in 60 % of its time: the sampler makes
+    # one per body part per frame)
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
+    mesh.visual = ColorVisuals(mesh=mesh, face_colors=face_colors)
+    return mesh
 
 
 def add_box(

@@ -30,6 +30,7 @@ import multiprocessing as mp
 import os
 import platform as _platform
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -353,6 +354,22 @@ def _environment(name: str, value: str | None) -> Iterator[None]:
                 os.environ[name] = old
 
 
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored inside the block (in the main thread; elsewhere nothing changes), so that
+    processes spawned there inherit SIG_IGN before their interpreter starts: a Ctrl-C to the
+    process group while a worker is still importing cannot kill it (the workers' initializer
+    ignores it too, for the record). A Ctrl-C inside the block itself (milliseconds) is lost."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequence[Slot],
                    renderer: Any = None) -> Iterator[FrameOutcome]:
     """Make and write ``slots``; yields one outcome per frame as it completes (any order).
@@ -380,7 +397,8 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
     level = logging.getLogger("synthgaze").getEffectiveLevel()
     pool = ProcessPoolExecutor(processes - 1, mp_context=mp.get_context("spawn"), initializer=_init_worker,
                                initargs=(config, specs, level, lp))
-    starting = {pool.submit(_ready) for _ in range(processes - 1)}
+    with _sigint_ignored():  # the workers start (on the first submit) ignoring Ctrl-C from their first moment
+        starting = {pool.submit(_ready) for _ in range(processes - 1)}
     pending: set[Future] = set()
     ready = 0
     try:

@@ -34,6 +34,7 @@ the camera stands near the front wall (y = 0) looking towards the back wall.
 from __future__ import annotations
 
 import logging
+import weakref
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -186,6 +187,27 @@ class _Draft:
     extras: list[LayoutItem] = field(default_factory=list)
 
 
+# id(layout) -> (a weak reference to it, its tables): Layouts hold arrays, so they cannot be hashed.
+_CANDIDATE_TABLES: dict[int, tuple[weakref.ref, tuple[np.ndarray, list[np.ndarray], np.ndarray]]] = {}
+
+
+def _candidate_tables(layout: Layout) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+    """Per layout (computed once, every frame of the layout shares them): the indices of the
+    reachable candidate points (near an edge, 0.6-1.85 m high), each target object's
+    candidate point indices, and their centres (K, 3)."""
+    entry = _CANDIDATE_TABLES.get(id(layout))
+    if entry is not None and entry[0]() is layout:
+        return entry[1]
+    c = layout.candidates
+    reachable = np.flatnonzero((c.edge <= 0.45) & (c.points[:, 2] > 0.6) & (c.points[:, 2] < 1.85))
+    obj_points = [np.flatnonzero(c.obj == j) for j in range(len(c.names))]
+    centers = np.array([c.points[ix].mean(axis=0) for ix in obj_points]).reshape(-1, 3)
+    key = id(layout)
+    _CANDIDATE_TABLES[key] = (weakref.ref(layout, lambda _: _CANDIDATE_TABLES.pop(key, None)),
+                              (reachable, obj_points, centers))
+    return reachable, obj_points, centers
+
+
 class _FrameSampler:
     """Draws the persons of one frame, in order, against one layout (one use per frame try):
     the persons placed so far, the layout seats they took, the rejection counts."""
@@ -195,10 +217,7 @@ class _FrameSampler:
         self.placed: list[_Placed] = []
         self.used_seats: set[str] = set()
         self.rejections: dict[str, int] = {}
-        c = layout.candidates
-        self.reachable = np.flatnonzero((c.edge <= 0.45) & (c.points[:, 2] > 0.6) & (c.points[:, 2] < 1.85))
-        self.obj_points = [np.flatnonzero(c.obj == j) for j in range(len(c.names))]
-        self.obj_centers = np.array([c.points[ix].mean(axis=0) for ix in self.obj_points]).reshape(-1, 3)
+        self.reachable, self.obj_points, self.obj_centers = _candidate_tables(layout)
 
     # ------------------------------------------------------------------ helpers
 

@@ -177,3 +177,32 @@ def test_same_frame_same_pixels_every_time(tmp_path):
         maker.make(slots[6])  # another frame in between
         digests = {hashlib.sha256(maker.renderer.render(frame).rgb.tobytes()).hexdigest() for _ in range(8)}
     assert len(digests) == 1
+
+
+def _sigint_handler(queue) -> None:
+    import signal as sig
+
+    queue.put(sig.getsignal(sig.SIGINT) == sig.SIG_IGN)
+
+
+def test_workers_ignore_ctrl_c_from_their_first_moment():
+    # A process spawned inside the block ignores SIGINT before any of its code runs (a Ctrl-C to
+    # the process group while a worker still imports must not kill it); outside, nothing changes.
+    import multiprocessing as mp
+    import signal as sig
+
+    ctx = mp.get_context("spawn")
+    before = sig.getsignal(sig.SIGINT)
+    results = []
+    for ignored in (True, False):
+        queue = ctx.Queue()
+        proc = ctx.Process(target=_sigint_handler, args=(queue,))
+        if ignored:
+            with runner._sigint_ignored():
+                proc.start()
+        else:
+            proc.start()
+        results.append(queue.get(timeout=60))
+        proc.join(timeout=60)
+    assert results == [True, False]
+    assert sig.getsignal(sig.SIGINT) == before
