@@ -10,29 +10,32 @@ One frame's way (:meth:`FrameMaker.make`)::
           -> any failure: attempt + 1, again (at most ``max_attempts``) -> writer
 
 A frame's files depend only on (configuration, seed, index): the number of workers, the
-order frames are made in and interruptions change nothing. Workers write their own frames
-(atomically, extras JSON last) and send back a few numbers; the parent process writes
-nothing but the aggregate files, rebuilt from the per-frame files at the end of every run.
+order frames are made in and interruptions change nothing. Every process writes its own
+frames (atomically, extras JSON last); pool workers send back a few numbers; the aggregate
+files are rebuilt from the per-frame files at the end of every run.
 
-``workers == 1`` makes every frame in this process (no pool), for debugging and tests.
-Otherwise a ``spawn`` process pool: each worker creates its own :class:`~synthgaze.render.Renderer`
-(an OpenGL context belongs to one process) in its initializer, with ``LP_NUM_THREADS``
-set so that workers x llvmpipe threads do not exceed the cores.
+This process always makes frames itself. ``workers == 1`` (or a short run, see
+:func:`processes_for`) makes every frame here (no pool), for debugging and tests.
+Otherwise a ``spawn`` process pool of ``workers - 1`` more: each worker creates its own
+:class:`~synthgaze.render.Renderer` (an OpenGL context belongs to one process) in its
+initializer, with ``LP_NUM_THREADS`` set (here too) so that processes x llvmpipe threads
+do not exceed the cores, and is handed frames once it has started.
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 import logging
 import multiprocessing as mp
 import os
 import platform as _platform
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -144,6 +147,8 @@ class FrameMaker:
         self._own_renderer = renderer is None
         gl = None if config.gl == "auto" else config.gl
         self.renderer = renderer if renderer is not None else Renderer(config.width, config.height, gl)
+        if self._own_renderer:
+            log.info("rendering on %s: %s", self.renderer.device, self.renderer.gl_renderer)
 
     def close(self) -> None:
         """Close the Renderer if this maker made it (idempotent)."""
@@ -222,14 +227,43 @@ class FrameMaker:
         """Make, encode and write one frame under ``config.out``."""
         t0 = time.perf_counter()
         made = self.make(slot)
+        return self._finish(slot, made, time.perf_counter() - t0)
+
+    def _finish(self, slot: Slot, made: MadeFrame, seconds: float) -> FrameOutcome:
+        """Encode and write a made frame (:meth:`produce`'s second half); ``seconds``: its making time."""
+        t0 = time.perf_counter()
         encoded = self.encode(made)
         if (encoded.split, encoded.scene_id, encoded.frame_id) != (slot.split, slot.scene_id, slot.frame_id):
             raise GenerationError(f"frame {slot.index}: labels place it at {encoded.split}/scene"
                                   f"{encoded.scene_id}/{encoded.frame_id}, the schedule at {slot.split}/scene"
                                   f"{slot.scene_id}/{slot.frame_id}")
         writer.write_frame(self.config.out, encoded)
-        return FrameOutcome(slot.index, slot.split, encoded.n_rows, made.attempt, time.perf_counter() - t0,
-                            os.getpid(), _peak_rss_kib())
+        return FrameOutcome(slot.index, slot.split, encoded.n_rows, made.attempt,
+                            seconds + time.perf_counter() - t0, os.getpid(), _peak_rss_kib())
+
+    def produce_many(self, slots: Sequence[Slot]) -> Iterator[FrameOutcome]:
+        """:meth:`produce` each of ``slots``, in order, with the encoding and writing of one
+        frame on a second thread while the next frame is made (OpenCV's encoders, the file
+        writes and OpenGL's wait for the rasteriser release the GIL). Yields each outcome once
+        its frame is on disk; at most one frame waits to be written. A failure stops the
+        sequence after the frame being written is finished."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        if len(slots) <= 1:
+            for slot in slots:
+                yield self.produce(slot)
+            return
+        with ThreadPoolExecutor(1, thread_name_prefix="synthgaze-write") as pool:
+            pending: Future | None = None
+            for slot in slots:
+                t0 = time.perf_counter()
+                made = self.make(slot)
+                seconds = time.perf_counter() - t0
+                if pending is not None:
+                    yield pending.result()
+                pending = pool.submit(self._finish, slot, made, seconds)
+            if pending is not None:
+                yield pending.result()
 
 
 # --------------------------------------------------------------------------- worker processes
@@ -257,10 +291,29 @@ def _init_worker(config: GeneratorConfig, specs: dict[str, Any], log_level: int,
         _worker["error"] = e
 
 
-def _work(slot: Slot) -> FrameOutcome:
+def _work(chunk: list[Slot]) -> list[FrameOutcome]:
     if "error" in _worker:
         raise _worker["error"]
-    return _worker["maker"].produce(slot)
+    return list(_worker["maker"].produce_many(chunk))
+
+
+def layout_chunks(slots: Sequence[Slot], workers: int) -> Iterator[list[Slot]]:
+    """``slots`` as the worker tasks take them: grouped by layout (split, scene_id), in the
+    order of each layout's first slot, and cut into chunks that shrink as the work runs out
+    (each at most a ``2 * workers``-th of the slots not yet handed out), so that a layout is
+    mostly built, and its vertex buffers filled, by one worker, while the last tasks are
+    small enough to end the run together. Every slot appears once."""
+    groups: dict[tuple[str, int], list[Slot]] = {}
+    for s in slots:
+        groups.setdefault((s.split, s.scene_id), []).append(s)
+    remaining = len(slots)
+    for group in groups.values():
+        i = 0
+        while i < len(group):
+            size = max(1, min(len(group) - i, -(-remaining // (2 * max(1, workers)))))
+            yield group[i:i + size]
+            i += size
+            remaining -= size
 
 
 def llvmpipe_threads(workers: int, cores: int | None = None) -> int:
@@ -268,42 +321,109 @@ def llvmpipe_threads(workers: int, cores: int | None = None) -> int:
     return max(1, (cores or available_cores()) // max(1, workers))
 
 
+POOL_FRAMES_PER_WORKER = 16  # frames per spawned worker, at least (its start-up costs seconds)
+
+
+def processes_for(n_frames: int, workers: int) -> int:
+    """How many processes make ``n_frames`` frames with at most ``workers``: this one, plus a
+    spawned worker per :data:`POOL_FRAMES_PER_WORKER` frames beyond it, so that a short run
+    does not start workers it cannot use (their start-up overlaps this process's frames)."""
+    return max(1, min(workers, n_frames, 1 + n_frames // POOL_FRAMES_PER_WORKER))
+
+
+def _ready() -> int:
+    """A pool worker's first task: nothing but its start-up (raises what prevented it)."""
+    if "error" in _worker:
+        raise _worker["error"]
+    return os.getpid()
+
+
+@contextmanager
+def _environment(name: str, value: str | None) -> Iterator[None]:
+    """``os.environ[name] = value`` inside the block (nothing when value is None)."""
+    old = os.environ.get(name)
+    if value is not None:
+        os.environ[name] = value
+    try:
+        yield
+    finally:
+        if value is not None:
+            if old is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = old
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored inside the block (in the main thread; elsewhere nothing changes), so that
+    processes spawned there inherit SIG_IGN before their interpreter starts: a Ctrl-C to the
+    process group while a worker is still importing cannot kill it (the workers' initializer
+    ignores it too, for the record). A Ctrl-C inside the block itself (milliseconds) is lost."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequence[Slot],
                    renderer: Any = None) -> Iterator[FrameOutcome]:
     """Make and write ``slots``; yields one outcome per frame as it completes (any order).
 
-    ``config.workers == 1`` (or a single slot): in this process, with ``renderer`` if given.
-    Otherwise a spawn process pool of ``min(workers, len(slots))`` workers, fed a few frames
-    ahead. If the consumer stops early (an exception, Ctrl-C) or a frame fails, the frames
-    not started are cancelled and the pool shuts down once the running ones are written
-    (every worker ignores SIGINT); finished frames stay on disk. A worker that dies (killed,
-    out of memory) raises GenerationError instead of hanging the run.
+    Frames are taken by layout in chunks (:func:`layout_chunks`); each process encodes and
+    writes a frame while it makes the next (:meth:`FrameMaker.produce_many`). This process
+    makes frames itself (with ``renderer`` if given) from the first moment; with
+    :func:`processes_for` > 1 it also starts a spawn pool of that many minus one workers,
+    which are handed chunks (two each, a chunk's outcomes arriving together) once they have
+    started, so their start-up overlaps this process's first frames. If the consumer stops
+    early (an exception, Ctrl-C) or a frame fails, the frames not started are cancelled and
+    the pool shuts down once the running ones are written (every worker ignores SIGINT);
+    finished frames stay on disk. A worker that dies (killed, out of memory) raises
+    GenerationError instead of hanging the run.
     """
     if not slots:
         return
-    workers = min(config.workers, len(slots))
-    if workers == 1:
+    processes = processes_for(len(slots), config.workers)
+    lp = None if "LP_NUM_THREADS" in os.environ or processes == 1 else llvmpipe_threads(processes)
+    queue = layout_chunks(slots, processes)
+    if processes == 1:
         with FrameMaker(config, specs, renderer) as maker:
-            for slot in slots:
-                yield maker.produce(slot)
+            yield from maker.produce_many([s for chunk in queue for s in chunk])
         return
-    lp = None if "LP_NUM_THREADS" in os.environ else llvmpipe_threads(workers)
     level = logging.getLogger("synthgaze").getEffectiveLevel()
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+    pool = ProcessPoolExecutor(processes - 1, mp_context=mp.get_context("spawn"), initializer=_init_worker,
                                initargs=(config, specs, level, lp))
-    queue = iter(slots)
+    with _sigint_ignored():  # the workers start (on the first submit) ignoring Ctrl-C from their first moment
+        starting = {pool.submit(_ready) for _ in range(processes - 1)}
     pending: set[Future] = set()
+    ready = 0
     try:
-        for slot in itertools.islice(queue, 3 * workers):
-            pending.add(pool.submit(_work, slot))
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                outcome = future.result()  # re-raises a worker's exception here
-                nxt = next(queue, None)
-                if nxt is not None:
-                    pending.add(pool.submit(_work, nxt))
-                yield outcome
+        with _environment("LP_NUM_THREADS", None if lp is None else str(lp)):
+            maker = FrameMaker(config, specs, renderer)
+        with maker:
+            chunk: list[Slot] | None = []
+            while chunk is not None or pending:
+                for future in [f for f in starting if f.done()]:
+                    starting.discard(future)
+                    future.result()  # a worker's start-up error, with its own message
+                    ready += 1
+                for future in [f for f in pending if f.done()]:
+                    pending.discard(future)
+                    yield from future.result()  # re-raises a worker's exception here
+                while chunk is not None and len(pending) < 2 * ready:
+                    chunk = next(queue, None)
+                    if chunk is not None:
+                        pending.add(pool.submit(_work, chunk))
+                if chunk is not None:
+                    chunk = next(queue, None)
+                    if chunk is not None:
+                        yield from maker.produce_many(chunk)  # this process's share
+                elif pending:
+                    wait(pending, return_when=FIRST_COMPLETED)
     except BrokenProcessPool:
         raise GenerationError("a worker process died (killed, or out of memory?); the finished frames are "
                               "kept: run the same command again to resume") from None
@@ -317,7 +437,6 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
 def package_versions() -> dict[str, str]:
     """Versions of Python and of the packages that decide the output's bytes."""
     import cv2
-    import trimesh
 
     def dist(*names: str) -> str:
         for n in names:
@@ -330,7 +449,7 @@ def package_versions() -> dict[str, str]:
     return {
         "python": _platform.python_version(),
         "numpy": np.__version__,
-        "trimesh": trimesh.__version__,
+        "trimesh": dist("trimesh"),  # (trimesh.__version__ is this; its import costs a second)
         "pyrender": dist("pyrender2", "pyrender", "pyrender-maintained"),
         "opencv": cv2.__version__,
         "PyOpenGL": dist("PyOpenGL"),
@@ -348,7 +467,8 @@ class RunSummary:
     hold more than n frames from an earlier, larger run); seconds: wall time of the run;
     gen_seconds: time spent making frames; rejected: failed attempts (resampled frames);
     disk_bytes: size of the folder; preview: preview.png path or None; annotations: paths;
-    workers: worker processes used; peak_rss_mib: largest peak memory of a frame-making process.
+    workers: frame-making processes used (this one included, see processes_for); peak_rss_mib:
+    largest peak memory of a frame-making process.
     """
 
     out: Path
@@ -451,7 +571,7 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
         if writer.read_manifest(out) is None:
             writer.write_manifest(out, identity, intrinsics, versions, counts=None)
         todo, kept, redone = missing_slots(config)
-        workers = min(config.workers, max(1, len(todo)))
+        workers = processes_for(len(todo), config.workers)
         if kept:
             log.info("resuming: %d of %d frames already complete, %d to make", kept, config.n, len(todo))
         made, rejected, peak_kib = 0, 0, 0

@@ -136,6 +136,27 @@ def test_resampling_on_failed_checks_is_deterministic(tmp_path, monkeypatch):
     assert "3 attempts" in str(e.value) and "head box empty" in str(e.value)
 
 
+def test_layout_chunks_keep_layouts_together_and_shrink():
+    slots = split_schedule(200)  # frames_per_scene 25: 8 layouts of 25 or fewer frames
+    chunks = list(runner.layout_chunks(slots, 2))
+    assert sorted(s.index for c in chunks for s in c) == list(range(200))  # every slot once
+    assert all(len({(s.split, s.scene_id) for s in c}) == 1 for c in chunks)  # one layout each
+    # A chunk is at most a quarter (2 workers) of what was left: 200 -> 25 (a whole layout), ...
+    left = 200
+    for c in chunks:
+        assert len(c) <= -(-left // 4)
+        left -= len(c)
+    assert len(chunks[0]) == 25 and len(chunks[-1]) == 1
+    assert [len(c) for c in runner.layout_chunks(slots[:3], 1)] == [2, 1]  # one layout (train 0): 3 -> 2, 1
+
+
+def test_short_runs_spawn_fewer_workers():
+    assert runner.POOL_FRAMES_PER_WORKER == 16
+    assert [runner.processes_for(n, 2) for n in (1, 2, 15, 16, 40, 5000)] == [1, 1, 1, 2, 2, 2]
+    assert [runner.processes_for(n, 8) for n in (15, 16, 47, 48, 5000)] == [1, 2, 3, 4, 8]
+    assert runner.processes_for(100, 1) == 1
+
+
 def test_llvmpipe_threads_never_oversubscribe():
     assert runner.llvmpipe_threads(1, cores=2) == 2
     assert runner.llvmpipe_threads(2, cores=2) == 1
@@ -156,3 +177,32 @@ def test_same_frame_same_pixels_every_time(tmp_path):
         maker.make(slots[6])  # another frame in between
         digests = {hashlib.sha256(maker.renderer.render(frame).rgb.tobytes()).hexdigest() for _ in range(8)}
     assert len(digests) == 1
+
+
+def _sigint_handler(queue) -> None:
+    import signal as sig
+
+    queue.put(sig.getsignal(sig.SIGINT) == sig.SIG_IGN)
+
+
+def test_workers_ignore_ctrl_c_from_their_first_moment():
+    # A process spawned inside the block ignores SIGINT before any of its code runs (a Ctrl-C to
+    # the process group while a worker still imports must not kill it); outside, nothing changes.
+    import multiprocessing as mp
+    import signal as sig
+
+    ctx = mp.get_context("spawn")
+    before = sig.getsignal(sig.SIGINT)
+    results = []
+    for ignored in (True, False):
+        queue = ctx.Queue()
+        proc = ctx.Process(target=_sigint_handler, args=(queue,))
+        if ignored:
+            with runner._sigint_ignored():
+                proc.start()
+        else:
+            proc.start()
+        results.append(queue.get(timeout=60))
+        proc.join(timeout=60)
+    assert results == [True, False]
+    assert sig.getsignal(sig.SIGINT) == before
