@@ -19,6 +19,7 @@ invalid depth = NaN once read; pixel coordinates with integer values at pixel ce
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import logging
@@ -40,6 +41,7 @@ __all__ = [
     "INTEGER_COLUMNS",
     "KEYPOINT_KEYS",
     "PNG16_SCALE",
+    "SEAL_KEY",
     "SPLITS",
     "TMP_SUFFIX",
     "DatasetError",
@@ -48,17 +50,26 @@ __all__ = [
     "atomic_open",
     "atomic_write",
     "depth_to_png16",
+    "digest",
+    "file_digest",
     "find_depth",
     "frame_file",
+    "fsync_dir",
+    "jpeg_problem",
     "npy_bytes",
     "person_keypoints",
     "png16_to_depth",
+    "png_problem",
     "read_annotations",
     "read_depth",
     "read_extras",
     "read_intrinsics",
     "read_mask",
     "read_rgb",
+    "record_problem",
+    "seal_json",
+    "seal_problem",
+    "temporary_path",
     "write_csv",
 ]
 
@@ -362,7 +373,9 @@ def person_keypoints(extras: dict[str, Any], person_index: int, key: str, where:
 # --------------------------------------------------------------------------- atomic writes
 
 
-def _fsync_dir(path: Path) -> None:
+def fsync_dir(path: str | os.PathLike) -> None:
+    """Flush a folder's entries (new names, renames) to disk; a no-op where the platform or
+    file system cannot open a folder for that."""
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:  # not supported on this platform or file system
@@ -373,6 +386,12 @@ def _fsync_dir(path: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def temporary_path(path: str | os.PathLike) -> Path:
+    """Where ``path`` is written before its rename: ``.{name}.{pid}.tmp`` in the same folder."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
 
 
 @contextmanager
@@ -391,7 +410,7 @@ def atomic_open(path: str | os.PathLike, *, durable: bool = False) -> Iterator[I
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
+    tmp = temporary_path(path)
     try:
         with open(tmp, "wb") as f:
             yield f
@@ -403,7 +422,7 @@ def atomic_open(path: str | os.PathLike, *, durable: bool = False) -> Iterator[I
         tmp.unlink(missing_ok=True)
         raise
     if durable:
-        _fsync_dir(path.parent)
+        fsync_dir(path.parent)
 
 
 def atomic_write(path: str | os.PathLike, data: bytes | str, *, durable: bool = False) -> None:
@@ -428,3 +447,119 @@ def write_csv(path: str | os.PathLike, rows: list[dict[str, Any]]) -> None:
     w.writeheader()
     w.writerows(rows)
     atomic_write(path, buf.getvalue())
+
+
+# --------------------------------------------------------------------------- integrity
+#
+# synthgaze (format 2) records in each frame's extras JSON the size and SHA-256 of the
+# frame's other files (``"files"``), and seals the extras JSON itself with a last member
+# ``"extras_sha256"``: the SHA-256 of the file's bytes before that member. A reader can
+# then tell a complete frame from one that a crash, a full disk or an edit damaged without
+# decoding anything (docs/format.md, "Integrity").
+
+SEAL_KEY = "extras_sha256"
+_SEAL_PREFIX = b',"' + SEAL_KEY.encode("ascii") + b'":"'
+_SEAL_END = b'"}\n'
+_CHUNK = 1 << 20
+JPEG_SOI, JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"  # the last chunk of every PNG: length 0, type, CRC
+
+
+def digest(data: bytes) -> dict[str, Any]:
+    """The record of a file's content: ``{"bytes": size, "sha256": lowercase hex}``."""
+    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+
+def file_digest(path: str | os.PathLike) -> dict[str, Any]:
+    """:func:`digest` of a file on disk, read in 1 MiB chunks (raises OSError)."""
+    h = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as f:
+        while chunk := f.read(_CHUNK):
+            h.update(chunk)
+            size += len(chunk)
+    return {"bytes": size, "sha256": h.hexdigest()}
+
+
+def record_problem(path: str | os.PathLike, record: Any) -> str | None:
+    """Why the file at ``path`` is not the one ``record`` (a :func:`digest` dict) describes, or
+    None when its size and SHA-256 match. The size is compared first, so a truncated or
+    empty file is found without reading it."""
+    if not (isinstance(record, dict) and isinstance(record.get("bytes"), int)
+            and isinstance(record.get("sha256"), str)):
+        return f"its record in the extras JSON is malformed: {record!r}"
+    try:
+        size = os.stat(path).st_size
+    except FileNotFoundError:
+        return "missing"
+    except OSError as e:
+        return f"cannot read it: {e}"
+    if size != record["bytes"]:
+        what = "empty" if size == 0 else f"{size} bytes"
+        return f"{what}, the extras record says {record['bytes']} bytes (truncated or rewritten)"
+    try:
+        got = file_digest(path)["sha256"]
+    except OSError as e:
+        return f"cannot read it: {e}"
+    if got != record["sha256"]:
+        return "SHA-256 differs from the extras record (its content changed after it was written)"
+    return None
+
+
+def seal_json(text: bytes) -> bytes:
+    """Seal the bytes of a compact JSON object (``{...}``, optionally newline-terminated).
+
+    Returns the same object with one more, last, member ``"extras_sha256": H`` and a final
+    newline, where ``H`` is the SHA-256 (lowercase hex) of every byte before that member's
+    comma: ``text[:-1] + b',"extras_sha256":"' + H + b'"}\\n'``. The result is still JSON.
+    """
+    body = text.rstrip(b"\n")
+    if not body.startswith(b"{") or not body.endswith(b"}") or body == b"{}":
+        raise ValueError("seal_json needs the bytes of a non-empty JSON object")
+    head = body[:-1]
+    return head + _SEAL_PREFIX + hashlib.sha256(head).hexdigest().encode("ascii") + _SEAL_END
+
+
+def seal_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a whole JSON object sealed by :func:`seal_json`, or None."""
+    if not data:
+        return "the file is empty"
+    i = data.rfind(_SEAL_PREFIX)
+    if i < 0:
+        return f"no {SEAL_KEY} seal at its end (cut short, or not written by synthgaze format 2 or later)"
+    want = data[:i] + _SEAL_PREFIX + hashlib.sha256(data[:i]).hexdigest().encode("ascii") + _SEAL_END
+    if data == want:
+        return None
+    if len(data) < len(want) and want.startswith(data):
+        return "cut short inside its seal"
+    return f"its content does not match its {SEAL_KEY} (changed after it was written)"
+
+
+def jpeg_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a whole JPEG file, or None.
+
+    A JPEG starts with the start-of-image marker (FF D8) and ends with the end-of-image
+    marker (FF D9); trailing zero bytes (as a crash can leave) are ignored. A JPEG cut short
+    anywhere loses its end marker, which some OpenCV builds do not report: they decode such
+    a file without an error, grey below the cut. (A changed byte inside the compressed data
+    decodes silently everywhere: only a recorded checksum finds that.)
+    """
+    if not data:
+        return "the file is empty"
+    if not data.startswith(JPEG_SOI):
+        return "not a JPEG (no start-of-image marker)"
+    if not data.rstrip(b"\x00").endswith(JPEG_EOI):
+        return "truncated JPEG (no end-of-image marker)"
+    return None
+
+
+def png_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a whole PNG file (signature first, the IEND chunk last), or None."""
+    if not data:
+        return "the file is empty"
+    if not data.startswith(PNG_SIGNATURE):
+        return "not a PNG (no PNG signature)"
+    if not data.endswith(PNG_IEND):
+        return "truncated PNG (no IEND chunk at its end)"
+    return None

@@ -82,3 +82,59 @@ def test_person_keypoints_schema():
         gfie.person_keypoints(ex, 1, "keypoints_2d_detected")
     with pytest.raises(gfie.DatasetError, match="must be 17"):
         gfie.person_keypoints({"persons": [{"k": [[1, 2, 3]]}]}, 0, "k")
+
+
+# --------------------------------------------------------------------------- integrity
+
+
+def test_seal_known_answer_and_every_damage_is_found():
+    import hashlib
+    import json
+
+    sealed = gfie.seal_json(b'{"a":1,"b":[2.5,null]}\n')
+    h = hashlib.sha256(b'{"a":1,"b":[2.5,null]').hexdigest()
+    assert sealed == b'{"a":1,"b":[2.5,null],"extras_sha256":"' + h.encode() + b'"}\n'
+    assert json.loads(sealed) == {"a": 1, "b": [2.5, None], gfie.SEAL_KEY: h}
+    assert gfie.seal_problem(sealed) is None
+    assert "empty" in gfie.seal_problem(b"")
+    assert "no extras_sha256 seal" in gfie.seal_problem(sealed[:10])
+    assert "cut short" in gfie.seal_problem(sealed[:-5])
+    for i in range(len(sealed)):  # one flipped bit anywhere, the seal itself included
+        b = bytearray(sealed)
+        b[i] ^= 0x01
+        assert gfie.seal_problem(bytes(b)) is not None, i
+    with pytest.raises(ValueError):
+        gfie.seal_json(b"{}")
+
+
+def test_record_problem_compares_size_then_sha256(tmp_path):
+    p = tmp_path / "f.bin"
+    p.write_bytes(b"hello world")
+    rec = gfie.digest(b"hello world")
+    assert rec == {"bytes": 11, "sha256": "b94d27b9934d3e08a52e52d7da7dabfac484efe37a5380ee9088f7ace2efcde9"}
+    assert gfie.file_digest(p) == rec and gfie.record_problem(p, rec) is None
+    p.write_bytes(b"hello")
+    assert "5 bytes, the extras record says 11 bytes" in gfie.record_problem(p, rec)
+    p.write_bytes(b"")
+    assert gfie.record_problem(p, rec).startswith("empty")
+    p.write_bytes(b"hello World")
+    assert "SHA-256 differs" in gfie.record_problem(p, rec)
+    assert gfie.record_problem(tmp_path / "none", rec) == "missing"
+    assert "malformed" in gfie.record_problem(p, {"bytes": "11"})
+
+
+def test_whole_jpeg_and_png():
+    import cv2
+
+    img = np.random.default_rng(0).integers(0, 255, (24, 40, 3), dtype=np.uint8)
+    jpg = cv2.imencode(".jpg", img)[1].tobytes()
+    png = cv2.imencode(".png", img)[1].tobytes()
+    assert gfie.jpeg_problem(jpg) is None and gfie.png_problem(png) is None
+    assert gfie.jpeg_problem(jpg + b"\x00" * 7) is None  # zero padding after the end marker
+    for cut in (2, len(jpg) // 2, len(jpg) - 1):
+        assert "truncated JPEG" in gfie.jpeg_problem(jpg[:cut])
+        assert "truncated JPEG" in gfie.jpeg_problem(jpg[:cut] + b"\x00" * 100)  # a crash's zero-filled tail
+    for cut in (len(png) // 2, len(png) - 1):
+        assert "truncated PNG" in gfie.png_problem(png[:cut])
+    assert "not a JPEG" in gfie.jpeg_problem(png) and "not a PNG" in gfie.png_problem(jpg)
+    assert gfie.jpeg_problem(b"") == gfie.png_problem(b"") == "the file is empty"
