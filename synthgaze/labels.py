@@ -44,6 +44,13 @@ FRAME_EYE_TOL_M = 0.03  # rendered head surface vs eye_Z, face towards the camer
 HEAD_DEPTH_M = 0.30  # the most the head's surface can lie in front of the eye (back of the head)
 FACING_COS = 0.5  # gaze within 60 degrees of the camera direction: the face must be seen
 
+# The generator's rule for a target's sensed depth (check_row's target_window): some valid
+# sensed depth in the 3x3 neighbourhood of the target pixel lies within check_row's tol_m of
+# gaze_Z. A target on an object's rim, where the sensor sees the background there (or only
+# flying pixels), breaks it and is resampled; a hole (no valid depth in the 3x3) is kept, as
+# real Kinect data has them, and recorded (target_depth_sensed null) and warned about.
+GENERATED_TARGET_WINDOW = 1
+
 
 def is_warning(problem: str) -> bool:
     """True for problems that are warnings (prefixed :data:`WARNING_PREFIX`)."""
@@ -418,7 +425,8 @@ def check_frame(frame: Frame, result: RenderResult, labels: FrameLabels) -> list
 
 
 def check_row(row: Mapping[str, Any], depth: np.ndarray, intrinsics: Intrinsics, tol_px: float = 3.0,
-              tol_m: float = 0.15, tol_eye_m: float = 0.35, window: int = 2) -> list[str]:
+              tol_m: float = 0.15, tol_eye_m: float = 0.35, window: int = 2,
+              target_window: int | None = None) -> list[str]:
     """Consistency checks of one WRITTEN annotation row with its depth map (synthgaze or GFIE).
 
     row: GFIE columns by name (values are numbers); depth: (H, W) metres, NaN/0 = invalid;
@@ -426,14 +434,16 @@ def check_row(row: Mapping[str, Any], depth: np.ndarray, intrinsics: Intrinsics,
     Checks: all 16 values finite; eye_XYZ and gaze_XYZ in front of the camera and
     projecting to eye_uv / gaze_uv within ``tol_px``; head box ordered, inside the image and
     containing the eye (``tol_px`` slack); the target pixel inside the image and some valid
-    depth in the ``(2 window + 1)^2`` window around it within ``tol_m`` of gaze_Z; some valid
-    depth around the eye pixel between ``eye_Z - tol_eye_m`` (the back of the head, or hair,
-    when facing away) and ``eye_Z + tol_m``.
+    depth in the ``(2 target_window + 1)^2`` window around it (``target_window`` defaults to
+    ``window``) within ``tol_m`` of gaze_Z; some valid depth in the ``(2 window + 1)^2`` window
+    around the eye pixel between ``eye_Z - tol_eye_m`` (the back of the head, or hair, when
+    facing away) and ``eye_Z + tol_m``.
 
     A window without any valid depth (a sensor hole) gives a warning, not a failure.
     Defaults are loose enough for real GFIE's 1920x1080 annotations and Kinect noise
     (3 px is 0.16 % of the width; 0.15 m covers a target clicked a few pixels off a
-    depth edge); synthgaze's own output is exact to rounding.
+    depth edge); synthgaze's own output is exact to rounding, and the generator demands
+    ``target_window = GENERATED_TARGET_WINDOW`` (3x3) of its targets.
     Raises ValueError when depth is not 2D or does not match the intrinsics' size.
     """
     depth = np.asarray(depth)
@@ -450,12 +460,13 @@ def check_row(row: Mapping[str, Any], depth: np.ndarray, intrinsics: Intrinsics,
     problems = _projection_problems(row, intrinsics, tol_px, where)
     problems += _box_problems(row, w, h, tol_px, where)
     d = depth.astype(np.float64, copy=False)
+    windows = {"target": window if target_window is None else target_window, "eye": window}
     for name, u, v, z in (("target", "gaze_u", "gaze_v", "gaze_Z"), ("eye", "eye_u", "eye_v", "eye_Z")):
         c, r = (int(x) for x in _pixel(np.array([float(row[u]), float(row[v])])))
         if not _inside(c, r, w, h):
             problems.append(f"{where}: {name} pixel ({c}, {r}) is outside the {w}x{h} image")
             continue
-        vals = _window(d, c, r, window)
+        vals = _window(d, c, r, windows[name])
         vals = vals[np.isfinite(vals) & (vals > 0)]
         zz = float(row[z])
         if vals.size == 0:

@@ -15,6 +15,7 @@ from synthgaze import labels as L
 from synthgaze.camera import Intrinsics, camera_to_world, look_at, project
 from synthgaze.frame import COCO17, Camera, Frame, Person, SceneObject
 from synthgaze.labels import GFIE_COLUMNS, check_frame, check_row, make_labels
+from synthgaze.options import FORMAT_VERSION
 from synthgaze.render import Renderer
 from synthgaze.sensor import simulate_depth
 
@@ -143,7 +144,8 @@ def test_extras_match_the_format(made) -> None:
     _frame, _result, labels = made
     ex = labels.extras
     json.dumps(ex, allow_nan=False)  # plain JSON, no NaN
-    assert ex["format_version"] == 1 and ex["frame_index"] == 12 and ex["seed"] == 3 and ex["attempt"] == 1
+    assert ex["format_version"] == FORMAT_VERSION and ex["frame_index"] == 12
+    assert ex["seed"] == 3 and ex["attempt"] == 1
     assert (ex["split"], ex["scene_id"], ex["frame_id"], ex["scene_family"]) == ("valid", 4, 2, "test")
     assert ex["image_size"] == [W, H] and ex["intrinsics"] == [K.fx, K.fy, K.cx, K.cy]
     assert ex["factors"] == {"attempt": 1, "light_level": 0.5, "camera_height": 1.5}
@@ -336,6 +338,32 @@ def test_check_row_tolerates_gfie_like_annotation_noise() -> None:
     row = dict(zip(GFIE_COLUMNS, values, strict=True))
     noisy = simulate_depth(depth, np.full((1080, 1920, 3), 128, np.uint8), "kinect", np.random.default_rng(0))
     assert [p for p in check_row(row, noisy, k) if not L.is_warning(p)] == []
+
+
+def test_generated_target_rule_on_a_depth_edge() -> None:
+    """The issue's case: a target at Z 3.09 m on an object's rim, where the sensed 3x3 around its
+    pixel holds the background (4.55 m) and holes; only a pixel two away sees the object. GFIE's
+    loose 5x5 rule accepts it; the generator's 3x3 rule (GENERATED_TARGET_WINDOW) rejects it; a
+    3x3 that is all hole is a warning under both."""
+    k = Intrinsics.kinect(640, 360)
+    depth = np.full((360, 640), 4.55, dtype=np.float32)
+    depth[150:171, 100:121] = 2.0  # the head, eye pixel (110, 160)
+    eye = np.array([(110 - k.cx) / k.fx * 2.0, (160 - k.cy) / k.fy * 2.0, 2.0])
+    c, r = 400, 200
+    target = np.array([(c - k.cx) / k.fx * 3.09, (r - k.cy) / k.fy * 3.09, 3.09])
+    values = [0, 0, 100.0, 150.0, 120.0, 170.0, 110.0, 160.0, *eye, float(c), float(r), *target]
+    row = dict(zip(GFIE_COLUMNS, values, strict=True))
+    depth[r - 1:r + 2, c - 1:c + 2] = [[np.nan, 4.55, np.nan], [4.55, np.nan, 4.55], [np.nan, np.nan, 4.56]]
+    depth[r, c + 2] = 3.10  # the object, two pixels right of the target
+    assert check_row(row, depth, k) == []
+    probs = check_row(row, depth, k, target_window=L.GENERATED_TARGET_WINDOW)
+    assert len(probs) == 1 and not L.is_warning(probs[0])
+    assert "target pixel (400, 200) is 4.550 m" in probs[0] and "3.090 m" in probs[0]
+    depth[r, c - 1] = 3.2  # within 0.15 m of the target: the sensor sees the object there
+    assert check_row(row, depth, k, target_window=L.GENERATED_TARGET_WINDOW) == []
+    depth[r - 1:r + 2, c - 1:c + 2] = np.nan  # a hole: kept, with a warning
+    probs = check_row(row, depth, k, target_window=L.GENERATED_TARGET_WINDOW)
+    assert len(probs) == 1 and L.is_warning(probs[0]) and "target pixel" in probs[0]
 
 
 # --------------------------------------------------------------------------- integration
