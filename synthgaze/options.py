@@ -23,7 +23,7 @@ from typing import Any
 from synthgaze.seeding import DEFAULT_SHARES
 from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: extras record their frame's files (sizes, SHA-256) and are sealed
 DEPTH_FORMATS = ("npy", "png16")
 GL_CHOICES = ("auto", "egl", "osmesa")
 DEFAULT_OUT = Path("data") / "synthgaze"

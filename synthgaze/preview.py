@@ -194,5 +194,5 @@ def write_preview(root: Path, path: Path | None = None, n: int = 8) -> Path | No
     ok, buf = cv2.imencode(".png", contact_sheet(tiles), [cv2.IMWRITE_PNG_COMPRESSION, 6])
     if not ok:
         raise RuntimeError("OpenCV failed to encode the preview PNG")
-    writer.atomic_write(path, buf.tobytes())
+    writer.atomic_write(path, buf.tobytes(), durable=True)
     return path

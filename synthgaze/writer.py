@@ -1,11 +1,15 @@
-"""The on-disk GFIE layout: per-frame files, aggregate files, atomic writes and resume.
+"""The on-disk GFIE layout: per-frame files, aggregate files, durable writes, verified resume.
 
-Every file is written to a temporary name in its destination folder and then renamed
-with :func:`os.replace`, so a kill at any moment leaves whole files only. A frame is
-complete iff its extras JSON exists: it is written last. Aggregate files
-(``{split}_annotation.txt``, ``CameraKinect.npy``, ``manifest.json``) are rebuilt from the
-per-frame files by :func:`write_aggregates`, so they always describe the whole folder.
-Nothing written depends on time, the machine or the order frames were made in.
+Every file is written to a temporary name in its destination folder, flushed to disk
+(``fsync``) and renamed with :func:`os.replace`, and the folder is flushed after the
+rename, so a kill at any moment leaves whole files only, and a power loss cannot leave a
+renamed file empty. The extras JSON is written last and records the size and SHA-256 of
+the frame's other files, sealed by a checksum of its own (:func:`synthgaze.gfie.seal_json`):
+a frame is complete iff :func:`verify_frame` finds its extras sealed and every file as
+recorded. Aggregate files (``{split}_annotation.txt``, ``CameraKinect.npy``,
+``manifest.json``) are rebuilt from the per-frame files by :func:`write_aggregates`, so
+they always describe the whole folder. Nothing written depends on time, the machine or the
+order frames were made in.
 
 See docs/format.md for every file, column and unit.
 """
@@ -29,19 +33,31 @@ import numpy as np
 from synthgaze.gfie import (  # noqa: F401  (re-exported: the format's readers and writer)
     CAMERA_FILE,
     PNG16_SCALE,
+    SEAL_KEY,
     TMP_SUFFIX,
+    DatasetError,
     annotation_file,
     annotation_rows,
     atomic_write,
     depth_to_png16,
+    digest,
     find_depth,
+    frame_file,
+    fsync_dir,
+    jpeg_problem,
     npy_bytes,
     png16_to_depth,
+    png_problem,
     read_annotations,
     read_depth,
     read_extras,
+    read_intrinsics,
     read_mask,
     read_rgb,
+    record_problem,
+    seal_json,
+    seal_problem,
+    temporary_path,
 )
 from synthgaze.labels import EXTRA_COLUMNS, GFIE_COLUMNS, to_jsonable
 from synthgaze.options import FORMAT_VERSION, ConfigError
@@ -56,6 +72,8 @@ MANIFEST_FILE = "manifest.json"
 PREVIEW_FILE = "preview.png"
 LOCK_FILE = ".synthgaze.lock"
 FRAME_DIRS = ("rgb", "depth", "mask", "extras")
+DATA_KINDS = ("rgb", "depth", "mask")  # the files an extras JSON records (its "files" member)
+FILES_KEY = "files"
 JPEG_QUALITY = 95
 
 
@@ -76,8 +94,12 @@ class FramePaths:
     extras: Path
 
     def data_files(self) -> tuple[Path, Path, Path]:
-        """The files written before the extras JSON."""
+        """The files written before the extras JSON (in :data:`DATA_KINDS` order)."""
         return self.rgb, self.depth, self.mask
+
+    def all_files(self) -> tuple[Path, Path, Path, Path]:
+        """Every file of the frame, the extras JSON last."""
+        return self.rgb, self.depth, self.mask, self.extras
 
 
 def frame_paths(out: Path, split: str, scene_id: int, frame_id: int, depth_format: str = "npy") -> FramePaths:
@@ -176,7 +198,9 @@ def encode_frame(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, extras: d
 
     rgb: (H, W, 3) uint8; depth: (H, W) float32 metres, NaN invalid (the sensed depth);
     mask: (H, W) uint8; extras: the per-frame JSON dict (docs/format.md), with at least
-    ``split``, ``scene_id``, ``frame_id`` and ``persons``.
+    ``split``, ``scene_id``, ``frame_id`` and ``persons``. The extras JSON written gets two
+    last members: ``"files"``, the size and SHA-256 of the rgb, depth and mask bytes, and
+    the seal ``"extras_sha256"`` (:func:`synthgaze.gfie.seal_json`).
     """
     h, w = np.shape(depth)[:2]
     if np.shape(rgb)[:2] != (h, w) or np.shape(mask) != (h, w):
@@ -185,29 +209,128 @@ def encode_frame(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, extras: d
     for key in ("split", "scene_id", "frame_id", "persons"):
         if key not in extras:
             raise ValueError(f"frame extras lack the key {key!r}")
+    for key in (FILES_KEY, SEAL_KEY):
+        if key in extras:
+            raise ValueError(f"frame extras must not hold {key!r}: the writer adds it")
+    data = {"rgb": encode_rgb(rgb), "depth": encode_depth(depth, depth_format), "mask": encode_mask(mask)}
+    record = {kind: digest(data[kind]) for kind in DATA_KINDS}
     return EncodedFrame(
         split=str(extras["split"]), scene_id=int(extras["scene_id"]), frame_id=int(extras["frame_id"]),
-        depth_format=depth_format, rgb=encode_rgb(rgb), depth=encode_depth(depth, depth_format),
-        mask=encode_mask(mask), extras=encode_json(extras), n_rows=len(extras["persons"]),
+        depth_format=depth_format, rgb=data["rgb"], depth=data["depth"], mask=data["mask"],
+        extras=seal_json(encode_json({**extras, FILES_KEY: record})), n_rows=len(extras["persons"]),
     )
 
 
 # --------------------------------------------------------------------------- writing
 
 
-def write_frame(out: Path, frame: EncodedFrame) -> FramePaths:
-    """Write one encoded frame under ``out``: rgb, depth and mask first, the extras JSON last."""
+@dataclass(frozen=True)
+class StagedFrame:
+    """A frame whose files are written under temporary names beside their destinations
+    (:func:`synthgaze.gfie.temporary_path`) but not yet in place. paths: the destinations;
+    temporaries: the temporary files, in :meth:`FramePaths.all_files` order."""
+
+    paths: FramePaths
+    temporaries: tuple[Path, Path, Path, Path]
+
+
+def stage_frame(out: Path, frame: EncodedFrame) -> StagedFrame:
+    """Write one encoded frame's files under ``out`` as temporaries (no flush, no rename).
+
+    A worker process stages the frames it makes, so that their bytes need not travel to the
+    process that commits them. On an error no temporary is left behind.
+    """
     paths = frame_paths(out, frame.split, frame.scene_id, frame.frame_id, frame.depth_format)
-    atomic_write(paths.rgb, frame.rgb)
-    atomic_write(paths.depth, frame.depth)
-    atomic_write(paths.mask, frame.mask)
-    atomic_write(paths.extras, frame.extras)
-    return paths
+    written: list[Path] = []
+    try:
+        contents = (frame.rgb, frame.depth, frame.mask, frame.extras)
+        for dst, data in zip(paths.all_files(), contents, strict=True):
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            tmp = temporary_path(dst)
+            written.append(tmp)
+            with open(tmp, "wb") as f:
+                f.write(data)
+    except BaseException:
+        for tmp in written:
+            tmp.unlink(missing_ok=True)
+        raise
+    return StagedFrame(paths, tuple(written))
+
+
+def commit_frame(staged: StagedFrame, durable: bool = True) -> FramePaths:
+    """Rename a staged frame's files into place: rgb, depth and mask first, the extras JSON last.
+
+    durable: flush each file to disk (``fsync``) before its rename and its folder after it,
+    so that a power loss cannot leave a renamed file empty, and once the extras JSON is in
+    place every file it records is on disk too. On an error the temporaries not yet renamed
+    are removed (the frame stays incomplete: its extras JSON is missing).
+    """
+    pairs = list(zip(staged.temporaries, staged.paths.all_files(), strict=True))
+    try:
+        for k, (tmp, dst) in enumerate(pairs):
+            if durable:
+                fd = os.open(tmp, os.O_RDONLY)  # fsync flushes the file, whichever descriptor asks
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+            os.replace(tmp, dst)
+            if durable:
+                fsync_dir(dst.parent)
+    except BaseException:
+        for tmp, _ in pairs[k:]:
+            tmp.unlink(missing_ok=True)
+        raise
+    return staged.paths
+
+
+def write_frame(out: Path, frame: EncodedFrame, durable: bool = True) -> FramePaths:
+    """Write one encoded frame under ``out`` (:func:`stage_frame`, then :func:`commit_frame`)."""
+    return commit_frame(stage_frame(out, frame), durable)
+
+
+def extras_record(data: bytes) -> tuple[dict[str, Any] | None, str | None]:
+    """(the parsed extras, None) of sealed extras JSON bytes, or (None, why they are broken)."""
+    problem = seal_problem(data)
+    if problem:
+        return None, problem
+    try:
+        extras = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        return None, f"invalid JSON: {e}"
+    files = extras.get(FILES_KEY) if isinstance(extras, dict) else None
+    if not isinstance(files, dict) or any(k not in files for k in DATA_KINDS):
+        return None, f"no {FILES_KEY!r} record of the frame's {', '.join(DATA_KINDS)} files"
+    return extras, None
+
+
+def verify_frame(paths: FramePaths) -> list[tuple[Path, str]]:
+    """Why a frame on disk is not complete and intact: ``[(file, problem), ...]``, [] if it is.
+
+    The extras JSON must be present and sealed, and each file it records must have the
+    recorded size and SHA-256 (sizes are compared first; nothing is decoded). Reads each
+    file once.
+    """
+    try:
+        data = paths.extras.read_bytes()
+    except FileNotFoundError:
+        return [(paths.extras, "missing")]
+    except OSError as e:
+        return [(paths.extras, f"cannot read it: {e}")]
+    extras, why = extras_record(data)
+    if extras is None:
+        return [(paths.extras, why)]
+    problems = []
+    for kind, path in zip(DATA_KINDS, paths.data_files(), strict=True):
+        why = record_problem(path, extras[FILES_KEY][kind])
+        if why:
+            problems.append((path, why))
+    return problems
 
 
 def frame_complete(paths: FramePaths) -> bool:
-    """True iff the frame's extras JSON and all its data files exist."""
-    return paths.extras.exists() and all(p.exists() for p in paths.data_files())
+    """True iff :func:`verify_frame` finds the frame complete and intact."""
+    return not verify_frame(paths)
 
 
 def remove_frame(paths: FramePaths) -> None:
@@ -325,21 +448,34 @@ def scan_frames(out: Path) -> list[FrameRecord]:
 
 def write_aggregates(out: Path, identity: dict[str, Any], intrinsics: np.ndarray,
                      versions: dict[str, str]) -> dict[str, dict[str, int]]:
-    """Rebuild the annotation files, CameraKinect.npy and manifest.json from the per-frame files.
+    """Rebuild the annotation files, CameraKinect.npy and manifest.json from the per-frame files
+    (durably: each file is flushed to disk before its rename).
 
     identity: :meth:`GeneratorConfig.identity`; intrinsics: (4,) [fx, fy, cx, cy] px;
     versions: package versions. Returns the counts ``{split: {"frames": int, "rows": int}}``.
+    A frame whose extras JSON cannot be read (only a frame outside the run's ``--n``, which
+    the run did not verify, can be one) is left out of the files and counts, with a warning.
     """
     out = Path(out)
     rows_by_split: dict[str, list[dict[str, Any]]] = {s: [] for s in SPLITS}
     frames_by_split = {s: 0 for s in SPLITS}
+    unreadable = []
     for rec in scan_frames(out):
-        rows = rows_from_extras(read_extras(rec.extras))
+        try:
+            rows = rows_from_extras(read_extras(rec.extras))
+        except (DatasetError, KeyError, TypeError, ValueError) as e:
+            unreadable.append(f"{rec.extras}: {e}")
+            continue
         rows.sort(key=lambda r: r["person_index"])
         rows_by_split[rec.split].extend(rows)
         frames_by_split[rec.split] += 1
+    if unreadable:
+        log.warning("left %d frame(s) with a broken extras JSON out of the annotation files (they lie "
+                    "beyond this run's --n; a run with a larger --n makes them again), e.g. %s",
+                    len(unreadable), unreadable[0])
     for split in SPLITS:
-        atomic_write(out / annotation_file(split), annotation_text(rows_by_split[split]).encode("utf-8"))
+        atomic_write(out / annotation_file(split), annotation_text(rows_by_split[split]).encode("utf-8"),
+                     durable=True)
     write_camera(out, intrinsics)
     counts = {s: {"frames": frames_by_split[s], "rows": len(rows_by_split[s])} for s in SPLITS}
     write_manifest(out, identity, intrinsics, versions, counts)
@@ -347,11 +483,11 @@ def write_aggregates(out: Path, identity: dict[str, Any], intrinsics: np.ndarray
 
 
 def write_camera(out: Path, intrinsics: np.ndarray) -> None:
-    """CameraKinect.npy: float64 (4,) [fx, fy, cx, cy] in pixels."""
+    """CameraKinect.npy: float64 (4,) [fx, fy, cx, cy] in pixels (durable write)."""
     k = np.asarray(intrinsics, dtype=np.float64).reshape(-1)
     if k.shape != (4,):
         raise ValueError(f"intrinsics must be 4 numbers [fx, fy, cx, cy], got shape {k.shape}")
-    atomic_write(Path(out) / CAMERA_FILE, npy_bytes(k))
+    atomic_write(Path(out) / CAMERA_FILE, npy_bytes(k), durable=True)
 
 
 def manifest_dict(identity: dict[str, Any], intrinsics: np.ndarray, versions: dict[str, str],
@@ -374,8 +510,9 @@ def manifest_dict(identity: dict[str, Any], intrinsics: np.ndarray, versions: di
 
 def write_manifest(out: Path, identity: dict[str, Any], intrinsics: np.ndarray, versions: dict[str, str],
                    counts: dict[str, dict[str, int]] | None) -> None:
+    """manifest.json (:func:`manifest_dict`), durable: a power loss cannot leave it empty."""
     atomic_write(Path(out) / MANIFEST_FILE, encode_json(manifest_dict(identity, intrinsics, versions, counts),
-                                                         indent=2))
+                                                         indent=2), durable=True)
 
 
 def read_manifest(out: Path) -> dict[str, Any] | None:
@@ -404,6 +541,14 @@ def disk_usage(out: Path) -> int:
             except OSError:
                 pass
     return total
+
+
+def relative_path(path: Path, root: Path) -> str:
+    """``path`` relative to ``root`` as posix text (``path`` itself when it lies elsewhere)."""
+    try:
+        return Path(path).relative_to(root).as_posix()
+    except ValueError:
+        return str(path)
 
 
 # --------------------------------------------------------------------------- the output folder
@@ -453,6 +598,15 @@ def plan_output(out: Path, identity: dict[str, Any], overwrite: bool) -> OutputP
         return OutputPlan(out, "new")
     if overwrite:
         return OutputPlan(out, "overwrite")
+    stored = manifest.get("format_version")
+    if stored != FORMAT_VERSION:
+        if isinstance(stored, int) and stored > FORMAT_VERSION:
+            what = "and cannot extend a newer one: update synthgaze, or choose another --out"
+        else:
+            what = ("whose frames record their files' sizes and checksums, and does not mix the two: "
+                    "regenerate it with --overwrite, or choose another --out (check and gtd still read it)")
+        raise OutputError(f"--out {out} holds a synthgaze dataset of format version {stored}; this synthgaze "
+                          f"writes format {FORMAT_VERSION}, {what}")
     diff = describe_difference(manifest["config"], identity)
     if diff:
         raise OutputError(f"--out {out} holds a dataset made with other settings: {'; '.join(diff)}. "

@@ -156,3 +156,17 @@ def test_same_frame_same_pixels_every_time(tmp_path):
         maker.make(slots[6])  # another frame in between
         digests = {hashlib.sha256(maker.renderer.render(frame).rgb.tobytes()).hexdigest() for _ in range(8)}
     assert len(digests) == 1
+
+
+def test_deferred_signals_wait_for_a_safe_point():
+    """Ctrl-C inside the frame loop is only recorded, and raised where check() is called."""
+    with runner.DeferredSignals() as signals:
+        signal.raise_signal(signal.SIGINT)
+        reached = True  # no KeyboardInterrupt here
+        with pytest.raises(KeyboardInterrupt):
+            signals.check()
+        signals.check()  # handled once
+    assert reached
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt), runner.DeferredSignals():
+        signal.raise_signal(signal.SIGINT)  # not checked before the end: raised on leaving
