@@ -178,7 +178,7 @@ def test_ctrl_c_or_sigterm_keeps_frames(sig, code, word, tmp_path, tiny_hashes):
 def test_check_passes_on_generated_data_and_fails_on_a_corrupted_copy(tmp_path, tiny_dataset, capsys):
     assert cli.main(["check", str(tiny_dataset), "-q"], prog="synthgaze") == 0
     report = capsys.readouterr().out
-    assert " 0 failures" in report and "checked" in report
+    assert "0 corrupt files, 0 row failures" in report and "checked" in report
 
     bad = tmp_path / "bad"
     shutil.copytree(tiny_dataset, bad)
@@ -192,7 +192,8 @@ def test_check_passes_on_generated_data_and_fails_on_a_corrupted_copy(tmp_path, 
     ann.write_text("\n".join(lines) + "\n")
     assert cli.main(["check", str(bad), "-q"], prog="synthgaze") == 1
     report = capsys.readouterr().out
-    assert " 0 failures" not in report and "train row 1" in report
+    assert " 0 row failures" not in report and "train row 1" in report
+    assert "depth near the eye pixel" in report and "and the extras JSON disagree" in report
 
 
 def test_check_on_png16_and_gfie_like_folder(tmp_path, tiny_dataset, capsys):
