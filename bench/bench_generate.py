@@ -15,7 +15,10 @@ Measures, at the given resolution and default settings:
    distorts less), the peak resident memory of the largest process of each, the disk bytes per
    frame (npy as written; png16 estimated by re-encoding the depth files) and the size of a
    5000-frame dataset;
-5. (``--stages K``) the time per stage of one frame, in this process, over K frames.
+5. (``--stages K``) the time per stage of one frame, in this process, over K frames; the
+   write is timed durable (as the generator writes: ``fsync`` before each rename and of the
+   folder after it) and without the flushes. The command hides most of the difference:
+   frames are written by threads of the parent process while the workers make the next.
 
 ``python bench/bench_generate.py --n 300 --workers 2``
 """
@@ -188,7 +191,8 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> dict[str, float
     slots = split_schedule(k, config.shares, config.frames_per_scene)
     names = list(specs)
     intr = Intrinsics.kinect(config.width, config.height)
-    stages = ("sample", "render", "render_bare", "sensor", "labels", "check", "encode", "write")
+    stages = ("sample", "render", "render_bare", "sensor", "labels", "check", "encode", "write",
+              "write_no_fsync")
     acc = dict.fromkeys(stages, 0.0)
     with tempfile.TemporaryDirectory() as tmp, Renderer(config.width, config.height) as r:
         for s in slots:
@@ -209,7 +213,9 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> dict[str, float
             t.append(time.perf_counter())
             enc = writer.encode_frame(rgb, depth, labels.mask, labels.extras, config.depth_format)
             t.append(time.perf_counter())
-            writer.write_frame(Path(tmp), enc)
+            writer.write_frame(Path(tmp) / "durable", enc)  # fsync before each rename, folder after
+            t.append(time.perf_counter())
+            writer.write_frame(Path(tmp) / "plain", enc, durable=False)  # what the write cost without them
             t.append(time.perf_counter())
             for name, a, b in zip(stages, t[:-1], t[1:], strict=True):
                 acc[name] += b - a
