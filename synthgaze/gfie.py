@@ -439,16 +439,27 @@ def npy_bytes(array: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def write_extras(path: str | os.PathLike, extras: dict[str, Any]) -> None:
+def write_extras(path: str | os.PathLike, extras: dict[str, Any], reseal: bool = False) -> None:
     """Write a per-frame extras dict atomically as the generator does: compact UTF-8 JSON, keys
     in insertion order, a final newline (so an extras file read and written back unchanged
     keeps its bytes). ``extras`` must hold plain JSON data (no NaN: use None).
 
+    A synthgaze extras (format 2) ends with a seal (:data:`SEAL_KEY`) over its own bytes:
+    written back changed, it no longer matches, and ``synthgaze check`` reports the file as
+    changed (a generator rerun makes that frame again). ``reseal=True`` seals it again over
+    the new content (:func:`seal_json`, the seal moved last), so that a deliberate change
+    keeps the frame verifiable; its ``files`` record still describes the frame's other files,
+    which this does not touch.
+
     Raises:
         ValueError: a NaN or infinite float. TypeError: a value JSON cannot hold.
     """
-    text = json.dumps(extras, allow_nan=False, separators=(",", ":"))
-    atomic_write(path, text + "\n")
+    if reseal and SEAL_KEY in extras:
+        body = {k: v for k, v in extras.items() if k != SEAL_KEY}
+        data = seal_json(json.dumps(body, allow_nan=False, separators=(",", ":")).encode("utf-8"))
+    else:
+        data = (json.dumps(extras, allow_nan=False, separators=(",", ":")) + "\n").encode("utf-8")
+    atomic_write(path, data)
 
 
 def write_csv(path: str | os.PathLike, rows: list[dict[str, Any]]) -> None:

@@ -138,3 +138,24 @@ def test_whole_jpeg_and_png():
         assert "truncated PNG" in gfie.png_problem(png[:cut])
     assert "not a JPEG" in gfie.jpeg_problem(png) and "not a PNG" in gfie.png_problem(jpg)
     assert gfie.jpeg_problem(b"") == gfie.png_problem(b"") == "the file is empty"
+
+
+def test_write_extras_and_the_seal(tiny_dataset, tmp_path):
+    import shutil
+
+    from synthgaze import writer
+
+    out = tmp_path / "copy"
+    shutil.copytree(tiny_dataset, out)
+    rec = writer.scan_frames(out)[0]
+    paths = writer.frame_paths(out, rec.split, rec.scene_id, rec.frame_id)
+    original = rec.extras.read_bytes()
+    extras = gfie.read_extras(rec.extras)
+    gfie.write_extras(rec.extras, extras)
+    assert rec.extras.read_bytes() == original  # read and written back unchanged: the same bytes
+    extras["persons"][0]["pose_box"] = [1.0, 2.0, 3.0, 4.0]  # a change, as gtd pose makes
+    gfie.write_extras(rec.extras, extras)
+    assert "does not match its extras_sha256" in gfie.seal_problem(rec.extras.read_bytes())
+    gfie.write_extras(rec.extras, extras, reseal=True)  # a deliberate one
+    assert gfie.seal_problem(rec.extras.read_bytes()) is None and writer.verify_frame(paths) == []
+    assert gfie.read_extras(rec.extras)["persons"][0]["pose_box"] == [1.0, 2.0, 3.0, 4.0]
