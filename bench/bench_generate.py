@@ -22,7 +22,14 @@ Measures, at the given resolution and default settings:
    5000-frame dataset;
 6. (``--stages K``) CPU time per stage of one frame, in this process, over K frames, as
    :class:`synthgaze.runner.FrameMaker` runs them, and the sampler's CPU time per frame
-   with warm caches (layouts and identities built).
+   with warm caches (layouts and identities built); the write is also timed by the wall
+   clock, durable (as the generator writes: ``fsync`` before each rename and of the folder
+   after it) and without the flushes (``write_no_fsync``): the time a writer thread waits
+   for the disk;
+7. (``--durable-cost``) the whole command once more per repeat with ``os.fsync`` made a no-op
+   in all its processes (a measurement only; the generator never skips the flushes), so
+   that the ratio of the two steady states is what durable writes cost the command, their
+   flushes waiting on the writer threads while the next frames are made.
 
 Steps 2 and 3 run ``--repeat`` times (alternating), so that one run shows the spread of the
 ratio on a noisy machine. ``--json`` prints every figure as one JSON object instead of the
@@ -209,10 +216,14 @@ def bare_loop(config: GeneratorConfig, specs: dict, reference: bool = False) -> 
     return frames / (end - start), max(g[3] for g in got) / 1024.0, 1000.0 * sum(g[4] for g in got) / frames
 
 
-def whole_command(config: GeneratorConfig, out: Path) -> tuple[float, float, float, float]:
+_NO_FSYNC = "import os\nos.fsync = lambda fd: None  # bench_generate --durable-cost only\n"
+
+
+def whole_command(config: GeneratorConfig, out: Path, fsync: bool = True) -> tuple[float, float, float, float]:
     """(wall seconds, peak RSS MiB of the largest process, CPU seconds of all its processes,
     seconds from the launch to the first frame on disk) of ``generate.py`` with ``config``
-    into ``out``."""
+    into ``out``. ``fsync=False``: with ``os.fsync`` a no-op in the command and its workers
+    (a ``sitecustomize`` module on their ``PYTHONPATH``), to measure what the flushes cost."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     cpu0 = _cpu(resource.RUSAGE_CHILDREN)
     cmd = [sys.executable, str(ROOT / "generate.py"), "--n", str(config.n), "--out", str(out),
@@ -220,9 +231,14 @@ def whole_command(config: GeneratorConfig, out: Path) -> tuple[float, float, flo
            "--scene", config.scene, "--seed", str(config.seed), "-q"]
     if config.gl != "auto":
         cmd += ["--gl", config.gl]
-    t0, launched_ns = time.perf_counter(), time.time_ns()
-    subprocess.run(cmd, check=True)
-    seconds = time.perf_counter() - t0
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory(prefix="synthgaze-bench-site-") as site:
+        if not fsync:
+            (Path(site) / "sitecustomize.py").write_text(_NO_FSYNC)
+            env["PYTHONPATH"] = os.pathsep.join(x for x in (site, env.get("PYTHONPATH")) if x)
+        t0, launched_ns = time.perf_counter(), time.time_ns()
+        subprocess.run(cmd, check=True, env=env)
+        seconds = time.perf_counter() - t0
     cpu = _cpu(resource.RUSAGE_CHILDREN) - cpu0
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     first_ns = min(p.stat().st_mtime_ns for p in (out / "extras").rglob("*.json"))  # a frame's last file
@@ -240,10 +256,11 @@ def disk_figures(out: Path, n: int) -> dict[str, float]:
             "depth_png16": png / n}
 
 
-def stage_times(config: GeneratorConfig, specs: dict, k: int) -> dict[str, float]:
-    """CPU milliseconds per frame of each stage, in this process (rasteriser threads included),
-    over the first ``k`` frames taken in the workers' order, as FrameMaker.make/encode run
-    them; ``render_bare`` is timed on its own, beside ``render`` (the same frame again)."""
+def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str, float], dict[str, float]]:
+    """(CPU milliseconds per frame of each stage, in this process (rasteriser threads included),
+    over the first ``k`` frames taken in the workers' order, as FrameMaker.make/encode/write run
+    them; wall milliseconds per frame of the write, durable and without the flushes).
+    ``render_bare`` is timed on its own, beside ``render`` (the same frame again)."""
     from synthgaze.labels import check_frame, make_labels
     from synthgaze.runner import FrameMaker, MadeFrame
     from synthgaze.sampler import sample_frame
@@ -255,8 +272,9 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> dict[str, float
     stages = ("sample", "render", "render_bare", "sensor_depth", "sensor_rgb", "labels", "checks", "encode",
               "write")
     acc = dict.fromkeys(stages, 0.0)
+    wall = {"write": 0.0, "write_no_fsync": 0.0}
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = dataclasses.replace(config, out=Path(tmp), workers=1)
+        cfg = dataclasses.replace(config, out=Path(tmp) / "durable", workers=1)
         with FrameMaker(cfg, specs) as maker:
             r = maker.renderer
             for s in slots:
@@ -279,11 +297,17 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> dict[str, float
                 t.append(time.process_time())
                 enc = maker.encode(MadeFrame(frame, res, rgb, depth, labels, 0))
                 t.append(time.process_time())
-                writer.write_frame(cfg.out, enc)
+                w0 = time.perf_counter()
+                writer.write_frame(cfg.out, enc)  # fsync before each rename, the folder after
                 t.append(time.process_time())
+                w1 = time.perf_counter()
+                writer.write_frame(Path(tmp) / "plain", enc, durable=False)  # the same without the flushes
+                wall["write"] += w1 - w0
+                wall["write_no_fsync"] += time.perf_counter() - w1
                 for name, a, b in zip(stages, t[:-1], t[1:], strict=True):
                     acc[name] += b - a
-    return {name: 1000.0 * v / len(slots) for name, v in acc.items()}
+    cpu = {name: 1000.0 * v / len(slots) for name, v in acc.items()}
+    return cpu, {name: 1000.0 * v / len(slots) for name, v in wall.items()}
 
 
 def warm_sampling(config: GeneratorConfig, specs: dict, frames: int = 12) -> float:
@@ -339,6 +363,10 @@ def measure(args: argparse.Namespace) -> dict:
             cmd_s, cmd_rss, cmd_cpu, first_s = whole_command(config, out)
             if rep == 0:
                 disk = disk_figures(out, args.n)
+            nofsync_s = None
+            if args.durable_cost:
+                log.info("[%d/%d] whole command again, os.fsync a no-op ...", rep + 1, args.repeat)
+                nofsync_s = whole_command(config, Path(tmp) / "nofsync", fsync=False)[0]
         log.info("[%d/%d] bare render loop: %d processes ...", rep + 1, args.repeat, procs)
         bare_fps, bare_rss, bare_cpu = bare_loop(same, specs)
         extra = args.n - n_fixed
@@ -348,13 +376,18 @@ def measure(args: argparse.Namespace) -> dict:
                      "steady_fps": steady_fps, "steady_cpu": steady_cpu, "bare_fps": bare_fps,
                      "bare_rss": bare_rss, "bare_cpu": bare_cpu,
                      "ratio": steady_fps / bare_fps, "ratio_cpu": bare_cpu / steady_cpu,
-                     "ratio_total": (args.n / cmd_s) / bare_fps})
+                     "ratio_total": (args.n / cmd_s) / bare_fps,
+                     "nofsync_s": nofsync_s, "durable_cost": None if nofsync_s is None else cmd_s / nofsync_s})
     log.info("pyrender's own render loop (PBR), %d processes ...", procs)
     ref_fps, _, ref_cpu = bare_loop(same, specs, reference=True)
     load1 = os.getloadavg()[0]
-    stages = stage_times(config, specs, args.stages) if args.stages > 0 else {}
+    stages, write_wall = stage_times(config, specs, args.stages) if args.stages > 0 else ({}, {})
     sampling = warm_sampling(config, specs) if args.stages > 0 else None
-    med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+    med = {key: statistics.median(r[key] for r in runs) for key in runs[0] if runs[0][key] is not None}
+    durable = ({"whole_s_durable_over_no_fsync": med["durable_cost"],
+                "spread": _spread([r["durable_cost"] for r in runs]),
+                "whole_fps_durable": args.n / med["cmd_s"], "whole_fps_no_fsync": args.n / med["nofsync_s"]}
+               if args.durable_cost else None)
     return {
         "resolution": [w, h], "frames": args.n, "processes": procs, "workers_option": args.workers,
         "repeat": args.repeat,
@@ -384,6 +417,8 @@ def measure(args: argparse.Namespace) -> dict:
         "disk_kib_per_frame": {key: v / 1024 for key, v in disk.items()},
         "disk_mib_5000": {"npy": 5000 * disk["total_npy"] / 2**20, "png16": 5000 * disk["total_png16"] / 2**20},
         "stage_cpu_ms_per_frame": stages,
+        "write_wall_ms_per_frame": write_wall,
+        "durable_write_cost": durable,
         "sampling_warm_cpu_ms_per_frame": sampling,
         "runs": runs,
     }
@@ -429,6 +464,14 @@ def table(f: dict) -> str:
     ]
     for name, ms in f["stage_cpu_ms_per_frame"].items():
         rows.append((f"stage {name} (CPU ms/frame, 1 process)", f"{ms:.1f}"))
+    if f["durable_write_cost"] is not None:
+        dc = f["durable_write_cost"]
+        rows.append(("whole command durable / os.fsync no-op (s ratio, min-max)",
+                     f"{dc['whole_s_durable_over_no_fsync']:.3f} ({dc['spread']['min']:.3f}-{dc['spread']['max']:.3f})"))
+        rows.append(("  frames/s durable / os.fsync no-op",
+                     f"{dc['whole_fps_durable']:.2f} / {dc['whole_fps_no_fsync']:.2f}"))
+    for name, ms in f["write_wall_ms_per_frame"].items():
+        rows.append((f"stage {name} (wall ms/frame, 1 process)", f"{ms:.1f}"))
     if f["sampling_warm_cpu_ms_per_frame"] is not None:
         rows.append(("sampling, warm caches (CPU ms/frame)", f"{f['sampling_warm_cpu_ms_per_frame']:.1f}"))
     width = max(len(r[0]) for r in rows)
@@ -446,6 +489,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="measure the command and the bare loop R times, alternating (default 1)")
     p.add_argument("--stages", type=int, default=30, metavar="K",
                    help="also time each stage over K frames in this process (0: skip; default 30)")
+    p.add_argument("--durable-cost", action="store_true",
+                   help="also run the command with os.fsync a no-op, per repeat, and report the ratio")
     p.add_argument("--json", action="store_true", help="print every figure as one JSON object")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")

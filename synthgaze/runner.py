@@ -6,24 +6,33 @@ One frame's way (:meth:`FrameMaker.make`)::
           -> sampler.sample_frame(spec, slot, seed, attempt, persons, K) -> Renderer.render
           -> sensor.simulate_depth / simulate_rgb (generator: seeding.sensor_rng(seed, index, attempt))
           -> labels.make_labels -> labels.check_frame (exact render) and labels.check_row (each row
-             against the depth as written: what ``python -m synthgaze check`` runs)
+             against the depth as written, with the generator's 3x3 target rule: what
+             ``python -m synthgaze check`` runs)
           -> any failure: attempt + 1, again (at most ``max_attempts``) -> writer
 
 A frame's files depend only on (configuration, seed, index): the number of workers, the
 order frames are made in and interruptions change nothing. Every process writes its own
-frames (atomically, extras JSON last); pool workers send back a few numbers; the aggregate
-files are rebuilt from the per-frame files at the end of every run.
+frames, durably (:func:`synthgaze.writer.write_frame`: each file flushed to disk before its
+rename into place and its folder after it, the extras JSON, which records and seals the
+others, last), on threads of its own while it makes the next frames
+(:meth:`FrameMaker.produce_many`); pool workers send back a few numbers; the aggregate
+files are rebuilt from the per-frame files at the end of every run. A rerun first verifies
+every frame it keeps (:func:`plan_resume`: sizes and SHA-256 of each file against its
+extras record) and makes the broken ones again.
 
 This process always makes frames itself. ``workers == 1`` (or a short run, see
 :func:`processes_for`) makes every frame here (no pool), for debugging and tests.
 Otherwise a ``spawn`` process pool of ``workers - 1`` more: each worker creates its own
 :class:`~synthgaze.render.Renderer` (an OpenGL context belongs to one process) in its
 initializer, with ``LP_NUM_THREADS`` set (here too) so that processes x llvmpipe threads
-do not exceed the cores, and is handed frames once it has started.
+do not exceed the cores, and is handed frames by layout once it has started. Ctrl-C and
+SIGTERM are handled between frames (:class:`DeferredSignals`); the workers ignore Ctrl-C
+and stop between frames when this process asks them to.
 """
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
 import multiprocessing as mp
@@ -33,7 +42,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -53,6 +62,9 @@ log = logging.getLogger(__name__)
 
 class GenerationError(RuntimeError):
     """A frame could not be made (no sample passed the label checks within the attempt bound)."""
+
+
+WRITE_THREADS = 2  # threads per frame-making process encoding and writing (durably) the frames it made
 
 
 # --------------------------------------------------------------------------- scene specs
@@ -199,15 +211,18 @@ class FrameMaker:
 
     def written_problems(self, labels: Any, depth: np.ndarray) -> list[str]:
         """Failures of ``labels.check_row`` on the rows and the depth as they will be written
-        (png16 quantised to millimetres), so that ``python -m synthgaze check`` passes on every
-        generated dataset. depth: (H, W) float32 metres, NaN invalid (the sensed depth)."""
-        from synthgaze.labels import check_row
+        (png16 quantised to millimetres), with the generator's 3x3 target rule
+        (``labels.GENERATED_TARGET_WINDOW``: a target whose sensed neighbourhood shows another
+        surface is resampled), so that ``python -m synthgaze check`` passes on every generated
+        dataset. depth: (H, W) float32 metres, NaN invalid (the sensed depth)."""
+        from synthgaze.labels import GENERATED_TARGET_WINDOW, check_row
 
         if self.config.depth_format == "png16":
             depth = writer.png16_to_depth(writer.depth_to_png16(depth))
         problems: list[str] = []
         for row in labels.rows:
-            problems += [f"as written: {p}" for p in _failures(check_row(row, depth, self.intrinsics))]
+            found = check_row(row, depth, self.intrinsics, target_window=GENERATED_TARGET_WINDOW)
+            problems += [f"as written: {p}" for p in _failures(found)]
         return problems
 
     def encode(self, made: MadeFrame) -> writer.EncodedFrame:
@@ -224,7 +239,7 @@ class FrameMaker:
         return encoded
 
     def produce(self, slot: Slot) -> FrameOutcome:
-        """Make, encode and write one frame under ``config.out``."""
+        """Make, encode and write (durably) one frame under ``config.out``."""
         t0 = time.perf_counter()
         made = self.make(slot)
         return self._finish(slot, made, time.perf_counter() - t0)
@@ -241,38 +256,46 @@ class FrameMaker:
         return FrameOutcome(slot.index, slot.split, encoded.n_rows, made.attempt,
                             seconds + time.perf_counter() - t0, os.getpid(), _peak_rss_kib())
 
-    def produce_many(self, slots: Sequence[Slot]) -> Iterator[FrameOutcome]:
-        """:meth:`produce` each of ``slots``, in order, with the encoding and writing of one
-        frame on a second thread while the next frame is made (OpenCV's encoders, the file
-        writes and OpenGL's wait for the rasteriser release the GIL). Yields each outcome once
-        its frame is on disk; at most one frame waits to be written. A failure stops the
-        sequence after the frame being written is finished."""
-        from concurrent.futures import ThreadPoolExecutor
+    def produce_many(self, slots: Sequence[Slot],
+                     between: Callable[[], bool | None] | None = None) -> Iterator[FrameOutcome]:
+        """:meth:`produce` each of ``slots``, in order, with the encoding and the durable writing
+        of the frames made on :data:`WRITE_THREADS` threads while the next frame is made
+        (OpenCV's encoders, the writes, the flushes to disk and OpenGL's wait for the rasteriser
+        release the GIL); at most that many frames wait to be written. Yields each outcome, in
+        order, once its frame is on disk.
 
-        if len(slots) <= 1:
-            for slot in slots:
-                yield self.produce(slot)
+        between: called after each frame is made and handed to the writers (a point where this
+        process holds no lock of its own): it may raise (a deferred Ctrl-C), or return True to
+        stop making frames. However the sequence ends (a failure, a stop, the consumer closing
+        it), the frames already handed to the writers are finished first.
+        """
+        if not slots:
             return
-        with ThreadPoolExecutor(1, thread_name_prefix="synthgaze-write") as pool:
-            pending: Future | None = None
+        if len(slots) == 1 and between is None:
+            yield self.produce(slots[0])
+            return
+        with ThreadPoolExecutor(WRITE_THREADS, thread_name_prefix="synthgaze-write") as pool:
+            pending: collections.deque[Future] = collections.deque()
             for slot in slots:
                 t0 = time.perf_counter()
                 made = self.make(slot)
-                seconds = time.perf_counter() - t0
-                if pending is not None:
-                    yield pending.result()
-                pending = pool.submit(self._finish, slot, made, seconds)
-            if pending is not None:
-                yield pending.result()
+                pending.append(pool.submit(self._finish, slot, made, time.perf_counter() - t0))
+                stop = between() if between is not None else False
+                while pending and (pending[0].done() or len(pending) > WRITE_THREADS):
+                    yield pending.popleft().result()  # re-raises a failed write here
+                if stop:
+                    break
+            while pending:
+                yield pending.popleft().result()
 
 
 # --------------------------------------------------------------------------- worker processes
 
-_worker: dict[str, Any] = {}  # this worker process's FrameMaker (or the error that prevented it)
+_worker: dict[str, Any] = {}  # this worker process's FrameMaker (or the error that prevented it), stop event
 
 
 def _init_worker(config: GeneratorConfig, specs: dict[str, Any], log_level: int,
-                 lp_threads: int | None) -> None:
+                 lp_threads: int | None, stop: Any = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
     pkg = logging.getLogger("synthgaze")  # the package's records only (not OpenGL's INFO chatter)
     handler = logging.StreamHandler()
@@ -282,6 +305,7 @@ def _init_worker(config: GeneratorConfig, specs: dict[str, Any], log_level: int,
     pkg.propagate = False
     if lp_threads is not None:
         os.environ["LP_NUM_THREADS"] = str(lp_threads)
+    _worker["stop"] = stop
     try:
         import cv2
 
@@ -291,10 +315,19 @@ def _init_worker(config: GeneratorConfig, specs: dict[str, Any], log_level: int,
         _worker["error"] = e
 
 
+def _stop_requested() -> bool:
+    stop = _worker.get("stop")
+    return stop is not None and stop.is_set()
+
+
 def _work(chunk: list[Slot]) -> list[FrameOutcome]:
+    """A pool worker's task: the frames of ``chunk`` (:meth:`FrameMaker.produce_many`), up to
+    the frame at which the parent asks the workers to stop; their outcomes."""
     if "error" in _worker:
         raise _worker["error"]
-    return list(_worker["maker"].produce_many(chunk))
+    if _stop_requested():
+        return []
+    return list(_worker["maker"].produce_many(chunk, between=_stop_requested))
 
 
 def layout_chunks(slots: Sequence[Slot], workers: int) -> Iterator[list[Slot]]:
@@ -370,33 +403,103 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+class DeferredSignals:
+    """While active in the main thread, SIGINT and SIGTERM are only recorded, and :meth:`check`
+    handles them (with the handlers they had: Ctrl-C's KeyboardInterrupt, the CLI's SIGTERM)
+    at points where no executor lock is held: between frames.
+
+    A KeyboardInterrupt raised inside ``concurrent.futures.wait`` (or a future's ``result``)
+    can leave some futures' locks taken for good; the thread that completes such a future then
+    blocks, and so does the executor's shutdown. Elsewhere (or in another thread) this does
+    nothing.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.pending: list[int] = []
+        self.previous: dict[int, Any] = {}
+
+    def __enter__(self) -> Self:
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self.previous[sig] = signal.signal(sig, self._record)
+        return self
+
+    def _record(self, signum: int, frame: Any) -> None:
+        self.pending.append(signum)
+
+    def check(self) -> None:
+        """Handle a recorded signal now (its handler usually raises)."""
+        if not self.pending:
+            return
+        signum = self.pending[0]
+        self.pending.clear()
+        handler = self.previous.get(signum)
+        if callable(handler):
+            handler(signum, None)
+        elif handler != signal.SIG_IGN:  # the default action (SIGTERM: end the process)
+            self._restore()
+            signal.raise_signal(signum)
+
+    def _restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+        self.previous = {}
+
+    def __exit__(self, *exc: object) -> None:
+        self._restore()
+        if self.pending and exc[0] is None:
+            signal.raise_signal(self.pending[0])  # handled by the restored handler, now
+
+
+def _wait(futures: set[Future], signals: DeferredSignals) -> set[Future]:
+    """The completed ones of ``futures`` (at least one), handling signals while waiting."""
+    while True:
+        done, _ = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
+        signals.check()
+        if done:
+            return done
+
+
 def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequence[Slot],
                    renderer: Any = None) -> Iterator[FrameOutcome]:
-    """Make and write ``slots``; yields one outcome per frame as it completes (any order).
+    """Make and write ``slots``; yields one outcome per frame once its files are on disk (any order).
 
-    Frames are taken by layout in chunks (:func:`layout_chunks`); each process encodes and
-    writes a frame while it makes the next (:meth:`FrameMaker.produce_many`). This process
-    makes frames itself (with ``renderer`` if given) from the first moment; with
-    :func:`processes_for` > 1 it also starts a spawn pool of that many minus one workers,
-    which are handed chunks (two each, a chunk's outcomes arriving together) once they have
-    started, so their start-up overlaps this process's first frames. If the consumer stops
-    early (an exception, Ctrl-C) or a frame fails, the frames not started are cancelled and
-    the pool shuts down once the running ones are written (every worker ignores SIGINT);
-    finished frames stay on disk. A worker that dies (killed, out of memory) raises
-    GenerationError instead of hanging the run.
+    Frames are taken by layout in chunks (:func:`layout_chunks`); each process writes the frames
+    it makes, durably, on threads of its own while it makes the next
+    (:meth:`FrameMaker.produce_many`). This process makes frames itself (with ``renderer`` if
+    given) from the first moment; with :func:`processes_for` > 1 it also starts a spawn pool of
+    that many minus one workers, which are handed chunks (two each, a chunk's outcomes arriving
+    together) once they have started, so their start-up overlaps this process's first frames.
+
+    Ctrl-C and SIGTERM are handled between frames (:class:`DeferredSignals`). If the consumer
+    stops early (an exception, Ctrl-C) or a frame fails, the chunks not started are cancelled,
+    the workers (which ignore SIGINT) are asked to stop after the frame they are making, and
+    every process finishes writing the frames it made; finished frames stay on disk. A worker
+    that dies (killed, out of memory) raises GenerationError instead of hanging the run.
     """
     if not slots:
         return
     processes = processes_for(len(slots), config.workers)
     lp = None if "LP_NUM_THREADS" in os.environ or processes == 1 else llvmpipe_threads(processes)
     queue = layout_chunks(slots, processes)
-    if processes == 1:
-        with FrameMaker(config, specs, renderer) as maker:
-            yield from maker.produce_many([s for chunk in queue for s in chunk])
-        return
+    with DeferredSignals() as signals:
+        if processes == 1:
+            with FrameMaker(config, specs, renderer) as maker:
+                yield from maker.produce_many([s for chunk in queue for s in chunk], between=signals.check)
+            return
+        yield from _pool_frames(config, specs, queue, processes, lp, renderer, signals)
+
+
+def _pool_frames(config: GeneratorConfig, specs: dict[str, Any], queue: Iterator[list[Slot]], processes: int,
+                 lp: int | None, renderer: Any, signals: DeferredSignals) -> Iterator[FrameOutcome]:
+    """:func:`produce_frames` with ``processes - 1`` pool workers beside this process."""
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()  # set: the workers stop between frames
     level = logging.getLogger("synthgaze").getEffectiveLevel()
-    pool = ProcessPoolExecutor(processes - 1, mp_context=mp.get_context("spawn"), initializer=_init_worker,
-                               initargs=(config, specs, level, lp))
+    pool = ProcessPoolExecutor(processes - 1, mp_context=ctx, initializer=_init_worker,
+                               initargs=(config, specs, level, lp, stop))
     with _sigint_ignored():  # the workers start (on the first submit) ignoring Ctrl-C from their first moment
         starting = {pool.submit(_ready) for _ in range(processes - 1)}
     pending: set[Future] = set()
@@ -407,6 +510,7 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
         with maker:
             chunk: list[Slot] | None = []
             while chunk is not None or pending:
+                signals.check()
                 for future in [f for f in starting if f.done()]:
                     starting.discard(future)
                     future.result()  # a worker's start-up error, with its own message
@@ -420,14 +524,16 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
                         pending.add(pool.submit(_work, chunk))
                 if chunk is not None:
                     chunk = next(queue, None)
-                    if chunk is not None:
-                        yield from maker.produce_many(chunk)  # this process's share
+                    if chunk is not None:  # this process's share
+                        yield from maker.produce_many(chunk, between=signals.check)
                 elif pending:
-                    wait(pending, return_when=FIRST_COMPLETED)
+                    _wait(pending, signals)
     except BrokenProcessPool:
+        signals.check()  # workers killed by the SIGTERM this process got too: handle that instead
         raise GenerationError("a worker process died (killed, or out of memory?); the finished frames are "
                               "kept: run the same command again to resume") from None
     finally:
+        stop.set()
         pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -462,13 +568,15 @@ class RunSummary:
     """The outcome of :func:`run`.
 
     out: the dataset folder; requested: frames asked for (n); made: frames made by this run;
-    kept: frames of ``0..n-1`` already complete before it; redone: incomplete frames found and
-    made again; counts: ``{split: {"frames": int, "rows": int}}`` of the whole folder (which may
-    hold more than n frames from an earlier, larger run); seconds: wall time of the run;
+    kept: frames of ``0..n-1`` found complete and intact (verified) before it; redone: broken
+    frames found (a file missing, cut short or changed) and made again; counts:
+    ``{split: {"frames": int, "rows": int}}`` of the whole folder (which may hold more than n
+    frames from an earlier, larger run); seconds: wall time of the run;
     gen_seconds: time spent making frames; rejected: failed attempts (resampled frames);
     disk_bytes: size of the folder; preview: preview.png path or None; annotations: paths;
-    workers: frame-making processes used (this one included, see processes_for); peak_rss_mib:
-    largest peak memory of a frame-making process.
+    workers: frame-making processes used (this one included, see :func:`processes_for`);
+    peak_rss_mib: largest peak memory of a frame-making process; verify_seconds: time spent
+    verifying the frames found on disk.
     """
 
     out: Path
@@ -485,6 +593,7 @@ class RunSummary:
     annotations: list[Path]
     workers: int
     peak_rss_mib: float
+    verify_seconds: float = 0.0
 
     @property
     def frames_per_second(self) -> float:
@@ -497,12 +606,13 @@ class RunSummary:
         rows = sum(c["rows"] for c in self.counts.values())
         per_split = ", ".join(f"{s} {c['frames']} frames / {c['rows']} rows" for s, c in self.counts.items())
         made = f"made {self.made} frames"
-        if self.redone:
-            made += f" ({self.redone} incomplete ones redone)"
         speed = (f" in {self.gen_seconds:.1f} s ({self.frames_per_second:.1f} frames/s, {self.workers} "
                  f"worker{'s' if self.workers != 1 else ''})" if self.made else "")
+        kept = f"; kept {self.kept} complete frames (verified)" if self.kept or self.redone else ""
+        if self.redone:
+            kept += f", redid {self.redone} broken frame{'s' if self.redone != 1 else ''}"
         parts = [
-            f"synthgaze: {made}{speed}, kept {self.kept} already complete;",
+            f"synthgaze: {made}{speed}{kept};",
             f"{self.rejected} resampled attempt{'s' if self.rejected != 1 else ''};" if self.rejected else "",
             f"{self.out} now holds {total} frames and {rows} annotation rows ({per_split}),",
             f"{_human_bytes(self.disk_bytes)} on disk; total time {self.seconds:.1f} s.",
@@ -520,21 +630,68 @@ def _human_bytes(n: float) -> str:
     return f"{n:.1f} TiB"
 
 
-def missing_slots(config: GeneratorConfig) -> tuple[list[Slot], int, int]:
-    """The slots of frames ``0..n-1`` still to make, the number already complete, and the
-    number found incomplete (their files are deleted here so they are made again)."""
+VERIFY_THREADS = max(2, min(8, available_cores()))  # frames verified at once (hashing releases the GIL)
+MAX_LOGGED_BROKEN = 10  # broken frames named one by one in the log
+
+
+@dataclass(frozen=True)
+class ResumePlan:
+    """What a run finds in its output folder. todo: slots of ``0..n-1`` to make (never made,
+    interrupted, or broken); kept: frames verified complete and intact; broken: ``[(slot,
+    [(file, problem), ...]), ...]`` of the frames found broken (their files are deleted);
+    seconds: time the verification took."""
+
+    todo: list[Slot]
+    kept: int
+    broken: list[tuple[Slot, list[tuple[Path, str]]]]
+    seconds: float
+
+
+def verify_frames(frames: Sequence[writer.FramePaths], progress: bool = False,
+                  verify: Callable[[writer.FramePaths], Any] = writer.verify_frame) -> list[Any]:
+    """``verify(frame)`` of every frame, :data:`VERIFY_THREADS` at a time, in order (a tqdm bar
+    with ``progress``). Reads only: nothing is deleted."""
+    from tqdm import tqdm
+
+    with ThreadPoolExecutor(VERIFY_THREADS, thread_name_prefix="synthgaze-verify") as pool:
+        return list(tqdm(pool.map(verify, frames), total=len(frames), unit="frame", desc="verifying",
+                         disable=not progress or not frames, dynamic_ncols=True))
+
+
+def plan_resume(config: GeneratorConfig, progress: bool = False) -> ResumePlan:
+    """Verify every frame of ``0..n-1`` found in ``config.out`` (:func:`writer.verify_frame`:
+    sizes and SHA-256 against its extras record, no decoding) and plan the run: a frame without
+    an extras JSON is made (its leftover files are replaced), a broken one is deleted and made
+    again, an intact one is kept. Frames are verified :data:`VERIFY_THREADS` at a time."""
+    t0 = time.perf_counter()
     slots = split_schedule(config.n, config.shares, config.frames_per_scene)
-    todo, kept, redone = [], 0, 0
+
+    paths = {s.index: writer.frame_paths(config.out, s.split, s.scene_id, s.frame_id, config.depth_format)
+             for s in slots}
+    found = [s for s in slots if os.path.lexists(paths[s.index].extras)]  # an empty file counts too
+    checked = verify_frames([paths[s.index] for s in found], progress)
+    results = dict(zip((s.index for s in found), checked, strict=True))
+    todo, kept, broken = [], 0, []
     for s in slots:
-        paths = writer.frame_paths(config.out, s.split, s.scene_id, s.frame_id, config.depth_format)
-        if paths.extras.exists():
-            if writer.frame_complete(paths):
-                kept += 1
-                continue
-            writer.remove_frame(paths)
-            redone += 1
-        todo.append(s)
-    return todo, kept, redone
+        problems = results.get(s.index)
+        if problems is None:  # never made, or interrupted before its extras JSON
+            todo.append(s)
+        elif not problems:
+            kept += 1
+        else:
+            writer.remove_frame(paths[s.index])
+            broken.append((s, problems))
+            todo.append(s)
+    return ResumePlan(todo, kept, broken, time.perf_counter() - t0)
+
+
+def _log_broken(out: Path, broken: list[tuple[Slot, list[tuple[Path, str]]]]) -> None:
+    for slot, problems in broken[:MAX_LOGGED_BROKEN]:
+        what = "; ".join(f"{writer.relative_path(p, out)}: {why}" for p, why in problems)
+        log.warning("frame %d (%s/scene%d/%04d) is broken (%s): making it again", slot.index, slot.split,
+                    slot.scene_id, slot.frame_id, what)
+    if len(broken) > MAX_LOGGED_BROKEN:
+        log.warning("... and %d more broken frames, made again too", len(broken) - MAX_LOGGED_BROKEN)
 
 
 def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan, *,
@@ -570,10 +727,13 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
             log.info("removed %d temporary files left by an interrupted run", stale)
         if writer.read_manifest(out) is None:
             writer.write_manifest(out, identity, intrinsics, versions, counts=None)
-        todo, kept, redone = missing_slots(config)
+        resume = plan_resume(config, progress=progress and plan.mode == "resume")
+        todo, kept, redone = resume.todo, resume.kept, len(resume.broken)
+        _log_broken(out, resume.broken)
         workers = processes_for(len(todo), config.workers)
-        if kept:
-            log.info("resuming: %d of %d frames already complete, %d to make", kept, config.n, len(todo))
+        if kept or redone:
+            log.info("resuming: verified %d frames in %.1f s: kept %d, redoing %d broken; %d of %d to make",
+                     kept + redone, resume.seconds, kept, redone, len(todo), config.n)
         made, rejected, peak_kib = 0, 0, 0
         t_gen = time.perf_counter()
         bar = tqdm(total=len(todo), unit="frame", desc="generating", disable=not progress or not todo,
@@ -598,5 +758,5 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
         seconds=time.perf_counter() - t_start, gen_seconds=gen_seconds, rejected=rejected,
         disk_bytes=writer.disk_usage(out), preview=preview,
         annotations=[out / writer.annotation_file(s) for s in SPLITS], workers=workers,
-        peak_rss_mib=peak_kib / 1024.0,
+        peak_rss_mib=peak_kib / 1024.0, verify_seconds=resume.seconds,
     )

@@ -31,7 +31,7 @@ Invalid depth is NaN, as GFIE stores it.
 
 Speed: every step is a few whole-image NumPy/OpenCV passes, in place where possible; the
 per-pixel Gaussian noise (depth and RGB) comes from :func:`standard_normal`, a 16-bit
-quantile table, about four times cheaper than NumPy's float32 ziggurat (format version 2;
+quantile table, about four times cheaper than NumPy's float32 ziggurat (format version 3;
 version 1 drew ``rng.standard_normal``).
 """
 

@@ -1,11 +1,15 @@
-"""The on-disk GFIE layout: per-frame files, aggregate files, atomic writes and resume.
+"""The on-disk GFIE layout: per-frame files, aggregate files, durable writes, verified resume.
 
-Every file is written to a temporary name in its destination folder and then renamed
-with :func:`os.replace`, so a kill at any moment leaves whole files only. A frame is
-complete iff its extras JSON exists: it is written last. Aggregate files
-(``{split}_annotation.txt``, ``CameraKinect.npy``, ``manifest.json``) are rebuilt from the
-per-frame files by :func:`write_aggregates`, so they always describe the whole folder.
-Nothing written depends on time, the machine or the order frames were made in.
+Every file is written to a temporary name in its destination folder, flushed to disk
+(``fsync``) and renamed with :func:`os.replace`, and the folder is flushed after the
+rename, so a kill at any moment leaves whole files only, and a power loss cannot leave a
+renamed file empty. The extras JSON is written last and records the size and SHA-256 of
+the frame's other files, sealed by a checksum of its own (:func:`synthgaze.gfie.seal_json`):
+a frame is complete iff :func:`verify_frame` finds its extras sealed and every file as
+recorded. Aggregate files (``{split}_annotation.txt``, ``CameraKinect.npy``,
+``manifest.json``) are rebuilt from the per-frame files by :func:`write_aggregates`, so
+they always describe the whole folder. Nothing written depends on time, the machine or the
+order frames were made in.
 
 See docs/format.md for every file, column and unit.
 """
@@ -29,22 +33,34 @@ import numpy as np
 from synthgaze.gfie import (  # noqa: F401  (re-exported: the format's readers and writer)
     CAMERA_FILE,
     PNG16_SCALE,
+    SEAL_KEY,
     TMP_SUFFIX,
+    DatasetError,
     annotation_file,
     annotation_rows,
     atomic_write,
     depth_to_png16,
+    digest,
     find_depth,
+    frame_file,
+    fsync_dir,
+    jpeg_problem,
     npy_bytes,
     png16_to_depth,
+    png_problem,
     read_annotations,
     read_depth,
     read_extras,
+    read_intrinsics,
     read_mask,
     read_rgb,
+    record_problem,
+    seal_json,
+    seal_problem,
+    temporary_path,
 )
 from synthgaze.labels import EXTRA_COLUMNS, GFIE_COLUMNS, to_jsonable
-from synthgaze.options import FORMAT_VERSION, ConfigError
+from synthgaze.options import FORMAT_VERSION, SEALED_FORMAT, ConfigError
 from synthgaze.seeding import SPLITS
 
 log = logging.getLogger(__name__)
@@ -56,6 +72,8 @@ MANIFEST_FILE = "manifest.json"
 PREVIEW_FILE = "preview.png"
 LOCK_FILE = ".synthgaze.lock"
 FRAME_DIRS = ("rgb", "depth", "mask", "extras")
+DATA_KINDS = ("rgb", "depth", "mask")  # the files an extras JSON records (its "files" member)
+FILES_KEY = "files"
 JPEG_QUALITY = 95
 
 
@@ -76,8 +94,12 @@ class FramePaths:
     extras: Path
 
     def data_files(self) -> tuple[Path, Path, Path]:
-        """The files written before the extras JSON."""
+        """The files written before the extras JSON (in :data:`DATA_KINDS` order)."""
         return self.rgb, self.depth, self.mask
+
+    def all_files(self) -> tuple[Path, Path, Path, Path]:
+        """Every file of the frame, the extras JSON last."""
+        return self.rgb, self.depth, self.mask, self.extras
 
 
 def frame_paths(out: Path, split: str, scene_id: int, frame_id: int, depth_format: str = "npy") -> FramePaths:
@@ -179,7 +201,9 @@ def encode_frame(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, extras: d
 
     rgb: (H, W, 3) uint8; depth: (H, W) float32 metres, NaN invalid (the sensed depth);
     mask: (H, W) uint8; extras: the per-frame JSON dict (docs/format.md), with at least
-    ``split``, ``scene_id``, ``frame_id`` and ``persons``.
+    ``split``, ``scene_id``, ``frame_id`` and ``persons``. The extras JSON written gets two
+    last members: ``"files"``, the size and SHA-256 of the rgb, depth and mask bytes, and
+    the seal ``"extras_sha256"`` (:func:`synthgaze.gfie.seal_json`).
     """
     h, w = np.shape(depth)[:2]
     if np.shape(rgb)[:2] != (h, w) or np.shape(mask) != (h, w):
@@ -188,29 +212,128 @@ def encode_frame(rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, extras: d
     for key in ("split", "scene_id", "frame_id", "persons"):
         if key not in extras:
             raise ValueError(f"frame extras lack the key {key!r}")
+    for key in (FILES_KEY, SEAL_KEY):
+        if key in extras:
+            raise ValueError(f"frame extras must not hold {key!r}: the writer adds it")
+    data = {"rgb": encode_rgb(rgb), "depth": encode_depth(depth, depth_format), "mask": encode_mask(mask)}
+    record = {kind: digest(data[kind]) for kind in DATA_KINDS}
     return EncodedFrame(
         split=str(extras["split"]), scene_id=int(extras["scene_id"]), frame_id=int(extras["frame_id"]),
-        depth_format=depth_format, rgb=encode_rgb(rgb), depth=encode_depth(depth, depth_format),
-        mask=encode_mask(mask), extras=encode_json(extras), n_rows=len(extras["persons"]),
+        depth_format=depth_format, rgb=data["rgb"], depth=data["depth"], mask=data["mask"],
+        extras=seal_json(encode_json({**extras, FILES_KEY: record})), n_rows=len(extras["persons"]),
     )
 
 
 # --------------------------------------------------------------------------- writing
 
 
-def write_frame(out: Path, frame: EncodedFrame) -> FramePaths:
-    """Write one encoded frame under ``out``: rgb, depth and mask first, the extras JSON last."""
+@dataclass(frozen=True)
+class StagedFrame:
+    """A frame whose files are written under temporary names beside their destinations
+    (:func:`synthgaze.gfie.temporary_path`) but not yet in place. paths: the destinations;
+    temporaries: the temporary files, in :meth:`FramePaths.all_files` order."""
+
+    paths: FramePaths
+    temporaries: tuple[Path, Path, Path, Path]
+
+
+def stage_frame(out: Path, frame: EncodedFrame) -> StagedFrame:
+    """Write one encoded frame's files under ``out`` as temporaries (no flush, no rename).
+
+    The first half of :func:`write_frame` (the second, :func:`commit_frame`, flushes and
+    renames). On an error no temporary is left behind.
+    """
     paths = frame_paths(out, frame.split, frame.scene_id, frame.frame_id, frame.depth_format)
-    atomic_write(paths.rgb, frame.rgb)
-    atomic_write(paths.depth, frame.depth)
-    atomic_write(paths.mask, frame.mask)
-    atomic_write(paths.extras, frame.extras)
-    return paths
+    written: list[Path] = []
+    try:
+        contents = (frame.rgb, frame.depth, frame.mask, frame.extras)
+        for dst, data in zip(paths.all_files(), contents, strict=True):
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            tmp = temporary_path(dst)
+            written.append(tmp)
+            with open(tmp, "wb") as f:
+                f.write(data)
+    except BaseException:
+        for tmp in written:
+            tmp.unlink(missing_ok=True)
+        raise
+    return StagedFrame(paths, tuple(written))
+
+
+def commit_frame(staged: StagedFrame, durable: bool = True) -> FramePaths:
+    """Rename a staged frame's files into place: rgb, depth and mask first, the extras JSON last.
+
+    durable: flush each file to disk (``fsync``) before its rename and its folder after it,
+    so that a power loss cannot leave a renamed file empty, and once the extras JSON is in
+    place every file it records is on disk too. On an error the temporaries not yet renamed
+    are removed (the frame stays incomplete: its extras JSON is missing).
+    """
+    pairs = list(zip(staged.temporaries, staged.paths.all_files(), strict=True))
+    try:
+        for k, (tmp, dst) in enumerate(pairs):
+            if durable:
+                fd = os.open(tmp, os.O_RDONLY)  # fsync flushes the file, whichever descriptor asks
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+            os.replace(tmp, dst)
+            if durable:
+                fsync_dir(dst.parent)
+    except BaseException:
+        for tmp, _ in pairs[k:]:
+            tmp.unlink(missing_ok=True)
+        raise
+    return staged.paths
+
+
+def write_frame(out: Path, frame: EncodedFrame, durable: bool = True) -> FramePaths:
+    """Write one encoded frame under ``out`` (:func:`stage_frame`, then :func:`commit_frame`)."""
+    return commit_frame(stage_frame(out, frame), durable)
+
+
+def extras_record(data: bytes) -> tuple[dict[str, Any] | None, str | None]:
+    """(the parsed extras, None) of sealed extras JSON bytes, or (None, why they are broken)."""
+    problem = seal_problem(data)
+    if problem:
+        return None, problem
+    try:
+        extras = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        return None, f"invalid JSON: {e}"
+    files = extras.get(FILES_KEY) if isinstance(extras, dict) else None
+    if not isinstance(files, dict) or any(k not in files for k in DATA_KINDS):
+        return None, f"no {FILES_KEY!r} record of the frame's {', '.join(DATA_KINDS)} files"
+    return extras, None
+
+
+def verify_frame(paths: FramePaths) -> list[tuple[Path, str]]:
+    """Why a frame on disk is not complete and intact: ``[(file, problem), ...]``, [] if it is.
+
+    The extras JSON must be present and sealed, and each file it records must have the
+    recorded size and SHA-256 (sizes are compared first; nothing is decoded). Reads each
+    file once.
+    """
+    try:
+        data = paths.extras.read_bytes()
+    except FileNotFoundError:
+        return [(paths.extras, "missing")]
+    except OSError as e:
+        return [(paths.extras, f"cannot read it: {e}")]
+    extras, why = extras_record(data)
+    if extras is None:
+        return [(paths.extras, why)]
+    problems = []
+    for kind, path in zip(DATA_KINDS, paths.data_files(), strict=True):
+        why = record_problem(path, extras[FILES_KEY][kind])
+        if why:
+            problems.append((path, why))
+    return problems
 
 
 def frame_complete(paths: FramePaths) -> bool:
-    """True iff the frame's extras JSON and all its data files exist."""
-    return paths.extras.exists() and all(p.exists() for p in paths.data_files())
+    """True iff :func:`verify_frame` finds the frame complete and intact."""
+    return not verify_frame(paths)
 
 
 def remove_frame(paths: FramePaths) -> None:
@@ -328,21 +451,34 @@ def scan_frames(out: Path) -> list[FrameRecord]:
 
 def write_aggregates(out: Path, identity: dict[str, Any], intrinsics: np.ndarray,
                      versions: dict[str, str]) -> dict[str, dict[str, int]]:
-    """Rebuild the annotation files, CameraKinect.npy and manifest.json from the per-frame files.
+    """Rebuild the annotation files, CameraKinect.npy and manifest.json from the per-frame files
+    (durably: each file is flushed to disk before its rename).
 
     identity: :meth:`GeneratorConfig.identity`; intrinsics: (4,) [fx, fy, cx, cy] px;
     versions: package versions. Returns the counts ``{split: {"frames": int, "rows": int}}``.
+    A frame whose extras JSON cannot be read (only a frame outside the run's ``--n``, which
+    the run did not verify, can be one) is left out of the files and counts, with a warning.
     """
     out = Path(out)
     rows_by_split: dict[str, list[dict[str, Any]]] = {s: [] for s in SPLITS}
     frames_by_split = {s: 0 for s in SPLITS}
+    unreadable = []
     for rec in scan_frames(out):
-        rows = rows_from_extras(read_extras(rec.extras))
+        try:
+            rows = rows_from_extras(read_extras(rec.extras))
+        except (DatasetError, KeyError, TypeError, ValueError) as e:
+            unreadable.append(f"{rec.extras}: {e}")
+            continue
         rows.sort(key=lambda r: r["person_index"])
         rows_by_split[rec.split].extend(rows)
         frames_by_split[rec.split] += 1
+    if unreadable:
+        log.warning("left %d frame(s) with a broken extras JSON out of the annotation files (they lie "
+                    "beyond this run's --n; a run with a larger --n makes them again), e.g. %s",
+                    len(unreadable), unreadable[0])
     for split in SPLITS:
-        atomic_write(out / annotation_file(split), annotation_text(rows_by_split[split]).encode("utf-8"))
+        atomic_write(out / annotation_file(split), annotation_text(rows_by_split[split]).encode("utf-8"),
+                     durable=True)
     write_camera(out, intrinsics)
     counts = {s: {"frames": frames_by_split[s], "rows": len(rows_by_split[s])} for s in SPLITS}
     write_manifest(out, identity, intrinsics, versions, counts)
@@ -350,11 +486,11 @@ def write_aggregates(out: Path, identity: dict[str, Any], intrinsics: np.ndarray
 
 
 def write_camera(out: Path, intrinsics: np.ndarray) -> None:
-    """CameraKinect.npy: float64 (4,) [fx, fy, cx, cy] in pixels."""
+    """CameraKinect.npy: float64 (4,) [fx, fy, cx, cy] in pixels (durable write)."""
     k = np.asarray(intrinsics, dtype=np.float64).reshape(-1)
     if k.shape != (4,):
         raise ValueError(f"intrinsics must be 4 numbers [fx, fy, cx, cy], got shape {k.shape}")
-    atomic_write(Path(out) / CAMERA_FILE, npy_bytes(k))
+    atomic_write(Path(out) / CAMERA_FILE, npy_bytes(k), durable=True)
 
 
 def manifest_dict(identity: dict[str, Any], intrinsics: np.ndarray, versions: dict[str, str],
@@ -377,8 +513,9 @@ def manifest_dict(identity: dict[str, Any], intrinsics: np.ndarray, versions: di
 
 def write_manifest(out: Path, identity: dict[str, Any], intrinsics: np.ndarray, versions: dict[str, str],
                    counts: dict[str, dict[str, int]] | None) -> None:
+    """manifest.json (:func:`manifest_dict`), durable: a power loss cannot leave it empty."""
     atomic_write(Path(out) / MANIFEST_FILE, encode_json(manifest_dict(identity, intrinsics, versions, counts),
-                                                         indent=2))
+                                                         indent=2), durable=True)
 
 
 def read_manifest(out: Path) -> dict[str, Any] | None:
@@ -407,6 +544,14 @@ def disk_usage(out: Path) -> int:
             except OSError:
                 pass
     return total
+
+
+def relative_path(path: Path, root: Path) -> str:
+    """``path`` relative to ``root`` as posix text (``path`` itself when it lies elsewhere)."""
+    try:
+        return Path(path).relative_to(root).as_posix()
+    except ValueError:
+        return str(path)
 
 
 # --------------------------------------------------------------------------- the output folder
@@ -456,6 +601,16 @@ def plan_output(out: Path, identity: dict[str, Any], overwrite: bool) -> OutputP
         return OutputPlan(out, "new")
     if overwrite:
         return OutputPlan(out, "overwrite")
+    stored = manifest.get("format_version")
+    if stored != FORMAT_VERSION:
+        if isinstance(stored, int) and stored > FORMAT_VERSION:
+            what = "and cannot extend a newer one: update synthgaze, or choose another --out"
+        else:
+            what = ("and does not resume or extend an older one (its frames differ in their bytes and do not "
+                    "record their files' checksums): regenerate it with --overwrite, or choose another --out "
+                    "(check and gtd still read it)")
+        raise OutputError(f"--out {out} holds a synthgaze dataset of format version {stored}; this synthgaze "
+                          f"writes format {FORMAT_VERSION}, {what}")
     diff = describe_difference(manifest["config"], identity)
     if diff:
         raise OutputError(f"--out {out} holds a dataset made with other settings: {'; '.join(diff)}. "
@@ -510,7 +665,8 @@ def locked(out: Path) -> Iterator[None]:
 class CheckReport:
     """Result of :func:`check_dataset`. rows: rows checked; frames: frames read;
     failures: ``{kind: [example, ...]}`` (kind = the problem text with its numbers as ``#``);
-    failure_counts: ``{kind: count}``; warnings: number of warnings; splits: rows per split."""
+    failure_counts: ``{kind: count}``; warnings: number of warnings; splits: rows per split;
+    corrupt: every damaged or missing file, ``"relative/path: why"``, in dataset order."""
 
     rows: int = 0
     frames: int = 0
@@ -518,10 +674,12 @@ class CheckReport:
     failure_counts: dict[str, int] = field(default_factory=dict)
     warnings: int = 0
     splits: dict[str, int] = field(default_factory=dict)
+    corrupt: list[str] = field(default_factory=list)
 
     @property
     def n_failures(self) -> int:
-        return sum(self.failure_counts.values())
+        """Row failures plus corrupt files."""
+        return sum(self.failure_counts.values()) + len(self.corrupt)
 
     def add_failure(self, problem: str, where: str, max_examples: int = 3) -> None:
         kind = re.sub(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?", "#", problem)
@@ -531,10 +689,13 @@ class CheckReport:
             examples.append(f"{where}: {problem}")
 
     def text(self) -> str:
-        """A short human-readable report."""
+        """A short human-readable report: a summary line, then each corrupt file on a line of its
+        own (``corrupt file: PATH: why``), then the row failures grouped by kind."""
         per_split = ", ".join(f"{s} {n}" for s, n in self.splits.items())
+        n_rows = sum(self.failure_counts.values())
         lines = [(f"checked {self.rows} rows ({per_split}) in {self.frames} frames: "
-                  f"{self.n_failures} failures, {self.warnings} warnings")]
+                  f"{len(self.corrupt)} corrupt files, {n_rows} row failures, {self.warnings} warnings")]
+        lines.extend(f"corrupt file: {c}" for c in self.corrupt)
         for kind, count in sorted(self.failure_counts.items(), key=lambda kv: -kv[1]):
             lines.append(f"  {count} x {kind}")
             lines.extend(f"      e.g. {ex}" for ex in self.failures[kind])
@@ -558,9 +719,178 @@ def gfie_layout_problem(root: Path) -> str | None:
     return None
 
 
-def check_dataset(root: Path, progress: bool = True) -> CheckReport:
-    """Run ``synthgaze.labels.check_row`` on every row of every split of a GFIE-layout folder.
+@dataclass(frozen=True)
+class CheckPolicy:
+    """What :func:`check_dataset` demands of a folder's frames.
 
+    synthgaze: the folder holds a synthgaze manifest: every frame has a mask and an extras
+    JSON whose rows agree with the annotation rows. sealed: written by format 3 or later:
+    every extras JSON is sealed and records its frame's files (sizes and SHA-256), and every
+    target has valid sensed depth within ``check_row``'s tolerance in its 3x3 neighbourhood
+    (:data:`synthgaze.labels.GENERATED_TARGET_WINDOW`), as the generator enforces."""
+
+    synthgaze: bool = False
+    sealed: bool = False
+
+
+def check_policy(root: Path) -> tuple[CheckPolicy, str | None]:
+    """The policy for ``root`` from its manifest.json (none: a GFIE folder), and why the
+    manifest is unreadable (None if it is fine or absent)."""
+    try:
+        m = read_manifest(root)
+    except OutputError as e:
+        return CheckPolicy(), str(e).split(";")[0]
+    if m is None:
+        return CheckPolicy(), None
+    version = m.get("format_version")
+    return CheckPolicy(synthgaze=True, sealed=isinstance(version, int) and version >= SEALED_FORMAT), None
+
+
+def _decode(data: bytes, flags: int) -> np.ndarray | None:
+    return cv2.imdecode(np.frombuffer(data, np.uint8), flags) if data else None
+
+
+def check_frame_files(root: Path, split: str, scene_id: int, frame_id: int, rows: Sequence[dict[str, Any]],
+                      policy: CheckPolicy) -> tuple[np.ndarray | None, list[tuple[Path, str]], list[str]]:
+    """Read every file of one frame of a GFIE-layout folder.
+
+    rows: the frame's annotation rows. Checks: the extras JSON parses (and, ``policy.sealed``,
+    is sealed and records the other files, whose sizes and SHA-256 must match); the depth
+    loads (``.npy`` or png16 ``.png``, a whole PNG); the RGB JPEG is whole (end-of-image
+    marker), decodes and has the depth's size; the mask (required with ``policy.synthgaze``,
+    else checked if present) is a whole PNG of the depth's size, uint8, with values at most the
+    number of persons, showing every row's person; with ``policy.synthgaze`` the rows rebuilt
+    from the extras equal the annotation rows.
+
+    Returns (depth (H, W) float32 metres NaN invalid, or None if it cannot be used;
+    corrupt files ``[(path, why)]``; frame-level failures of the rows, as text).
+    """
+    corrupt: list[tuple[Path, str]] = []
+    failures: list[str] = []
+    paths = {kind: frame_file(root, kind, split, scene_id, frame_id, ext)
+             for kind, ext in (("rgb", ".jpg"), ("mask", ".png"), ("extras", ".json"))}
+    extras, record = None, None
+    if paths["extras"].is_file():
+        extras, why = _read_extras_checked(paths["extras"], policy.sealed)
+        if extras is None:
+            corrupt.append((paths["extras"], why))
+        elif policy.sealed:
+            record = extras[FILES_KEY]
+    elif policy.synthgaze:
+        corrupt.append((paths["extras"], "missing"))
+
+    def recorded_ok(kind: str, path: Path) -> bool:
+        if record is None:
+            return True
+        why = record_problem(path, record.get(kind))
+        if why:
+            corrupt.append((path, why))
+        return why is None
+
+    depth = None
+    try:
+        depth_path = find_depth(root, split, scene_id, frame_id)
+    except DatasetError:
+        missing = frame_file(root, "depth", split, scene_id, frame_id, ".npy")
+        corrupt.append((missing, "missing (no .npy or .png)"))
+    else:
+        if recorded_ok("depth", depth_path):
+            try:
+                why = png_problem(depth_path.read_bytes()) if depth_path.suffix == ".png" else None
+                if why is None:
+                    depth = read_depth(depth_path)
+            except (OSError, DatasetError) as e:
+                why = str(e).replace(f" {depth_path}", "")  # "cannot read depth: the file is empty"
+            if why:
+                corrupt.append((depth_path, why))
+    size = depth.shape if depth is not None else None
+
+    def image(kind: str, flags: int, whole: Any) -> np.ndarray | None:
+        path = paths[kind]
+        if not path.is_file():
+            corrupt.append((path, "missing"))
+            return None
+        if not recorded_ok(kind, path):
+            return None
+        try:
+            data = path.read_bytes()
+        except OSError as e:
+            corrupt.append((path, f"cannot read it: {e}"))
+            return None
+        why = whole(data)
+        img = _decode(data, flags) if why is None else None
+        if why is None and img is None:
+            why = "cannot be decoded"
+        if why is None and size is not None and img.shape[:2] != size:
+            why = f"is {img.shape[1]}x{img.shape[0]}, its depth map {size[1]}x{size[0]}"
+        if why:
+            corrupt.append((path, why))
+            return None
+        return img
+
+    image("rgb", cv2.IMREAD_COLOR, jpeg_problem)
+    if policy.synthgaze or paths["mask"].is_file():
+        mask = image("mask", cv2.IMREAD_UNCHANGED, png_problem)
+        if mask is not None:
+            persons = (extras or {}).get("persons")
+            n_persons = len(persons) if isinstance(persons, list) else len(rows)
+            if mask.ndim != 2 or mask.dtype != np.uint8:
+                corrupt.append((paths["mask"], f"must be single-channel uint8, is {mask.dtype} {mask.shape}"))
+            elif int(mask.max(initial=0)) > n_persons:
+                why = f"holds person value {int(mask.max())}, the frame has {n_persons} persons"
+                corrupt.append((paths["mask"], why))
+            elif policy.synthgaze:
+                shown = set(np.unique(mask).tolist())
+                for r in rows:
+                    p = int(r.get("person_index", 0))
+                    if p + 1 not in shown:
+                        failures.append(f"the mask shows no pixel of person_index {p}")
+    if policy.synthgaze and extras is not None:
+        try:
+            rebuilt = {int(r["person_index"]): r for r in rows_from_extras(extras)}
+        except (KeyError, TypeError, ValueError) as e:
+            corrupt.append((paths["extras"], f"lacks a label the annotation rows come from ({e!r})"))
+        else:
+            for r in rows:
+                if not _same_row(rebuilt.get(int(r.get("person_index", -1))), r):
+                    failures.append(f"annotation row of person_index {r.get('person_index')} and the extras "
+                                    "JSON disagree")
+    return depth, corrupt, failures
+
+
+def _read_extras_checked(path: Path, sealed: bool) -> tuple[dict[str, Any] | None, str | None]:
+    """(parsed extras, None) or (None, why not): sealed (format 3+) or just a JSON object."""
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        return None, f"cannot read it: {e}"
+    if sealed:
+        return extras_record(data)
+    if not data:
+        return None, "the file is empty"
+    try:
+        extras = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        return None, f"invalid JSON: {e}"
+    return (extras, None) if isinstance(extras, dict) else (None, "not a JSON object")
+
+
+def _same_row(rebuilt: dict[str, Any] | None, row: dict[str, Any]) -> bool:
+    """Whether a row rebuilt from the extras equals an annotation row in every column they share."""
+    if rebuilt is None:
+        return False
+    try:
+        return all(float(rebuilt[c]) == float(row[c]) for c in ANNOTATION_COLUMNS if c in row)
+    except (TypeError, ValueError):
+        return False
+
+
+def check_dataset(root: Path, progress: bool = True) -> CheckReport:
+    """Read every file of every annotated frame of a GFIE-layout folder and check every row.
+
+    Frame files: :func:`check_frame_files` (corrupt or missing files are listed in
+    ``report.corrupt``); rows: ``synthgaze.labels.check_row`` against the frame's depth and
+    intrinsics, with the generator's 3x3 target rule on folders of synthgaze format 3 or later.
     Columns are read by name; depth is ``.npy`` (float metres) or ``.png`` (png16 mm); the
     intrinsics come from ``CameraKinect.npy`` and each depth map's size. Raises OutputError
     when ``root`` is not a GFIE layout. Problems starting with ``"warning:"`` count as warnings.
@@ -568,17 +898,17 @@ def check_dataset(root: Path, progress: bool = True) -> CheckReport:
     from tqdm import tqdm
 
     from synthgaze.camera import Intrinsics
-    from synthgaze.labels import check_row
+    from synthgaze.labels import GENERATED_TARGET_WINDOW, check_row
 
     root = Path(root)
     why = gfie_layout_problem(root)
     if why:
         raise OutputError(why)
     try:
-        k = np.load(root / CAMERA_FILE, allow_pickle=False)
+        k = read_intrinsics(root / CAMERA_FILE)
         Intrinsics.from_gfie(k, 1, 1)
     except ValueError as e:
-        raise OutputError(f"{root / CAMERA_FILE}: {e}") from None
+        raise OutputError(str(e)) from None
     tables = {}
     for split in SPLITS:
         p = root / annotation_file(split)
@@ -587,30 +917,38 @@ def check_dataset(root: Path, progress: bool = True) -> CheckReport:
                 tables[split] = read_annotation(p)[1]
             except ValueError as e:
                 raise OutputError(str(e)) from None
+    policy, manifest_problem = check_policy(root)
     report = CheckReport(splits={s: len(r) for s, r in tables.items()})
+    if manifest_problem:
+        report.corrupt.append(f"{MANIFEST_FILE}: {manifest_problem}")
+    row_options = {"target_window": GENERATED_TARGET_WINDOW} if policy.sealed else {}
     total = sum(len(r) for r in tables.values())
-    cache: tuple[tuple[str, int, int], Any, Any] | None = None
     with tqdm(total=total, unit="row", desc="checking", disable=not progress) as bar:
         for split, rows in tables.items():
+            frames: dict[tuple[int, int], list[int]] = {}
             for i, row in enumerate(rows):
-                key = (split, int(row["scene_id"]), int(row["frame_id"]))
-                where = f"{split} row {i + 1} (scene{key[1]}/{key[2]:04d})"
-                if cache is None or cache[0] != key:
-                    try:
-                        depth = read_depth(find_depth(root, *key))
-                    except (FileNotFoundError, ValueError) as e:
-                        cache = (key, None, str(e))
-                    else:
-                        cache = (key, depth, Intrinsics.from_gfie(k, depth.shape[1], depth.shape[0]))
-                    report.frames += 1
-                report.rows += 1
-                bar.update(1)
-                if cache[1] is None:
-                    report.add_failure(f"depth unreadable: {cache[2]}", where)
-                    continue
-                for problem in check_row(row, cache[1], cache[2]):
-                    if problem.startswith("warning:"):
-                        report.warnings += 1
-                    else:
+                frames.setdefault((int(row["scene_id"]), int(row["frame_id"])), []).append(i)
+            for (scene_id, frame_id), members in frames.items():
+                frame_rows = [rows[i] for i in members]
+                depth, corrupt, frame_failures = check_frame_files(root, split, scene_id, frame_id,
+                                                                   frame_rows, policy)
+                report.frames += 1
+                report.corrupt.extend(f"{relative_path(p, root)}: {why}" for p, why in corrupt)
+                h_w = None if depth is None else depth.shape
+                intrinsics = None if h_w is None else Intrinsics.from_gfie(k, h_w[1], h_w[0])
+                for i, row in zip(members, frame_rows, strict=True):
+                    where = f"{split} row {i + 1} (scene{scene_id}/{frame_id:04d})"
+                    report.rows += 1
+                    bar.update(1)
+                    for problem in frame_failures:
                         report.add_failure(problem, where)
+                    if depth is None:
+                        report.add_failure("not checked: its depth file is missing or corrupt", where)
+                        continue
+                    for problem in check_row(row, depth, intrinsics, **row_options):
+                        if problem.startswith("warning:"):
+                            report.warnings += 1
+                        else:
+                            report.add_failure(problem, where)
     return report
+

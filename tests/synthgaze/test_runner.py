@@ -206,3 +206,77 @@ def test_workers_ignore_ctrl_c_from_their_first_moment():
         proc.join(timeout=60)
     assert results == [True, False]
     assert sig.getsignal(sig.SIGINT) == before
+
+
+def test_deferred_signals_wait_for_a_safe_point():
+    """Ctrl-C inside the frame loop is only recorded, and raised where check() is called."""
+    with runner.DeferredSignals() as signals:
+        signal.raise_signal(signal.SIGINT)
+        reached = True  # no KeyboardInterrupt here
+        with pytest.raises(KeyboardInterrupt):
+            signals.check()
+        signals.check()  # handled once
+    assert reached
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt), runner.DeferredSignals():
+        signal.raise_signal(signal.SIGINT)  # not checked before the end: raised on leaving
+
+
+def _tiny_config(out: Path, n: int = 40) -> GeneratorConfig:
+    return GeneratorConfig(n=n, out=out, seed=0, workers=1, persons=(1, 2), width=160, height=90)
+
+
+@pytest.mark.parametrize("stop_after,how", [(2, "stop"), (3, "raise")])
+def test_produce_many_stops_between_frames_with_every_made_frame_written(stop_after, how, tmp_path,
+                                                                           tiny_hashes):
+    """``between`` is called after each frame is made: True stops the sequence there, an
+    exception (a deferred Ctrl-C) ends it; either way the frames made are on disk, whole and as
+    an uninterrupted run writes them, and no frame beyond them was started."""
+    slots = split_schedule(40)[:6]
+    out = tmp_path / how
+    calls = []
+
+    def between():
+        calls.append(1)
+        if len(calls) == stop_after:
+            if how == "raise":
+                raise KeyboardInterrupt
+            return True
+        return None
+
+    with runner.FrameMaker(_tiny_config(out), runner.resolve_specs("all")) as maker:
+        if how == "raise":
+            with pytest.raises(KeyboardInterrupt):
+                list(maker.produce_many(slots, between=between))
+        else:
+            assert [o.index for o in maker.produce_many(slots, between=between)] == [0, 1]
+    written = writer.scan_frames(out)
+    assert len(calls) == stop_after and len(written) == stop_after
+    hashes = hash_tree(out)
+    assert hashes == {k: tiny_hashes[k] for k in hashes}  # whole, and as an uninterrupted run wrote them
+    assert len(hashes) == 4 * stop_after  # rgb, depth, mask, extras: no temporaries left
+    for rec in written:
+        assert writer.verify_frame(writer.frame_paths(out, rec.split, rec.scene_id, rec.frame_id)) == []
+
+
+def test_a_worker_stops_its_chunk_when_asked(tmp_path, monkeypatch):
+    """A pool worker's task ends after the frame it is making once the parent sets the stop
+    event (so Ctrl-C does not wait for whole chunks), and makes nothing once it is set."""
+    import multiprocessing as mp
+
+    stop = mp.get_context("spawn").Event()
+    with runner.FrameMaker(_tiny_config(tmp_path / "d"), runner.resolve_specs("all")) as maker:
+        monkeypatch.setattr(runner, "_worker", {"maker": maker, "stop": stop})  # as _init_worker leaves it
+        made = []
+        real = maker.make
+
+        def make(slot):
+            made.append(slot.index)
+            if len(made) == 2:
+                stop.set()
+            return real(slot)
+
+        maker.make = make
+        assert [o.index for o in runner._work(split_schedule(40)[:6])] == [0, 1]
+        assert made == [0, 1] and runner._work(split_schedule(40)[6:8]) == []
+    assert len(writer.scan_frames(tmp_path / "d")) == 2
