@@ -606,8 +606,8 @@ def plan_output(out: Path, identity: dict[str, Any], overwrite: bool) -> OutputP
         if isinstance(stored, int) and stored > FORMAT_VERSION:
             what = "and cannot extend a newer one: update synthgaze, or choose another --out"
         else:
-            what = ("and does not resume or extend an older one (its frames differ in their bytes and do not "
-                    "record their files' checksums): regenerate it with --overwrite, or choose another --out "
+            what = ("and does not resume or extend an older one (the same settings give other bytes): "
+                    "regenerate it with --overwrite, or choose another --out "
                     "(check and gtd still read it)")
         raise OutputError(f"--out {out} holds a synthgaze dataset of format version {stored}; this synthgaze "
                           f"writes format {FORMAT_VERSION}, {what}")
