@@ -23,7 +23,10 @@ from typing import Any
 from synthgaze.seeding import DEFAULT_SHARES
 from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
-FORMAT_VERSION = 1
+# The format written (docs/format.md, "Format versions"): 3 = the quantile-table sensor noise and
+# unfiltered mask PNGs, with extras JSON that record their frame's files (sizes, SHA-256) and are sealed.
+FORMAT_VERSION = 3
+SEALED_FORMAT = 3  # the first format whose extras record and seal their frame's files (2 was never released)
 DEPTH_FORMATS = ("npy", "png16")
 GL_CHOICES = ("auto", "egl", "osmesa")
 DEFAULT_OUT = Path("data") / "synthgaze"

@@ -14,6 +14,8 @@ import subprocess
 import sys
 from typing import Any
 
+from synthgaze.render import egl_probe
+
 logger = logging.getLogger(__name__)
 
 PLATFORMS = ("egl", "osmesa")
@@ -22,7 +24,9 @@ FIX_HINT = (
     "install the Debian/Ubuntu packages libegl1 libgl1-mesa-dri (EGL) or libosmesa6 (OSMesa), "
     f"or choose a platform with {PLATFORM_ENV}=egl|osmesa"
 )
-_PROBE_SCRIPT = "import pyrender; r = pyrender.OffscreenRenderer(8, 8); r.delete()"
+# The probes make the context a Renderer would make; EGL's without importing pyrender (see egl_probe).
+_PROBE_SCRIPTS = {"osmesa": ["-c", "import pyrender; r = pyrender.OffscreenRenderer(8, 8); r.delete()"],
+                  "egl": [egl_probe.__file__]}
 _probe_results: dict[str, str | None] = {}  # platform -> None (works) or the failure's last line
 
 
@@ -43,7 +47,7 @@ def _probe(platform: str) -> str | None:
         return _probe_results[platform]
     env = dict(os.environ, PYOPENGL_PLATFORM=platform)
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE_SCRIPT], check=False, env=env,
+        proc = subprocess.run([sys.executable, *_PROBE_SCRIPTS[platform]], check=False, env=env,
                               capture_output=True, text=True, timeout=120)
     except (OSError, subprocess.TimeoutExpired) as e:
         failure: str | None = f"probe did not run ({e})"
@@ -107,18 +111,42 @@ def select_platform(preferred: str | None = None) -> str:
     raise RenderBackendError(f"no working OpenGL platform (tried {'; '.join(failures)}); {FIX_HINT}")
 
 
+# --------------------------------------------------------------------------------------
+# EGL device choice (in egl_probe.py, which the probe runs without importing this package)
+# --------------------------------------------------------------------------------------
+def choose_egl_device(extensions: list[str], env: dict[str, str]) -> tuple[int, str]:
+    """:func:`synthgaze.render.egl_probe.choose_egl_device`, raising RenderBackendError for a
+    bad ``EGL_DEVICE_ID``."""
+    try:
+        return egl_probe.choose_egl_device(extensions, env)
+    except ValueError as e:
+        raise RenderBackendError(str(e)) from None
+
+
+def egl_device_extensions() -> list[str]:
+    """The extension string of every EGL device, in EGL's order ([] without the device query
+    extension). Needs ``PYOPENGL_PLATFORM=egl``."""
+    return [ext for _, ext in egl_probe.egl_devices()]
+
+
 def make_platform(width: int, height: int, name: str) -> Any:
     """A pyrender offscreen platform (``name``: "egl" or "osmesa") of ``width`` x ``height``
-    pixels, with its context created and current."""
+    pixels, with its context created and current. EGL renders on the device
+    :func:`choose_egl_device` picks (an NVIDIA GPU when there is one); the platform's
+    ``synthgaze_device`` says which (e.g. ``"EGL device 1 of 2 (the first NVIDIA GPU)"``)."""
     if name == "egl":
         from pyrender.platforms import egl
 
-        device = egl.get_device_by_index(int(os.environ.get("EGL_DEVICE_ID", "0")))
+        devices = egl_probe.egl_devices()
+        index, reason = choose_egl_device([ext for _, ext in devices], dict(os.environ))
+        device = egl.EGLDevice(devices[index][0]) if devices else egl.get_default_device()
         platform = egl.EGLPlatform(width, height, device=device)
+        platform.synthgaze_device = f"EGL device {index} of {max(len(devices), 1)} ({reason})"
     else:
         from pyrender.platforms.osmesa import OSMesaPlatform
 
         platform = OSMesaPlatform(width, height)
+        platform.synthgaze_device = "OSMesa (CPU)"
     platform.init_context()
     platform.make_current()
     return platform

@@ -136,6 +136,27 @@ def test_resampling_on_failed_checks_is_deterministic(tmp_path, monkeypatch):
     assert "3 attempts" in str(e.value) and "head box empty" in str(e.value)
 
 
+def test_layout_chunks_keep_layouts_together_and_shrink():
+    slots = split_schedule(200)  # frames_per_scene 25: 8 layouts of 25 or fewer frames
+    chunks = list(runner.layout_chunks(slots, 2))
+    assert sorted(s.index for c in chunks for s in c) == list(range(200))  # every slot once
+    assert all(len({(s.split, s.scene_id) for s in c}) == 1 for c in chunks)  # one layout each
+    # A chunk is at most a quarter (2 workers) of what was left: 200 -> 25 (a whole layout), ...
+    left = 200
+    for c in chunks:
+        assert len(c) <= -(-left // 4)
+        left -= len(c)
+    assert len(chunks[0]) == 25 and len(chunks[-1]) == 1
+    assert [len(c) for c in runner.layout_chunks(slots[:3], 1)] == [2, 1]  # one layout (train 0): 3 -> 2, 1
+
+
+def test_short_runs_spawn_fewer_workers():
+    assert runner.POOL_FRAMES_PER_WORKER == 16
+    assert [runner.processes_for(n, 2) for n in (1, 2, 15, 16, 40, 5000)] == [1, 1, 1, 2, 2, 2]
+    assert [runner.processes_for(n, 8) for n in (15, 16, 47, 48, 5000)] == [1, 2, 3, 4, 8]
+    assert runner.processes_for(100, 1) == 1
+
+
 def test_llvmpipe_threads_never_oversubscribe():
     assert runner.llvmpipe_threads(1, cores=2) == 2
     assert runner.llvmpipe_threads(2, cores=2) == 1
@@ -156,3 +177,106 @@ def test_same_frame_same_pixels_every_time(tmp_path):
         maker.make(slots[6])  # another frame in between
         digests = {hashlib.sha256(maker.renderer.render(frame).rgb.tobytes()).hexdigest() for _ in range(8)}
     assert len(digests) == 1
+
+
+def _sigint_handler(queue) -> None:
+    import signal as sig
+
+    queue.put(sig.getsignal(sig.SIGINT) == sig.SIG_IGN)
+
+
+def test_workers_ignore_ctrl_c_from_their_first_moment():
+    # A process spawned inside the block ignores SIGINT before any of its code runs (a Ctrl-C to
+    # the process group while a worker still imports must not kill it); outside, nothing changes.
+    import multiprocessing as mp
+    import signal as sig
+
+    ctx = mp.get_context("spawn")
+    before = sig.getsignal(sig.SIGINT)
+    results = []
+    for ignored in (True, False):
+        queue = ctx.Queue()
+        proc = ctx.Process(target=_sigint_handler, args=(queue,))
+        if ignored:
+            with runner._sigint_ignored():
+                proc.start()
+        else:
+            proc.start()
+        results.append(queue.get(timeout=60))
+        proc.join(timeout=60)
+    assert results == [True, False]
+    assert sig.getsignal(sig.SIGINT) == before
+
+
+def test_deferred_signals_wait_for_a_safe_point():
+    """Ctrl-C inside the frame loop is only recorded, and raised where check() is called."""
+    with runner.DeferredSignals() as signals:
+        signal.raise_signal(signal.SIGINT)
+        reached = True  # no KeyboardInterrupt here
+        with pytest.raises(KeyboardInterrupt):
+            signals.check()
+        signals.check()  # handled once
+    assert reached
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt), runner.DeferredSignals():
+        signal.raise_signal(signal.SIGINT)  # not checked before the end: raised on leaving
+
+
+def _tiny_config(out: Path, n: int = 40) -> GeneratorConfig:
+    return GeneratorConfig(n=n, out=out, seed=0, workers=1, persons=(1, 2), width=160, height=90)
+
+
+@pytest.mark.parametrize("stop_after,how", [(2, "stop"), (3, "raise")])
+def test_produce_many_stops_between_frames_with_every_made_frame_written(stop_after, how, tmp_path,
+                                                                           tiny_hashes):
+    """``between`` is called after each frame is made: True stops the sequence there, an
+    exception (a deferred Ctrl-C) ends it; either way the frames made are on disk, whole and as
+    an uninterrupted run writes them, and no frame beyond them was started."""
+    slots = split_schedule(40)[:6]
+    out = tmp_path / how
+    calls = []
+
+    def between():
+        calls.append(1)
+        if len(calls) == stop_after:
+            if how == "raise":
+                raise KeyboardInterrupt
+            return True
+        return None
+
+    with runner.FrameMaker(_tiny_config(out), runner.resolve_specs("all")) as maker:
+        if how == "raise":
+            with pytest.raises(KeyboardInterrupt):
+                list(maker.produce_many(slots, between=between))
+        else:
+            assert [o.index for o in maker.produce_many(slots, between=between)] == [0, 1]
+    written = writer.scan_frames(out)
+    assert len(calls) == stop_after and len(written) == stop_after
+    hashes = hash_tree(out)
+    assert hashes == {k: tiny_hashes[k] for k in hashes}  # whole, and as an uninterrupted run wrote them
+    assert len(hashes) == 4 * stop_after  # rgb, depth, mask, extras: no temporaries left
+    for rec in written:
+        assert writer.verify_frame(writer.frame_paths(out, rec.split, rec.scene_id, rec.frame_id)) == []
+
+
+def test_a_worker_stops_its_chunk_when_asked(tmp_path, monkeypatch):
+    """A pool worker's task ends after the frame it is making once the parent sets the stop
+    event (so Ctrl-C does not wait for whole chunks), and makes nothing once it is set."""
+    import multiprocessing as mp
+
+    stop = mp.get_context("spawn").Event()
+    with runner.FrameMaker(_tiny_config(tmp_path / "d"), runner.resolve_specs("all")) as maker:
+        monkeypatch.setattr(runner, "_worker", {"maker": maker, "stop": stop})  # as _init_worker leaves it
+        made = []
+        real = maker.make
+
+        def make(slot):
+            made.append(slot.index)
+            if len(made) == 2:
+                stop.set()
+            return real(slot)
+
+        maker.make = make
+        assert [o.index for o in runner._work(split_schedule(40)[:6])] == [0, 1]
+        assert made == [0, 1] and runner._work(split_schedule(40)[6:8]) == []
+    assert len(writer.scan_frames(tmp_path / "d")) == 2
