@@ -603,7 +603,8 @@ def run_pose(root: str | os.PathLike, pose: RTMPose, detector: PersonDetector | 
             counts["detector_boxes" if src == "detector" else "prior_boxes"] += 1
         data["persons"] = persons
         data["pose_stage"] = signature
-        write_extras(frame_file(root, "extras", job.split, job.scene_id, job.frame_id, ".json"), data)
+        write_extras(frame_file(root, "extras", job.split, job.scene_id, job.frame_id, ".json"), data,
+                     reseal=True)  # a synthgaze frame stays verifiable (synthgaze check)
         counts["written"] += 1
         counts["persons"] += len(job.slots)
     return counts

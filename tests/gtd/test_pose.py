@@ -35,7 +35,8 @@ from gtd.pose import (
     head_prior_box,
     person_boxes,
 )
-from synthgaze.gfie import read_annotations, read_extras
+from synthgaze.gfie import SEAL_KEY, read_annotations, read_extras
+from synthgaze.writer import check_dataset
 
 sys.path.insert(0, str(Path(__file__).parent))
 from onnx_models import (
@@ -268,14 +269,17 @@ def test_synthgaze_keypoints_are_replaced_only_with_overwrite(synth, models, cap
         # every other key is kept, in its order
         assert [k for k in new if k != "pose_stage"] == list(old)
         for k in old:
-            if k != "persons":
+            if k not in ("persons", SEAL_KEY):
                 assert new[k] == old[k]
+        assert new[SEAL_KEY] != old[SEAL_KEY]  # sealed again over the new content
         for p_new, p_old in zip(new["persons"], old["persons"], strict=True):
             assert {k: v for k, v in p_new.items() if k not in ("keypoints_2d_detected", "pose_box",
                                                                 "pose_box_source")} == \
                 {k: v for k, v in p_old.items() if k != "keypoints_2d_detected"}
     ds = GFIEDataset(synth, "test", DataConfig(head_crop_size=None), train=False)
     assert ds.sample(0)["keypoints_valid"].any()
+    report = check_dataset(synth, progress=False)  # the frames stay verifiable
+    assert report.corrupt == [] and report.n_failures == 0
 
     # a rerun resumes: nothing to do, nothing rewritten
     code, out, _ = _run(["pose", "--root", synth, "--weights", models["const"], "--split", "test"], capsys)
