@@ -1,7 +1,13 @@
 #!/usr/bin/env bash
-# Which device EGL renders on, and the generator's frames/s at 640x360 and at GFIE's 1920x1080.
+# Which device EGL renders on, the generator's frames/s at 640x360 and at GFIE's 1920x1080, and,
+# where CUDA is available to torch, the paper preset's training for a fixed budget.
 #
 #   bash bench/gpu_check.sh [N]        N frames at 640x360 (default 120), N/4 at 1920x1080
+#
+# Training (bench/gpu_train_check.py): with TRAIN_ROOT=DATA (a GFIE-layout folder, e.g. the
+# default 5000-frame dataset) and a CUDA device, the paper's two stages run TRAIN_STEPS steps
+# each (default 200), in float32 and with bf16 + channels-last, and print samples/s and the
+# test metrics; without TRAIN_ROOT or CUDA that part says why it is skipped.
 #
 # On a machine with an NVIDIA GPU the generator renders there by itself (see
 # synthgaze.render.platform.choose_egl_device; EGL_DEVICE_ID or CUDA_VISIBLE_DEVICES choose
@@ -75,3 +81,10 @@ EOF
 done
 echo "== summary (GPU: $GPU)"
 printf '%s\n' "${summary[@]}"
+
+echo "== the paper preset's training on the GPU (bench/gpu_train_check.py)"
+if [ -z "${TRAIN_ROOT:-}" ]; then
+    echo "skipped: set TRAIN_ROOT=DATA (e.g. data/synthgaze from python generate.py --n 5000)"
+else
+    "$PY" bench/gpu_train_check.py --root "$TRAIN_ROOT" --steps "${TRAIN_STEPS:-200}"
+fi

@@ -9,7 +9,8 @@ protocol). The budget is far from the paper's 30 + 50 epochs: the metrics show t
 runs end to end on the GPU, not the paper's accuracy.
 
     python bench/gpu_train_check.py --root data/synthgaze [--steps 200] [--runs RUN_DIR]
-    python bench/gpu_train_check.py --root DATA --device cpu --steps 2   # a dry run without a GPU
+    python bench/gpu_train_check.py --root DATA --device cpu --steps 1 --batch 2 --max-val 4 --max-test 4
+                                                                    # a dry run without a GPU
 
 Without a CUDA device (and without ``--device cpu``) it says so and exits 0. ImageNet weights
 are used when torchvision has them cached (``--pretrained imagenet``); the default ``none``
@@ -47,14 +48,15 @@ def main() -> int:
     ap.add_argument("--root", required=True, help="a GFIE-layout dataset (e.g. python generate.py --n 5000)")
     ap.add_argument("--steps", type=int, default=200, help="optimiser steps per stage (default 200)")
     ap.add_argument("--device", default="cuda", help="cuda (default) or cpu for a dry run")
+    ap.add_argument("--batch", type=int, default=0, help="batch size of both stages (default: the paper's 128 / 32)")
     ap.add_argument("--num-workers", type=int, default=8)
     ap.add_argument("--max-val", type=int, default=256)
     ap.add_argument("--max-test", type=int, default=0, help="test rows evaluated (0 = all)")
     ap.add_argument("--pretrained", default="none", help="imagenet | none | FILE.pth (default none)")
     ap.add_argument("--runs", default="", help="keep the runs here (default: a temporary folder)")
     a = ap.parse_args()
-    if a.steps < 1:
-        ap.error("--steps must be >= 1")
+    if a.steps < 1 or a.batch < 0:
+        ap.error("--steps must be >= 1 and --batch >= 0")
     if a.device.startswith("cuda") and not torch.cuda.is_available():
         print(json.dumps({"gpu": None, "note": "no CUDA device: nothing measured (use --device cpu for a dry run)"}))
         return 0
@@ -63,9 +65,9 @@ def main() -> int:
         runs = Path(a.runs or tmp)
         results = {}
         for name, extra in (("float32", []), ("bf16_channels_last", ["--amp", "bf16", "--channels-last"])):
-            gaze = _train(a.root, runs / name / "gaze", "gaze", a.steps, 128, extra, a)
+            gaze = _train(a.root, runs / name / "gaze", "gaze", a.steps, a.batch or 128, extra, a)
             full_extra = [*extra, "--init-from", str(runs / name / "gaze" / "model.pt")]
-            full = _train(a.root, runs / name / "full", "full", a.steps, 32, full_extra, a)
+            full = _train(a.root, runs / name / "full", "full", a.steps, a.batch or 32, full_extra, a)
             metrics = runs / name / "test.json"
             subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", a.root, "--split", "test",
                             "--predictor", str(runs / name / "full" / "model.pt"), "--out", str(metrics),
