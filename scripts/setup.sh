@@ -4,6 +4,7 @@
 #   bash scripts/setup.sh gtd      # + the gtd pipeline (torch, torchvision)
 #   bash scripts/setup.sh pose     # + the gtd pipeline and the pose stage for real frames (ONNX Runtime)
 #   bash scripts/setup.sh test     # + the gtd pipeline, the pose stage and the test tools
+#   bash scripts/setup.sh ray      # generator + Ray (generate.py --backend ray; adds to what is there)
 # Safe to rerun: it installs only what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,7 +14,8 @@ case "$mode" in
   gtd) extras="[gtd]" ;;
   pose) extras="[gtd,pose]" ;;
   test) extras="[gtd,pose,test]" ;;
-  *) echo "setup.sh: unknown mode '$mode' (use: generate, gtd, pose or test)" >&2; exit 2 ;;
+  ray) extras="[ray]" ;;
+  *) echo "setup.sh: unknown mode '$mode' (use: generate, gtd, pose, test or ray)" >&2; exit 2 ;;
 esac
 
 # Debian/Ubuntu packages: EGL + Mesa (llvmpipe) for headless rendering, OSMesa as the fallback.

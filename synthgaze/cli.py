@@ -19,9 +19,11 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from synthgaze.options import (
+    BACKENDS,
     DEFAULT_OUT,
     DEPTH_FORMATS,
     GL_CHOICES,
+    MAX_WORKERS,
     ConfigError,
     GeneratorConfig,
     available_cores,
@@ -121,6 +123,14 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true",
                    help="delete an existing synthgaze dataset in --out first (needed when its settings "
                         "differ from this run's); other folders are never deleted")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="local: a process pool on this machine (default); ray: Ray tasks on a Ray "
+                        "cluster (pip install 'synthgaze[ray]'), writing into --out, which every node "
+                        "must see (a shared filesystem); the files are the same either way")
+    p.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                   help="with --backend ray: the cluster, 'auto' (the one this node joined with ray "
+                        "start) or its head's HOST:PORT (default: $RAY_ADDRESS, else a new local Ray "
+                        "instance on this machine)")
     p.add_argument("--gl", choices=GL_CHOICES, default=None,
                    help="OpenGL platform for offscreen rendering (default: $SYNTHGAZE_GL, else auto: "
                         "EGL, then OSMesa)")
@@ -174,10 +184,12 @@ def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
     width, height = args.resolution
     return GeneratorConfig(
         n=args.n, out=args.out, seed=args.seed,
-        workers=args.workers if args.workers is not None else available_cores(),
+        workers=(args.workers if args.workers is not None
+                 else MAX_WORKERS if args.backend == "ray" else available_cores()),
         scene=args.scene, persons=tuple(args.persons), width=width, height=height,
         depth_noise=args.depth_noise, depth_format=args.depth_format,
         frames_per_scene=args.frames_per_scene, gl=args.gl or "auto", overwrite=args.overwrite,
+        backend=args.backend, address=args.address,
     )
 
 
@@ -195,6 +207,10 @@ def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, A
     from synthgaze.seeding import SPLITS
 
     config.validate()
+    if config.backend == "ray":
+        from synthgaze.distributed import import_ray
+
+        import_ray()  # a one-line error naming the extra to install
     specs = resolve_specs(config.scene)
     for name, spec in specs.items():
         for split in SPLITS:
@@ -246,9 +262,23 @@ def _generate_inner(argv: Sequence[str], prog: str | None) -> int:
     setup_logging(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
     config = config_from_args(args)
     specs, plan, platform = prepare(config, args.gl)
+    log.debug("OpenGL platform %s; %d scene spec(s): %s", platform, len(specs), ", ".join(specs))
+    connected = False
+    if config.backend == "ray":
+        from synthgaze import distributed
+
+        connected = distributed.connect(config.address)
+    try:
+        return _run_and_report(config, specs, plan, args, prog)
+    finally:
+        if connected:
+            distributed.disconnect()
+
+
+def _run_and_report(config: GeneratorConfig, specs: dict[str, Any], plan: Any, args: argparse.Namespace,
+                    prog: str | None) -> int:
     from synthgaze.runner import GenerationError, run
 
-    log.debug("OpenGL platform %s; %d scene spec(s): %s", platform, len(specs), ", ".join(specs))
     try:
         from tqdm.contrib.logging import logging_redirect_tqdm
 

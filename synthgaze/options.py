@@ -5,8 +5,8 @@ decide what the frames contain; :meth:`GeneratorConfig.identity` returns exactly
 (seed, scene specs, persons, resolution, depth noise and format, frames per scene, split
 shares, attempt bound, format version). The identity is stored in ``manifest.json`` and an
 existing output folder is only resumed or extended by a run with the same identity. The
-number of frames, the output folder, the worker count, the OpenGL platform and verbosity
-change nothing in the files and are not part of it.
+number of frames, the output folder, the worker count, the backend (a local pool or a Ray
+cluster), the OpenGL platform and verbosity change nothing in the files and are not part of it.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ FORMAT_VERSION = 3
 SEALED_FORMAT = 3  # the first format whose extras record and seal their frame's files (2 was never released)
 DEPTH_FORMATS = ("npy", "png16")
 GL_CHOICES = ("auto", "egl", "osmesa")
+BACKENDS = ("local", "ray")
 DEFAULT_OUT = Path("data") / "synthgaze"
 DEFAULT_RESOLUTION = (640, 360)
 
@@ -91,7 +92,8 @@ class GeneratorConfig:
     n: number of frames (frame indices ``0..n-1``).
     out: output folder (GFIE layout, see docs/format.md).
     seed: master seed (>= 0); every random draw derives from (seed, frame index).
-    workers: worker processes; 1 renders in this process.
+    workers: worker processes; 1 renders in this process. With the ``ray`` backend: Ray tasks
+        at once, at most (each takes one of the cluster's CPUs).
     scene: ``"all"`` (every built-in spec, chosen per scene layout), a built-in spec name or
         a path to a spec file.
     persons: (min, max) people per frame, inclusive.
@@ -103,6 +105,10 @@ class GeneratorConfig:
     max_attempts: resamples allowed per frame when its label checks fail.
     gl: OpenGL platform, ``"auto"``, ``"egl"`` or ``"osmesa"``.
     overwrite: replace an existing dataset in ``out``.
+    backend: ``"local"`` (a process pool on this machine) or ``"ray"`` (tasks on a Ray cluster,
+        :mod:`synthgaze.distributed`).
+    address: the Ray cluster (``"auto"`` or ``HOST:PORT``; None: ``$RAY_ADDRESS``, else a new
+        local instance); only with the ``ray`` backend.
     """
 
     n: int
@@ -120,6 +126,8 @@ class GeneratorConfig:
     max_attempts: int = 20
     gl: str = "auto"
     overwrite: bool = False
+    backend: str = "local"
+    address: str | None = None
 
     def validate(self, depth_noise_models: tuple[str, ...] | None = None) -> None:
         """Raise :class:`ConfigError` naming the first invalid setting.
@@ -165,6 +173,12 @@ class GeneratorConfig:
         _int_at_least("max attempts", self.max_attempts, 1)
         if self.gl not in GL_CHOICES:
             raise ConfigError(f"unknown OpenGL platform {self.gl!r}; choose one of {', '.join(GL_CHOICES)}")
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"unknown backend {self.backend!r}; choose one of {', '.join(BACKENDS)}")
+        if self.address is not None and self.backend != "ray":
+            raise ConfigError("--address names a Ray cluster: it needs --backend ray")
+        if self.address is not None and not str(self.address).strip():
+            raise ConfigError("--address must be 'auto' or the head node's HOST:PORT, got an empty string")
         if not str(self.scene).strip():
             raise ConfigError("scene must be 'all', a built-in scene name or a spec file path")
 

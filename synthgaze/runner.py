@@ -701,8 +701,10 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
     ``specs`` from :func:`resolve_specs`, ``plan`` from :func:`writer.plan_output` (see
     :func:`synthgaze.cli.prepare`). Writes ``config.out``; returns the summary.
 
-    progress: show a tqdm bar (frames/s, ETA); renderer: an open Renderer to use when
-    frames are made in this process; on_outcome: called after each frame is written.
+    progress: show a tqdm bar (frames/s of every process or Ray task together, ETA); renderer:
+    an open Renderer to use when frames are made in this process (the local backend);
+    on_outcome: called after each frame is written (with the ``ray`` backend: once its chunk's
+    task has returned).
     """
     from tqdm import tqdm
 
@@ -730,7 +732,14 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
         resume = plan_resume(config, progress=progress and plan.mode == "resume")
         todo, kept, redone = resume.todo, resume.kept, len(resume.broken)
         _log_broken(out, resume.broken)
-        workers = processes_for(len(todo), config.workers)
+        if config.backend == "ray":
+            from synthgaze import distributed
+
+            workers = distributed.task_slots(config, len(todo)) if todo else 1
+            outcomes = distributed.produce_frames(config, specs, todo)
+        else:
+            workers = processes_for(len(todo), config.workers)
+            outcomes = produce_frames(config, specs, todo, renderer)
         if kept or redone:
             log.info("resuming: verified %d frames in %.1f s: kept %d, redoing %d broken; %d of %d to make",
                      kept + redone, resume.seconds, kept, redone, len(todo), config.n)
@@ -738,7 +747,6 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
         t_gen = time.perf_counter()
         bar = tqdm(total=len(todo), unit="frame", desc="generating", disable=not progress or not todo,
                    dynamic_ncols=True, smoothing=0.05)
-        outcomes = produce_frames(config, specs, todo, renderer)
         try:
             for outcome in outcomes:
                 made += 1

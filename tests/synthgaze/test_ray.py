@@ -1,0 +1,108 @@
+"""The Ray backend: byte-identity with the local pool, a killed worker (retried by Ray, or the run
+failing and a rerun resuming) and the one-line error without the extra.
+
+A local Ray instance (``ray.init(num_cpus=2)``) starts once for the module; its sessions go under
+a short temporary ``RAY_TMPDIR`` (Ray's Unix sockets live there). Skipped where Ray is not
+installed (``pip install 'synthgaze[ray]'``), except the missing-extra test.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from synthgaze import distributed, writer
+from synthgaze.runner import GenerationError
+from tests.conftest import TINY_ARGS, hash_tree, make_tiny
+
+REPO = Path(__file__).resolve().parents[2]
+
+try:
+    import ray
+except ImportError:
+    ray = None
+
+needs_ray = pytest.mark.skipif(ray is None, reason="ray is not installed (pip install 'synthgaze[ray]')")
+
+
+@pytest.fixture(scope="module")
+def ray_instance():
+    """A local Ray instance with 2 CPUs for the module's tests."""
+    tmp = tempfile.mkdtemp(prefix="r", dir="/tmp")  # short: Ray's socket paths must stay < 108 bytes
+    old = os.environ.get("RAY_TMPDIR")
+    os.environ["RAY_TMPDIR"] = tmp
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+        if old is None:
+            os.environ.pop("RAY_TMPDIR", None)
+        else:
+            os.environ["RAY_TMPDIR"] = old
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+@needs_ray
+def test_ray_backend_is_byte_identical_to_the_local_pool(ray_instance, tmp_path, tiny_hashes):
+    out = make_tiny(tmp_path / "ray", backend="ray", workers=2)
+    assert hash_tree(out) == tiny_hashes
+    # One task at a time (other chunks, other worker processes): the same bytes again.
+    out1 = make_tiny(tmp_path / "ray1", backend="ray", workers=1)
+    assert hash_tree(out1) == tiny_hashes
+
+
+@needs_ray
+def test_a_killed_worker_is_retried_by_ray_and_leaves_the_same_bytes(ray_instance, tmp_path, tiny_hashes,
+                                                                     monkeypatch):
+    marker = tmp_path / "died"
+    monkeypatch.setattr(distributed, "DIE_AFTER", (2, str(marker)))
+    out = make_tiny(tmp_path / "retried", backend="ray", workers=2)
+    assert marker.exists()  # a worker process did end in a task, after writing 2 of its frames
+    assert hash_tree(out) == tiny_hashes
+
+
+@needs_ray
+def test_a_run_whose_worker_died_past_its_retries_resumes_byte_identical(ray_instance, tmp_path, tiny_hashes,
+                                                                          monkeypatch):
+    marker = tmp_path / "died"
+    monkeypatch.setattr(distributed, "DIE_AFTER", (3, str(marker)))
+    monkeypatch.setattr(distributed, "MAX_RETRIES", 0)
+    out = tmp_path / "resumed"
+    with pytest.raises(GenerationError, match="run the same command again to resume"):
+        make_tiny(out, backend="ray", workers=2)
+    assert marker.exists()
+    kept = len(writer.scan_frames(out))
+    assert 3 <= kept < 40  # the dead task's first frames at least, not the whole run
+    monkeypatch.setattr(distributed, "DIE_AFTER", None)
+    make_tiny(out, backend="ray", workers=2)
+    assert hash_tree(out) == tiny_hashes
+
+
+def test_without_ray_the_backend_is_a_one_line_error(tmp_path):
+    out = tmp_path / "none"
+    code = ("import sys; sys.modules['ray'] = None\n"
+            "from synthgaze.cli import main\n"
+            f"raise SystemExit(main([*{list(TINY_ARGS)!r}, '--out', {str(out)!r}, '--backend', 'ray'], "
+            "prog='generate.py'))\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300,
+                       check=False)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert "pip install 'synthgaze[ray]'" in r.stderr
+    assert not out.exists()
+
+
+def test_address_without_the_ray_backend_is_a_usage_error(tmp_path, capsys):
+    from synthgaze import cli
+
+    code = cli.main([*TINY_ARGS, "--out", str(tmp_path / "x"), "--address", "auto"], prog="generate.py")
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "--backend ray" in err
+    assert not (tmp_path / "x").exists()
