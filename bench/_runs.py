@@ -54,8 +54,13 @@ class Runner:
 
     def evaluate(self, name: str, root: str, predictor: str, split: str = "test",
                  extra: list[str] | None = None) -> dict[str, Any]:
-        """``gtd evaluate``; returns the summary JSON (cached in FOLDER/name.json)."""
+        """``gtd evaluate``; returns the summary JSON, cached in FOLDER/name.json (scored again when the
+        predictor's checkpoint is newer than it)."""
         path = self.folder / f"{name}.json"
+        ckpt = Path(predictor.split(":", 1)[-1])
+        if path.exists() and (not ckpt.exists() or ckpt.stat().st_mtime <= path.stat().st_mtime):
+            self.commands.append({"name": name, "cached": str(path)})
+            return json.loads(path.read_text())  # scored after the checkpoint was last written
         self.run([*GTD, "evaluate", "--root", root, "--split", split, "--predictor", predictor,
                   "--out", str(path), *(extra or [])], name)
         return json.loads(path.read_text())

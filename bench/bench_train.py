@@ -23,7 +23,7 @@ import torch
 from gtd import metrics
 from gtd.data import GFIEDataset, make_loader
 from gtd.models import create_model
-from gtd.train import TrainConfig, data_config_for, losses
+from gtd.train import TrainConfig, data_config_for, losses, resolve
 
 
 def _timeit(fn, steps: int, warmup: int = 2) -> float:
@@ -50,7 +50,7 @@ def main() -> int:
 
     stage = "gaze" if a.model.startswith("gaze_") else "full"
     model = create_model(a.model, pretrained="none")
-    cfg = TrainConfig(root=a.root, out="", stage=stage, model=a.model).resolved()
+    cfg, _ = resolve(TrainConfig(root=a.root, out="", stage=stage, model=a.model))
     ds = GFIEDataset(a.root, "train", data_config_for(model, cfg), train=True)
     opt = torch.optim.Adam(model.parameters(), lr=1e-4, weight_decay=1e-4)
     model.train()
@@ -92,7 +92,9 @@ def main() -> int:
             shapes.setdefault(i, args[0].shape)
         return hook
 
-    hooks = [net.register_forward_pre_hook(recorder(i)) for i, net in enumerate(nets)]
+    # on each backbone's first convolution: the FPN decoder runs the stages one by one, not forward()
+    firsts = [next(m for m in net.modules() if isinstance(m, torch.nn.Conv2d)) for net in nets]
+    hooks = [conv.register_forward_pre_hook(recorder(i)) for i, conv in enumerate(firsts)]
     step(batches[0])
     for h in hooks:
         h.remove()

@@ -92,7 +92,7 @@ def main() -> int:
         for init, extra in (("scratch", []), ("pretrained", ["--init-from", pre])):
             ckpt = r.train(f"{init}_{n}", [*base, *extra])
             m = r.evaluate(f"eval_{init}_{n}", a.target, str(ckpt))
-            rows.append({"init": init, "n": n, "epochs": epochs, **m})
+            rows.append({**m, "test_n": m["n"], "init": init, "n": n, "epochs": epochs})  # n: training rows
     zero = r.evaluate("eval_zero_shot", a.target, pre)
     refs = {k: r.evaluate(f"eval_{k}", a.target, k) for k in ("center", "cone")}
 
