@@ -35,9 +35,19 @@ class CheckpointError(ValueError):
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
     """Write ``payload`` atomically and durably (:func:`synthgaze.gfie.atomic_open`): a kill or a
-    failed save leaves the previous file (or none) and no temporary file."""
-    with atomic_open(path, durable=True) as f:
-        torch.save({"format": FORMAT, "version": VERSION, **payload}, f)
+    failed save leaves the previous file (or none) and no temporary file.
+
+    Raises:
+        OSError: the file cannot be written (e.g. a full disk), naming the path.
+    """
+    try:
+        with atomic_open(path, durable=True) as f:
+            torch.save({"format": FORMAT, "version": VERSION, **payload}, f)
+    except RuntimeError as e:  # torch's zip writer hides the OSError (a full disk) behind its own error
+        cause = e.__context__ or e.__cause__
+        if isinstance(cause, OSError):
+            raise OSError(cause.errno, f"cannot write checkpoint {path}: {cause.strerror}") from e
+        raise
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:

@@ -106,3 +106,29 @@ def test_unknown_data_fields_are_refused(tmp_path):
                                         "data_config": {**dataclasses.asdict(DataConfig()), "from_the_future": 1}})
     with pytest.raises(CheckpointError, match="from_the_future"):
         data_config_of(read_checkpoint(tmp_path / "g.pt"))
+
+
+def test_a_full_disk_keeps_the_previous_file_and_says_so(tmp_path, monkeypatch):
+    """torch's zip writer turns a full disk into a RuntimeError; the save names the file and
+    the cause in one line, the previous checkpoint is intact and no temporary file stays."""
+    torch.manual_seed(0)
+    model = create_model("gaze_posedepth_r18_96", pretrained="none")
+    path = tmp_path / "last.pt"
+    save_checkpoint(path, {**_payload(model), "kind": "gaze", "epoch": 1})
+    before = path.read_bytes()
+    real_save = torch.save
+
+    def full_disk(obj, f, *args, **kwargs):
+        f.write(b"partial bytes")
+        try:
+            raise OSError(28, "No space left on device")
+        except OSError:
+            raise RuntimeError("[enforce fail at inline_container.cc] unexpected pos") from None
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    with pytest.raises(OSError, match="No space left on device") as e:
+        save_checkpoint(path, {**_payload(model), "kind": "gaze", "epoch": 2})
+    monkeypatch.setattr(torch, "save", real_save)
+    assert str(path) in str(e.value) and "\n" not in str(e.value)
+    assert path.read_bytes() == before and read_checkpoint(path)["epoch"] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["last.pt"]
