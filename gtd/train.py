@@ -392,8 +392,28 @@ def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] |
             raise TrainError(f"{out} holds a run with other settings ({shown}); use another --out or --overwrite")
         return resume
     if out.exists() and any(out.iterdir()):
+        if _first_epoch_leftovers(out, cfg):
+            log.info("%s holds the files of this run's first epoch but no last.pt (stopped while writing "
+                     "it): starting the run again", out)
+            return None
         raise TrainError(f"--out {out} is not empty and holds no run; use another folder or --overwrite")
     return None
+
+
+def _first_epoch_leftovers(out: Path, cfg: TrainConfig) -> bool:
+    """Whether ``out`` holds only what this very run writes before its first ``last.pt`` (a
+    stop between ``model.pt`` and ``last.pt`` of epoch 1): run files only, and a ``model.pt``
+    of epoch 1 with the same settings. Anything else is not this run's and is never replaced."""
+    names = {p.name for p in out.iterdir()}
+    if "model.pt" not in names or not names <= {*RUN_FILES, "epoch001.pt"}:
+        return False
+    try:
+        ck = read_checkpoint(out / "model.pt")
+    except CheckpointError:
+        return False
+    old, mine = dict(ck.get("train_config") or {}), dataclasses.asdict(cfg)
+    return int(ck.get("epoch", 0)) == 1 and all(old.get(k) == v for k, v in mine.items()
+                                                if k not in _RUNTIME_FIELDS)
 
 
 def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,

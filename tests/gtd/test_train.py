@@ -108,6 +108,25 @@ def test_run_files_stay_consistent_after_a_kill(gaze_run, tmp_path):
     assert (run / "curves.png").stat().st_size > 0
 
 
+def test_a_stop_before_the_first_last_pt_restarts_the_run(tiny_dataset, tmp_path):
+    """Stopped after epoch 1's model.pt but before its last.pt (a full disk, a kill), the same
+    command starts again and ends where an uninterrupted run ends; another folder's files
+    are never taken for it."""
+    common = {"root": str(tiny_dataset), "stage": "gaze", "epochs": 1, **FAST}
+    train(TrainConfig(out=str(tmp_path / "a"), **common), progress=False)
+    b = tmp_path / "b"
+    train(TrainConfig(out=str(b), **common), progress=False)
+    (b / "last.pt").unlink()
+    (b / "metrics.csv").unlink()
+    train(TrainConfig(out=str(b), **common), progress=False)
+    sa = read_checkpoint(tmp_path / "a" / "last.pt")["state_dict"]
+    sb = read_checkpoint(b / "last.pt")["state_dict"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    (b / "last.pt").unlink()
+    with pytest.raises(TrainError, match="holds no run"):  # other settings: not this run's files
+        train(TrainConfig(out=str(b), **{**common, "lr": 1e-3}), progress=False)
+
+
 def test_overwrite_starts_afresh_without_stale_files(gaze_run, tmp_path):
     cfg, out = gaze_run
     run = tmp_path / "run"
