@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from typing import NoReturn
 
@@ -14,7 +15,7 @@ PROG = "python -m gtd"
 
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
-    from gtd.presets import KEYPOINT_SOURCES, PRESETS, SCHEDULES, VARIANTS
+    from gtd.presets import BATCHNORM_MODES, KEYPOINT_SOURCES, PRESETS, SCHEDULES, VARIANTS
 
     p = sub.add_parser("train", help="train a gaze module or the full pipeline",
                        description="Train on a GFIE-layout folder (synthgaze's output or the real GFIE). "
@@ -35,7 +36,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                         "a full one to fine-tune (e.g. synthgaze -> GFIE; its architecture and data "
                         "configuration are kept); none = end-to-end")
     p.add_argument("--epochs", type=int, default=0, help="default: the preset's")
-    p.add_argument("--batch-size", type=int, default=0, help="default: the preset's")
+    p.add_argument("--batch-size", type=int, default=0,
+                   help="the global batch: under torchrun, all processes together (each takes batch-size / "
+                        "processes of it, so the same flags train the same schedule on any process count); "
+                        "default: the preset's")
     p.add_argument("--lr", type=float, default=0.0, help="peak learning rate (default: the preset's)")
     p.add_argument("--schedule", default="", choices=SCHEDULES, help="learning-rate schedule (default: the preset's)")
     p.add_argument("--weight-decay", type=float, default=-1.0, help="default: the preset's (1e-4)")
@@ -50,6 +54,14 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-blur", action="store_true",
                    help="do not blur the head in the scene image (ablation)")
     p.add_argument("--no-augment", action="store_true", help="no crop/flip/colour/head-box augmentation")
+    p.add_argument("--dropout", type=float, default=-1.0, metavar="P",
+                   help="dropout probability of every dropout layer while training, e.g. 0 for none (a "
+                        "training choice; the model keeps its architecture); default: the model's (0.1)")
+    p.add_argument("--batchnorm", default="batch", choices=BATCHNORM_MODES,
+                   help="what BatchNorm normalises with while training: batch (default; under torchrun "
+                        "each process's own part of the batch), sync (the global batch: SyncBatchNorm, "
+                        "torchrun on GPUs only), frozen (the running statistics, not updated; the same on "
+                        "every process)")
     p.add_argument("--no-heatmap-grad", action="store_true",
                    help="the heatmap loss does not reach the gaze module (a stop-gradient variant of the "
                         "paper's end-to-end coupling; the gaze module learns from its cosine loss only)")
@@ -222,11 +234,12 @@ def _run_train(a: argparse.Namespace) -> int:
                       blur_head=False if a.no_blur else None, heatmap_grad=False if a.no_heatmap_grad else None,
                       augment=not a.no_augment, keypoints=a.keypoints,
                       max_train=a.max_train, max_val=a.max_val, threads=a.threads, device=a.device,
-                      snapshots=a.snapshots)
+                      snapshots=a.snapshots, dropout=a.dropout, batchnorm=a.batchnorm)
     res = train(cfg, overwrite=a.overwrite, progress=not a.quiet)
     last = res["history"][-1] if res["history"] else {}
     shown = {k: round(v, 4) for k, v in last.items() if k.startswith("val_")}
-    print(f"trained {res['config'].model} -> {res['out']}/model.pt; last epoch validation: {shown}")
+    if _torchrun_rank() in (None, 0):
+        print(f"trained {res['config'].model} -> {res['out']}/model.pt; last epoch validation: {shown}")
     return 0
 
 
@@ -337,15 +350,27 @@ def _run_visualize(a: argparse.Namespace) -> int:
     return 0
 
 
+def _torchrun_rank() -> int | None:
+    """This process's rank when torchrun started it, else None (from the environment: no torch import)."""
+    if "TORCHELASTIC_RUN_ID" not in os.environ:
+        return None
+    try:
+        return int(os.environ.get("RANK", "0"))
+    except ValueError:
+        return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    rank = _torchrun_rank()
+    tag = f"[rank {rank}] " if rank else ""  # under torchrun, every rank but 0 says who it is
     try:
         a = parser.parse_args(argv)
     except UsageError as e:
-        print(f"{e} (see --help)", file=sys.stderr)
+        print(f"{tag}{e} (see --help)", file=sys.stderr)
         return 2
-    level = logging.DEBUG if a.verbose else (logging.WARNING if a.quiet else logging.INFO)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    level = logging.DEBUG if a.verbose else (logging.WARNING if a.quiet or rank else logging.INFO)
+    logging.basicConfig(level=level, format=f"{tag}%(levelname)s %(name)s: %(message)s")
     from gtd.checkpoint import CheckpointError
     from gtd.data import DatasetError
     from gtd.train import TrainError
@@ -366,8 +391,8 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(list_models()))
         return 0
     except (TrainError, DatasetError, CheckpointError, ValueError, OSError) as e:
-        print(f"{PROG} {a.command}: error: {' '.join(str(e).split())}", file=sys.stderr)
+        print(f"{tag}{PROG} {a.command}: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"{PROG} {a.command}: interrupted; rerun the same command to resume", file=sys.stderr)
+        print(f"{tag}{PROG} {a.command}: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130

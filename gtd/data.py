@@ -38,7 +38,7 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from tqdm import tqdm
 
 from gtd import transforms as T
@@ -651,12 +651,20 @@ def _worker_init(worker_id: int) -> None:
 
 
 def make_loader(dataset: Dataset, batch_size: int, shuffle: bool, num_workers: int, seed: int,
-                drop_last: bool = False) -> DataLoader:
+                drop_last: bool = False, shard: tuple[int, int] | None = None) -> DataLoader:
     """A DataLoader whose shuffling order comes from a generator seeded with ``seed``.
 
     Workers start fresh each epoch (``persistent_workers=False``) so that a
     :meth:`GFIEDataset.set_epoch` made before iterating reaches them. Given the same seed,
     the sequence of epochs reproduces the same batches whatever ``num_workers``.
+
+    ``shard=(rank, world_size)``: this process's part of a data-parallel epoch, drawn by torch's
+    ``DistributedSampler`` seeded with ``seed``. The global order (``randperm`` of the dataset)
+    is the same for any ``world_size``; rank ``r`` takes its indices ``r, r + world_size, ...``,
+    so with ``batch_size`` per process, step ``s`` of the ranks together covers the same
+    ``world_size * batch_size`` samples as step ``s`` of one process with the whole batch
+    (that order differs from the one of ``shard=None``). The last ``len % world_size``
+    indices of the order are dropped, so that every rank takes the same number of steps.
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -664,6 +672,12 @@ def make_loader(dataset: Dataset, batch_size: int, shuffle: bool, num_workers: i
         raise ValueError(f"num_workers must be >= 0, got {num_workers}")
     gen = torch.Generator()
     gen.manual_seed(int(seed))
-    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=num_workers,
+    sampler = None
+    if shard is not None:
+        rank, world = shard
+        sampler = DistributedSampler(dataset, num_replicas=world, rank=rank, shuffle=shuffle, seed=int(seed),
+                                     drop_last=True)
+    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle if sampler is None else None,
+                      sampler=sampler, num_workers=num_workers,
                       generator=gen, worker_init_fn=_worker_init if num_workers > 0 else None,
                       drop_last=drop_last, persistent_workers=False)

@@ -147,19 +147,26 @@ def evaluate_baseline(kind: str, ds: GFIEDataset, seed: int = 0, max_samples: in
 def evaluate_model(model: nn.Module, ds: GFIEDataset, kind: str, batch_size: int = 32,
                    num_workers: int = 0, max_samples: int = 0, with_auc: bool = True,
                    progress: bool = True, device: str | torch.device = "cpu",
-                   heatmap: str = "model", on_sample: SampleHook | None = None) -> list[dict[str, Any]]:
+                   heatmap: str = "model", on_sample: SampleHook | None = None,
+                   shard: tuple[int, int] | None = None) -> list[dict[str, Any]]:
     """Per-sample metric rows of a model; ``on_sample`` sees each prediction (:data:`SampleHook`).
 
     ``kind`` "full": the whole protocol on the pipeline's heatmap and gaze; "gaze": the raw
     gaze angle only, unless ``heatmap="cone"``: then any model's gaze goes through the whole
     protocol with its field-of-view cone as the heatmap (``cone:RUN`` predictors).
+
+    ``shard=(rank, world_size)``: score only rows ``rank, rank + world_size, ...`` of the first
+    ``max_samples`` (one data-parallel process's part; :mod:`gtd.distributed`).
     """
     if heatmap not in ("model", "cone"):
         raise ValueError(f"heatmap must be 'model' or 'cone', got {heatmap!r}")
     was_training = model.training
     model.eval()
     n = len(ds) if max_samples <= 0 else min(max_samples, len(ds))
-    subset = ds if n == len(ds) else torch.utils.data.Subset(ds, range(n))
+    if shard is not None:
+        subset = torch.utils.data.Subset(ds, range(shard[0], n, shard[1]))
+    else:
+        subset = ds if n == len(ds) else torch.utils.data.Subset(ds, range(n))
     loader = make_loader(subset, batch_size=batch_size, shuffle=False, num_workers=num_workers, seed=0)
     rows: list[dict[str, Any]] = []
     try:

@@ -12,12 +12,17 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-__all__ = ["DEFAULT_KEYPOINTS", "DEFAULT_PRESET", "DEFAULT_VARIANT", "KEYPOINT_SOURCES", "PRESETS", "SCHEDULES",
-           "STAGES", "VARIANTS", "Preset"]
+__all__ = ["BATCHNORM_MODES", "DEFAULT_KEYPOINTS", "DEFAULT_PRESET", "DEFAULT_VARIANT", "KEYPOINT_SOURCES",
+           "PRESETS", "SCHEDULES", "STAGES", "VARIANTS", "Preset"]
 
 STAGES = ("gaze", "full")
 SCHEDULES = ("constant", "cosine")
 KEYPOINT_SOURCES = ("detected", "exact")
+# What BatchNorm layers normalise with while training: "batch", each process's own part of the batch
+# (torch's default; one process: the whole batch); "sync", the global batch of a torchrun run on CUDA
+# (torch.nn.SyncBatchNorm, which does not run on the CPU); "frozen", their running statistics, kept
+# as they are (eval mode; their affine weights still train), the same on every process.
+BATCHNORM_MODES = ("batch", "sync", "frozen")
 
 
 @dataclass(frozen=True)

@@ -41,11 +41,13 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
+from gtd import distributed
 from gtd.checkpoint import CheckpointError, data_config_of, read_checkpoint, save_checkpoint
 from gtd.data import DataConfig, GFIEDataset, make_loader
 from gtd.evaluate import evaluate_model, summarize
 from gtd.models import PretrainedWeightsError, build_from_config, canonical_model_name, create_model
 from gtd.presets import (
+    BATCHNORM_MODES,
     DEFAULT_KEYPOINTS,
     DEFAULT_PRESET,
     DEFAULT_VARIANT,
@@ -98,6 +100,8 @@ class TrainConfig:
     threads: int = 0  # torch CPU threads (0 = torch's default)
     device: str = "auto"
     snapshots: bool = False  # also keep every epoch's weights as epoch{N:03d}.pt (learning curves)
+    dropout: float = -1.0  # < 0 = the model's; else every dropout while training (not the model's config)
+    batchnorm: str = "batch"  # batch | sync | frozen: what BatchNorm normalises with (BATCHNORM_MODES)
 
 
 RUN_FILES = ("last.pt", "model.pt", "metrics.csv", "curves.png")
@@ -184,6 +188,10 @@ def resolve(cfg: TrainConfig) -> tuple[TrainConfig, dict[str, Any] | None]:
         raise TrainError("--lr must be > 0 and --weight-decay, --w-heat, --w-gaze >= 0")
     if out.num_workers < 0 or out.max_train < 0 or out.max_val < 0 or out.threads < 0 or out.seed < 0:
         raise TrainError("--num-workers, --max-train, --max-val, --threads and --seed must be >= 0")
+    if not out.dropout < 1.0:
+        raise TrainError(f"--dropout must be in [0, 1) (or omitted: the model's), got {out.dropout}")
+    if out.batchnorm not in BATCHNORM_MODES:
+        raise TrainError(f"--batchnorm must be one of {', '.join(BATCHNORM_MODES)}, got {out.batchnorm!r}")
     if out.pretrained not in ("imagenet", "none") and not Path(out.pretrained).is_file():
         raise TrainError(f"--pretrained {out.pretrained!r}: no such file (give imagenet, none or a .pth "
                          "state_dict of a torchvision ResNet)")
@@ -332,22 +340,26 @@ def _score(summary: dict[str, float], stage: str) -> float:
     return summary["dist_3d"] if stage == "full" else summary["gaze_angle_deg"]
 
 
-def _rng_state() -> dict[str, Any]:
+def _rng_state(device: torch.device | None = None) -> dict[str, Any]:
     """The global generators' states, as tensors and plain values (``weights_only`` reads them).
 
     gtd draws from generators of its own (augmentation, shuffling), whose states are functions
     of (seed, epoch, index); these global ones drive dropout (torch) and any third-party code.
+    ``device``: a data-parallel process's own device (one GPU per process: only its generator is
+    kept, under ``cuda_device``); None: every visible GPU's (one process).
     """
     _, key, pos, has_gauss, gauss = np.random.get_state()
     state = {"torch": torch.get_rng_state(), "numpy": torch.from_numpy(key.astype(np.int64)),
              "numpy_pos": int(pos), "numpy_gauss": [int(has_gauss), float(gauss)],
              "python": repr(random.getstate())}
-    if torch.cuda.is_available():
+    if device is not None and device.type == "cuda":
+        state["cuda_device"] = torch.cuda.get_rng_state(device)
+    elif device is None and torch.cuda.is_available():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
 
 
-def _set_rng_state(state: Mapping[str, Any]) -> None:
+def _set_rng_state(state: Mapping[str, Any], device: torch.device | None = None) -> None:
     torch.set_rng_state(state["torch"])
     has_gauss, gauss = state["numpy_gauss"]
     np.random.set_state(("MT19937", state["numpy"].numpy().astype(np.uint32), int(state["numpy_pos"]),
@@ -356,6 +368,58 @@ def _set_rng_state(state: Mapping[str, Any]) -> None:
     random.setstate((version, tuple(internal), gauss_next))
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
+    if "cuda_device" in state and device is not None and device.type == "cuda":
+        torch.cuda.set_rng_state(state["cuda_device"], device)
+
+
+# spawn_key stream of the per-rank global seeds of a data-parallel run (apart from any other use of the seed)
+RANK_STREAM = 13
+
+
+def _seed_rank(seed: int, rank: int) -> None:
+    """Seed the global generators of data-parallel rank ``rank`` (its own dropout masks)."""
+    ss = np.random.SeedSequence(seed, spawn_key=(RANK_STREAM, rank))
+    s32 = int(ss.generate_state(1, dtype=np.uint32)[0])
+    torch.manual_seed(s32)
+    np.random.seed(s32)
+    random.seed(s32)
+
+
+def _launch(is_distributed: bool, world_size: int) -> str:
+    return f"{world_size} torchrun process(es)" if is_distributed else "one process without torchrun"
+
+
+def _resume_rng(resume: Mapping[str, Any], d: distributed.Dist, device: torch.device) -> None:
+    """Restore this rank's generators from ``last.pt`` (exact with the launch that wrote it)."""
+    was = (bool(resume.get("distributed", False)), int(resume.get("world_size", 1)))
+    if was != (d.enabled, d.world_size):
+        log.warning("%s was written by %s and this run is %s: it continues from there, but not exactly "
+                    "as the uninterrupted run (the sample order, dropout and BatchNorm statistics depend "
+                    "on the launch)", resume["path"], _launch(*was), _launch(d.enabled, d.world_size))
+    states = resume.get("rng_ranks")
+    if d.enabled and states is not None and d.rank < len(states):
+        _set_rng_state(states[d.rank], device)
+    elif d.is_main:
+        _set_rng_state(resume["rng"], device if d.enabled else None)
+
+
+def set_dropout(model: nn.Module, p: float) -> None:
+    """Set every dropout probability of ``model`` to ``p``: its ``nn.Dropout`` modules and the
+    attention weights' dropout of its ``nn.MultiheadAttention`` layers (a training choice: the
+    model's config keeps its own value, which only matters in training mode)."""
+    for m in model.modules():
+        if isinstance(m, nn.modules.dropout._DropoutNd):
+            m.p = float(p)
+        elif isinstance(m, nn.MultiheadAttention):
+            m.dropout = float(p)
+
+
+def freeze_batchnorm(model: nn.Module) -> None:
+    """Put every BatchNorm layer of ``model`` in eval mode: it normalises with its running
+    statistics and no longer updates them; its affine weights still train."""
+    for m in model.modules():
+        if isinstance(m, nn.modules.batchnorm._BatchNorm):
+            m.eval()
 
 
 def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] | None:
@@ -379,7 +443,8 @@ def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] |
             raise TrainError(f"{e}; use --overwrite to start afresh") from None
         old = dict(resume.get("train_config") or {})
         mine = dataclasses.asdict(cfg)
-        diff = [k for k in mine if k not in _RUNTIME_FIELDS and old.get(k) != mine[k]]
+        defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}  # fields newer than the run
+        diff = [k for k in mine if k not in _RUNTIME_FIELDS and old.get(k, defaults[k]) != mine[k]]
         if diff:
             shown = ", ".join(f"{k} {old.get(k)!r} -> {mine[k]!r}" for k in diff)
             raise TrainError(f"{out} holds a run with other settings ({shown}); use another --out or --overwrite")
@@ -395,13 +460,41 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
 
     ``on_epoch(epoch)`` is called after each epoch's files are written (``epoch`` counts from 1);
     an exception it raises stops the run there, as a kill would.
+
+    Launched by torchrun, every process runs this with the same arguments: DistributedDataParallel
+    over the processes (:mod:`gtd.distributed`), ``cfg.batch_size`` the global batch (each process
+    takes ``batch_size / world_size`` of it), rank 0 alone writing the run folder.
     """
     cfg, init = resolve(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    device = parse_device(cfg.device)
+    d, device = distributed.setup(parse_device(cfg.device))
+    try:
+        return _train(cfg, init, d, device, overwrite, progress and d.is_main, on_epoch)
+    finally:
+        distributed.teardown(d)
+
+
+def _check_distributed(cfg: TrainConfig, d: distributed.Dist, device: torch.device, n_train: int) -> None:
+    """Raise TrainError when the run cannot be split over ``d.world_size`` processes."""
+    if cfg.batch_size % d.world_size:
+        raise TrainError(f"--batch-size {cfg.batch_size} is the global batch (all processes together); it "
+                         f"must be a multiple of the {d.world_size} processes")
+    if n_train < d.world_size:
+        raise TrainError(f"{n_train} training row(s) for {d.world_size} processes: every process needs at "
+                         "least one")
+    if cfg.batchnorm == "sync" and not (d.enabled and device.type == "cuda"):
+        raise TrainError("--batchnorm sync needs torchrun on CUDA devices (torch's SyncBatchNorm does not "
+                         "run on the CPU); use --batchnorm batch or frozen")
+
+
+def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, device: torch.device,
+           overwrite: bool, progress: bool, on_epoch: Callable[[int], None] | None) -> dict[str, Any]:
+    """:func:`train` once the configuration is resolved and this process has joined the run."""
     out = Path(cfg.out)
-    resume = _start_run(out, cfg, overwrite)
+    # Rank 0 alone deletes the files of --overwrite; every rank reads the run folder.
+    resume = _start_run(out, cfg, overwrite) if (d.is_main or not overwrite) else None
+    distributed.barrier(d)
 
     torch.manual_seed(cfg.seed)
     random.seed(cfg.seed)
@@ -410,6 +503,10 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
     if resume is not None:  # the resumed model is the checkpoint's, whatever init_from holds now
         model = build_from_config(resume["model_config"], load_pretrained=False)  # (heatmap_grad included)
         data_cfg = data_config_of(resume)
+    if cfg.dropout >= 0:
+        set_dropout(model, cfg.dropout)
+    if d.enabled:  # the same initial weights on every rank (above); then each rank draws its own dropout
+        _seed_rank(cfg.seed, d.rank)
     train_ds = GFIEDataset(cfg.root, "train", data_cfg, train=True, seed=cfg.seed)
     val_ds = GFIEDataset(cfg.root, "valid", data_cfg, train=False, seed=cfg.seed)
     for ds in (train_ds, val_ds):
@@ -417,9 +514,17 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
             raise TrainError(f"the {ds.split} split of {cfg.root} has no rows ({ds.split}_annotation.txt holds "
                              "a header only); training needs both a train and a valid split")
         ds.preflight(progress=progress)
-    model.to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     train_set = _subset(train_ds, cfg.max_train, cfg.seed)
+    _check_distributed(cfg, d, device, len(train_set))
+    model.to(device)
+    if cfg.batchnorm == "sync":
+        model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    net: nn.Module = model
+    if d.enabled:
+        ids = [device.index] if device.type == "cuda" else None
+        net = nn.parallel.DistributedDataParallel(model, device_ids=ids)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    per_rank = cfg.batch_size // d.world_size
     drop_last = len(train_set) > cfg.batch_size
     steps_per_epoch = len(train_set) // cfg.batch_size if drop_last else 1
     total_steps = steps_per_epoch * cfg.epochs
@@ -434,29 +539,33 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
         opt.load_state_dict(resume["optimizer"])
         sched.load_state_dict(resume["scheduler"])
         start, best, history = int(resume["epoch"]), float(resume["best"]), list(resume["history"])
-        _set_rng_state(resume["rng"])
+        _resume_rng(resume, d, device)
         log.info("resuming %s after epoch %d", out, start)
-    out.mkdir(parents=True, exist_ok=True)
-    if history:  # a kill after last.pt and before the log files: bring them up to date
+    if d.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+    if history and d.is_main:  # a kill after last.pt and before the log files: bring them up to date
         _write_log(out, history)
     kind = "gaze" if cfg.stage == "gaze" else "full"
     payload = {"kind": kind, "model_name": cfg.model, "model_config": dataclasses.asdict(model.config),
                "data_config": dataclasses.asdict(data_cfg), "train_config": dataclasses.asdict(cfg),
-               "torch_version": str(torch.__version__)}
-    log.info("training %s on %d rows (%s), validating on %d; %d epochs, batch %d, %s", cfg.model,
-             len(train_set), cfg.root, len(val_ds), cfg.epochs, cfg.batch_size, device)
+               "torch_version": str(torch.__version__), "world_size": d.world_size, "distributed": d.enabled}
+    log.info("training %s on %d rows (%s), validating on %d; %d epochs, batch %d%s, %s", cfg.model,
+             len(train_set), cfg.root, len(val_ds), cfg.epochs, cfg.batch_size,
+             f" ({d.world_size} processes x {per_rank})" if d.enabled else "", device)
 
     for epoch in range(start, cfg.epochs):
         train_ds.set_epoch(epoch)
-        loader = make_loader(train_set, cfg.batch_size, shuffle=True, num_workers=cfg.num_workers,
-                             seed=cfg.seed + epoch, drop_last=drop_last)
+        loader = make_loader(train_set, per_rank, shuffle=True, num_workers=cfg.num_workers,
+                             seed=cfg.seed + epoch, drop_last=drop_last, shard=d.shard)
         model.train()
+        if cfg.batchnorm == "frozen":
+            freeze_batchnorm(model)
         sums: dict[str, float] = {}
         n_seen, t0 = 0, time.perf_counter()
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, unit="batch")
         for batch in bar:
             batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-            ls = losses(model(batch), batch, cfg)
+            ls = losses(net(batch), batch, cfg)
             opt.zero_grad(set_to_none=True)
             ls["loss"].backward()
             opt.step()
@@ -467,8 +576,15 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
                 sums[k] = sums.get(k, 0.0) + float(v.detach()) * b
             bar.set_postfix(loss=f"{sums['loss'] / n_seen:.4f}")
         secs = time.perf_counter() - t0
-        rows = evaluate_model(model, val_ds, kind, batch_size=cfg.batch_size, num_workers=cfg.num_workers,
-                              max_samples=cfg.max_val, progress=False, device=device)
+        if d.enabled:  # the run's mean losses over all ranks' samples, and rank 0's BatchNorm statistics
+            sums = distributed.sum_over_ranks(d, {**sums, "n_seen": n_seen})
+            n_seen = int(sums.pop("n_seen"))
+            distributed.broadcast_buffers(d, model)
+        rows = evaluate_model(model, val_ds, kind, batch_size=per_rank, num_workers=cfg.num_workers,
+                              max_samples=cfg.max_val, progress=False, device=device, shard=d.shard)
+        if d.enabled:  # every rank scored its own rows: all of them, in row order, on every rank
+            parts = distributed.all_gather(d, rows)
+            rows = sorted((r for part in parts for r in part), key=lambda r: r["index"])
         val = summarize(rows)
         rec = {"epoch": epoch + 1, **{f"train_{k}": v / max(n_seen, 1) for k, v in sums.items()},
                "train_samples_per_s": n_seen / secs, "lr": opt.param_groups[0]["lr"],
@@ -477,17 +593,22 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
         score = _score(val, cfg.stage)
         log.info("epoch %d: %s", epoch + 1, ", ".join(f"{k} {v:.4g}" for k, v in rec.items() if k != "epoch"))
         state = {**payload, "state_dict": model.state_dict(), "epoch": epoch + 1, "history": history}
-        if cfg.snapshots:
+        rng = _rng_state(device if d.enabled else None)
+        rngs = distributed.all_gather(d, rng)  # every rank's generators, for an exact resume
+        if cfg.snapshots and d.is_main:
             save_checkpoint(out / f"epoch{epoch + 1:03d}.pt", {**state, "best": best})
         if score < best:
             best = score
-            save_checkpoint(out / "model.pt", {**state, "best": best})
-        save_checkpoint(out / "last.pt", {**state, "best": best, "optimizer": opt.state_dict(),
-                                          "scheduler": sched.state_dict(), "rng": _rng_state()})
-        _write_log(out, history)
+            if d.is_main:
+                save_checkpoint(out / "model.pt", {**state, "best": best})
+        if d.is_main:
+            save_checkpoint(out / "last.pt", {**state, "best": best, "optimizer": opt.state_dict(),
+                                              "scheduler": sched.state_dict(), "rng": rng,
+                                              **({"rng_ranks": rngs} if d.enabled else {})})
+            _write_log(out, history)
         if on_epoch is not None:
             on_epoch(epoch + 1)
-    if not (out / "model.pt").exists():  # resumed a finished run whose best file was removed
+    if d.is_main and not (out / "model.pt").exists():  # resumed a finished run whose best file was removed
         save_checkpoint(out / "model.pt", {**payload, "state_dict": model.state_dict(),
                                            "epoch": cfg.epochs, "history": history, "best": best})
     return {"out": str(out), "best": best, "history": history, "config": cfg}
