@@ -6,7 +6,9 @@ import argparse
 import json
 import logging
 import os
+import signal
 import sys
+import threading
 from typing import NoReturn
 
 from synthgaze.gfie import atomic_write, write_csv
@@ -225,7 +227,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM while training (torchrun stopping the others when one process failed, a scheduler's
+    stop): handled like Ctrl-C, so that no half-written temporary file stays behind."""
+
+
+def _raise_terminated(signum: int, frame: object) -> NoReturn:
+    raise _Terminated()
+
+
 def _run_train(a: argparse.Namespace) -> int:
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        return _run_train_inner(a)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run_train_inner(a: argparse.Namespace) -> int:
     from gtd.train import TrainConfig, train
 
     cfg = TrainConfig(root=a.root, out=a.out, stage=a.stage, variant=a.variant, preset=a.preset,
@@ -376,6 +398,10 @@ def main(argv: list[str] | None = None) -> int:
     from gtd.data import DatasetError
     from gtd.train import TrainError
 
+    if rank is not None and a.command != "train":
+        print(f"{tag}{PROG} {a.command}: error: only train runs under torchrun (data-parallel); run "
+              f"{PROG} {a.command} as one process", file=sys.stderr)
+        return 2
     try:
         if a.command == "train":
             return _run_train(a)
@@ -394,6 +420,16 @@ def main(argv: list[str] | None = None) -> int:
     except (TrainError, DatasetError, CheckpointError, ValueError, OSError) as e:
         print(f"{tag}{PROG} {a.command}: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"{tag}{PROG} {a.command}: interrupted; rerun the same command to resume", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        how = "terminated" if isinstance(e, _Terminated) else "interrupted"
+        print(f"{tag}{PROG} {a.command}: {how}; rerun the same command to resume", file=sys.stderr)
+        return 143 if isinstance(e, _Terminated) else 130
+    except RuntimeError as e:  # torch.distributed's errors (DistError) are RuntimeErrors; others propagate
+        import torch.distributed as dist
+
+        if not (dist.is_available() and isinstance(e, dist.DistError)):
+            raise
+        print(f"{tag}{PROG} {a.command}: error: another process of the run stopped or cannot be reached "
+              f"({type(e).__name__}: {' '.join(str(e).split())[:200]}); rerun the same command to resume",
+              file=sys.stderr)
+        return 1

@@ -75,14 +75,6 @@ def launched() -> bool:
     return dist.is_available() and dist.is_torchelastic_launched()
 
 
-def env_rank() -> int:
-    """This process's global rank from torchrun's environment (0 without torchrun), for messages."""
-    try:
-        return int(os.environ.get("RANK", "0")) if launched() else 0
-    except ValueError:
-        return 0
-
-
 def setup(device: torch.device) -> tuple[Dist, torch.device]:
     """Join the run when launched by torchrun; returns this process's :class:`Dist` and device.
 
@@ -160,5 +152,5 @@ def broadcast_buffers(d: Dist, model: nn.Module) -> None:
         dist.broadcast(b, src=0)
 
 
-__all__ = ["SINGLE", "Dist", "DistributedError", "all_gather", "barrier", "broadcast_buffers", "env_rank",
+__all__ = ["SINGLE", "Dist", "DistributedError", "all_gather", "barrier", "broadcast_buffers",
            "launched", "setup", "sum_over_ranks", "teardown"]

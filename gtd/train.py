@@ -20,6 +20,10 @@ error that names the difference.
 The run folder holds ``last.pt`` (rerun the same command to resume; the resumed run is
 exactly the uninterrupted one: RNG states are saved too), ``model.pt`` (best validation
 score), ``metrics.csv`` and ``curves.png``.
+
+Under ``torchrun`` the same run is data-parallel (DistributedDataParallel, :mod:`gtd.distributed`):
+``batch_size`` is the global batch, rank 0 alone writes the run folder, validation is scored in
+shards and gathered, and ``last.pt`` keeps every rank's RNG states.
 """
 
 from __future__ import annotations

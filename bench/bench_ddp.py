@@ -1,0 +1,83 @@
+"""Training samples/s with 1 and 2 DistributedDataParallel processes, measured in one run.
+
+Runs the real ``gtd train`` (the same flags, the same global batch) three ways on one machine:
+
+  - one process without torchrun (``python -m gtd train``, ``--threads T``),
+  - ``torchrun --standalone --nproc-per-node 1`` (``--threads T``): what DDP costs alone,
+  - ``torchrun --standalone --nproc-per-node 2`` (``--threads T/2`` each): the same cores split
+    into two processes,
+
+and prints each one's training samples/s (the run's own ``train_samples_per_s`` of its last
+epoch: all processes' samples over rank 0's loop time, start-up and validation excluded) and the
+ratios. On a machine with C cores and T = C, the 2-process run has no more compute than the
+1-process one: its ratio is DDP's overhead (gradient all-reduce, two processes' data loading),
+not a speed-up. The speed-up comes with more devices (K GPUs: ``--device cuda``).
+
+    python bench/bench_ddp.py --root data/synthgaze --out RUNS_DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _runs import GTD, Runner, write_json
+
+TORCHRUN = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
+
+
+def last_epoch(run: Path) -> dict[str, str]:
+    with open(run / "metrics.csv", newline="") as f:
+        return list(csv.DictReader(f))[-1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description="gtd train samples/s with 1 and 2 DDP processes")
+    ap.add_argument("--root", required=True, help="GFIE-layout dataset (e.g. synthgaze output)")
+    ap.add_argument("--out", required=True, help="folder for the runs, their log and bench_ddp.json")
+    ap.add_argument("--preset", default="cpu")
+    ap.add_argument("--stage", default="full", choices=("gaze", "full"))
+    ap.add_argument("--batch-size", type=int, default=16, help="the global batch (a multiple of 2)")
+    ap.add_argument("--max-train", type=int, default=256, help="training rows per epoch")
+    ap.add_argument("--epochs", type=int, default=2, help="the last epoch's figure is kept (the first warms up)")
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 2,
+                    help="torch threads of the 1-process runs; the 2 processes take half each")
+    ap.add_argument("--device", default="cpu", help="cpu, or cuda (the 2-process run then needs 2 GPUs)")
+    a = ap.parse_args()
+    if a.batch_size % 2 or a.threads < 2:
+        sys.exit("bench_ddp.py: --batch-size must be even and --threads >= 2")
+    runner = Runner(Path(a.out))
+    common = ["--root", a.root, "--preset", a.preset, "--stage", a.stage, "--batch-size", str(a.batch_size),
+              "--max-train", str(a.max_train), "--max-val", "16", "--epochs", str(a.epochs),
+              "--device", a.device, "--overwrite"]
+    ways = [
+        ("one process", [*GTD, "train"], a.threads),
+        ("torchrun, 1 process", [*TORCHRUN, "--nproc-per-node", "1", "-m", "gtd", "-q", "train"], a.threads),
+        ("torchrun, 2 processes", [*TORCHRUN, "--nproc-per-node", "2", "-m", "gtd", "-q", "train"],
+         a.threads // 2),
+    ]
+    rows = []
+    for i, (name, cmd, threads) in enumerate(ways):
+        out = runner.folder / f"run{i}"
+        os.environ["OMP_NUM_THREADS"] = str(threads)  # torchrun would set 1
+        wall = runner.run([*cmd, "--out", str(out), *common, "--threads", str(threads)], name)
+        rec = last_epoch(out)
+        rows.append({"way": name, "threads_per_process": threads, "samples_per_s": float(rec["train_samples_per_s"]),
+                     "wall_s": round(wall, 1)})
+    base = rows[0]["samples_per_s"]
+    print(f"gtd train, preset {a.preset}, stage {a.stage}, global batch {a.batch_size}, {a.max_train} rows, "
+          f"{a.device}, {os.cpu_count()} cores; last of {a.epochs} epochs")
+    for r in rows:
+        r["ratio_to_one_process"] = round(r["samples_per_s"] / base, 3)
+        print(f"{r['way']:<24}{r['threads_per_process']:>2} threads each {r['samples_per_s']:8.1f} samples/s"
+              f"  x{r['ratio_to_one_process']:.2f}  (wall {r['wall_s']:.0f} s with start-up and validation)")
+    write_json(runner.folder / "bench_ddp.json", {"args": vars(a), "rows": rows, **runner.info()})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,150 @@
+"""Training under torchrun (two CPU processes, gloo): 2 x b matches 1 x 2b, a run resumes exactly,
+a killed process fails the run and the rerun continues it; only rank 0 writes."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from gtd.checkpoint import read_checkpoint
+
+# 12 training rows, global batch 4: three optimiser steps an epoch; 4 validation rows (2 a process).
+SMALL = ("--stage", "gaze", "--preset", "cpu", "--max-train", "12", "--max-val", "4", "--batch-size", "4",
+         "--threads", "1")
+
+
+def torchrun(nproc: int, root: Path, out: Path, *args: str, wait: bool = True) -> subprocess.Popen | int:
+    """``torchrun --standalone --nproc-per-node nproc -m gtd --quiet train`` as a subprocess (its
+    return code, or the running process with ``wait=False``)."""
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={nproc}",
+           "-m", "gtd", "--quiet", "train", "--root", str(root), "--out", str(out), *SMALL, *args]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    if not wait:
+        return proc
+    text, _ = proc.communicate(timeout=600)
+    if proc.returncode != 0:
+        raise AssertionError(f"torchrun exited {proc.returncode}:\n{text[-3000:]}")
+    return proc.returncode
+
+
+def weights(out: Path) -> dict[str, torch.Tensor]:
+    return read_checkpoint(out / "last.pt")["state_dict"]
+
+
+def max_diff(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> float:
+    """The largest absolute difference between two state dicts' floating-point tensors."""
+    assert a.keys() == b.keys()
+    return max(float((a[k] - b[k]).abs().max()) for k in a if a[k].is_floating_point())
+
+
+# Adam divides each update by the root of its running squared gradient: on the few weights whose
+# gradient is close to zero, the float rounding of a sum in another order (two half-batches
+# averaged by DDP, not one batch) changes the step by a part of the learning rate (5e-4 in the CPU
+# preset). Measured: at most 1e-5 over three steps; a wrong split of the batch moves them by ~1e-4.
+STEP_TOL = 5e-5
+
+
+def val_rows(out: Path) -> list[dict[str, str]]:
+    with open(out / "metrics.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_two_processes_match_one_with_twice_the_batch(tiny_dataset, tmp_path):
+    """Augmentation and dropout off, BatchNorm on its running statistics: the gradients of 2 x 2
+    samples averaged by DDP are those of the 4 samples of one process, step after step."""
+    same = ("--epochs", "1", "--no-augment", "--dropout", "0", "--batchnorm", "frozen")
+    torchrun(1, tiny_dataset, tmp_path / "one", *same)
+    torchrun(2, tiny_dataset, tmp_path / "two", *same)
+    one, two = weights(tmp_path / "one"), weights(tmp_path / "two")
+    start = read_checkpoint(tmp_path / "one" / "last.pt")
+    assert start["world_size"] == 1 and read_checkpoint(tmp_path / "two" / "last.pt")["world_size"] == 2
+    assert start["train_config"]["lr"] == 5e-4
+    assert max_diff(one, two) < STEP_TOL
+    # validation: each process scored 2 of the 4 rows, the gathered summary is one process's
+    a, b = val_rows(tmp_path / "one")[0], val_rows(tmp_path / "two")[0]
+    assert a["val_n"] == b["val_n"] == "4"
+    assert float(a["val_gaze_angle_deg"]) == pytest.approx(float(b["val_gaze_angle_deg"]), abs=1e-3)
+    assert float(a["train_loss"]) == pytest.approx(float(b["train_loss"]), rel=1e-4)
+
+
+def test_batchnorm_per_process_differs_from_one_process(tiny_dataset, tmp_path):
+    """Without --batchnorm frozen each process normalises over its own 2 samples: not one
+    process's 4 (the reason for the option; the test of the equivalence above is not vacuous)."""
+    same = ("--epochs", "1", "--no-augment", "--dropout", "0", "--max-train", "8")
+    torchrun(1, tiny_dataset, tmp_path / "one", *same)
+    torchrun(2, tiny_dataset, tmp_path / "two", *same)
+    one, two = weights(tmp_path / "one"), weights(tmp_path / "two")
+    assert max_diff(one, two) > 4 * STEP_TOL
+
+
+def _rank_pid(launcher: int, rank: int) -> int | None:
+    """The pid of the worker with ``RANK=rank`` among the children of ``launcher`` (Linux /proc)."""
+    for task in Path(f"/proc/{launcher}/task").iterdir():
+        for pid in (task / "children").read_text().split():
+            try:
+                env = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if f"RANK={rank}".encode() in env:
+                return int(pid)
+    return None
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds the workers through /proc")
+def test_killed_process_fails_the_run_and_the_rerun_resumes_exactly(tiny_dataset, tmp_path):
+    """Dropout and augmentation on (their generators are per rank and saved in last.pt). Rank 1 is
+    killed once epoch 1 is written: torchrun fails, the files are whole, and the rerun of the same
+    command ends with the weights of the uninterrupted run, whatever epoch the kill hit."""
+    epochs = ("--epochs", "3")
+    torchrun(2, tiny_dataset, tmp_path / "ref", *epochs)
+    run = tmp_path / "run"
+    proc = torchrun(2, tiny_dataset, run, *epochs, wait=False)
+    try:
+        while not (run / "last.pt").exists() and proc.poll() is None:
+            time.sleep(0.05)
+        pid = _rank_pid(proc.pid, 1)
+        assert pid is not None, "no rank 1 worker while the run was going"
+        os.kill(pid, signal.SIGKILL)
+        text, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode != 0, text[-2000:]
+    done = read_checkpoint(run / "last.pt")["epoch"]
+    assert 1 <= done <= 3
+    assert not [p.name for p in run.iterdir() if p.name.startswith(".")]  # no temporary file left
+    torchrun(2, tiny_dataset, run, *epochs)  # the same command resumes after epoch `done`
+    ref, res = weights(tmp_path / "ref"), weights(run)
+    for k in ref:
+        assert torch.equal(ref[k], res[k]), k
+    assert [r["epoch"] for r in val_rows(run)] == ["1", "2", "3"]
+    assert val_rows(run)[0]["val_gaze_angle_deg"] == val_rows(tmp_path / "ref")[0]["val_gaze_angle_deg"]
+
+
+def test_batch_not_divisible_by_processes_is_one_line(tiny_dataset, tmp_path):
+    proc = torchrun(2, tiny_dataset, tmp_path / "odd", "--epochs", "1", "--batch-size", "5", wait=False)
+    text, _ = proc.communicate(timeout=300)
+    assert proc.returncode != 0
+    assert "python -m gtd train: error: --batch-size 5 is the global batch" in text
+    assert not (tmp_path / "odd").exists()
+
+
+def test_evaluate_under_torchrun_is_refused(tiny_dataset, tmp_path):
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=1", "-m", "gtd",
+           "evaluate", "--root", str(tiny_dataset), "--split", "test", "--predictor", "center",
+           "--out", str(tmp_path / "m.json")]
+    r = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert r.returncode != 0
+    assert "python -m gtd evaluate: error: only train runs under torchrun" in r.stdout + r.stderr
+    assert not (tmp_path / "m.json").exists()
