@@ -106,11 +106,14 @@ class TrainConfig:
     snapshots: bool = False  # also keep every epoch's weights as epoch{N:03d}.pt (learning curves)
     dropout: float = -1.0  # < 0 = the model's; else every dropout while training (not the model's config)
     batchnorm: str = "batch"  # batch | sync | frozen: what BatchNorm normalises with (BATCHNORM_MODES)
+    amp: str = "off"  # mixed precision of the training step: off | bf16 | fp16 (fp16 with a loss scaler)
+    channels_last: bool = False  # NHWC tensors for the convolutions (faster on recent GPUs)
 
 
+AMP_MODES = {"off": None, "bf16": torch.bfloat16, "fp16": torch.float16}
 RUN_FILES = ("last.pt", "model.pt", "metrics.csv", "curves.png")
 # Fields that do not change what a run computes (a resumed run may change them).
-_RUNTIME_FIELDS = ("out", "epochs", "num_workers", "threads", "device", "snapshots")
+_RUNTIME_FIELDS = ("out", "epochs", "num_workers", "threads", "device", "snapshots", "channels_last")
 
 
 def _checkpoint_variant(ck: Mapping[str, Any]) -> str:
@@ -196,6 +199,8 @@ def resolve(cfg: TrainConfig) -> tuple[TrainConfig, dict[str, Any] | None]:
         raise TrainError(f"--dropout must be in [0, 1) (or omitted: the model's), got {out.dropout}")
     if out.batchnorm not in BATCHNORM_MODES:
         raise TrainError(f"--batchnorm must be one of {', '.join(BATCHNORM_MODES)}, got {out.batchnorm!r}")
+    if out.amp not in AMP_MODES:
+        raise TrainError(f"--amp must be one of {', '.join(AMP_MODES)}, got {out.amp!r}")
     if out.pretrained not in ("imagenet", "none") and not Path(out.pretrained).is_file():
         raise TrainError(f"--pretrained {out.pretrained!r}: no such file (give imagenet, none or a .pth "
                          "state_dict of a torchvision ResNet)")
@@ -445,10 +450,11 @@ def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] |
             resume = read_checkpoint(last)
         except CheckpointError as e:
             raise TrainError(f"{e}; use --overwrite to start afresh") from None
-        old = dict(resume.get("train_config") or {})
+        defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)
+                    if f.default is not dataclasses.MISSING}
+        old = {**defaults, **(resume.get("train_config") or {})}  # fields newer than the run: defaults
         mine = dataclasses.asdict(cfg)
-        defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}  # fields newer than the run
-        diff = [k for k in mine if k not in _RUNTIME_FIELDS and old.get(k, defaults[k]) != mine[k]]
+        diff = [k for k in mine if k not in _RUNTIME_FIELDS and old.get(k) != mine[k]]
         if diff:
             shown = ", ".join(f"{k} {old.get(k)!r} -> {mine[k]!r}" for k in diff)
             raise TrainError(f"{out} holds a run with other settings ({shown}); use another --out or --overwrite")
@@ -521,12 +527,17 @@ def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, d
     train_set = _subset(train_ds, cfg.max_train, cfg.seed)
     _check_distributed(cfg, d, device, len(train_set))
     model.to(device)
+    memory_format = torch.channels_last if cfg.channels_last else torch.preserve_format
+    if cfg.channels_last:
+        model.to(memory_format=torch.channels_last)
     if cfg.batchnorm == "sync":
         model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
     net: nn.Module = model
     if d.enabled:
         ids = [device.index] if device.type == "cuda" else None
         net = nn.parallel.DistributedDataParallel(model, device_ids=ids)
+    amp_dtype = AMP_MODES[cfg.amp]
+    scaler = torch.amp.GradScaler(device.type, enabled=cfg.amp == "fp16")
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     per_rank = cfg.batch_size // d.world_size
     drop_last = len(train_set) > cfg.batch_size
@@ -541,6 +552,8 @@ def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, d
     if resume is not None:
         model.load_state_dict(resume["state_dict"])
         opt.load_state_dict(resume["optimizer"])
+        if "scaler" in resume:
+            scaler.load_state_dict(resume["scaler"])
         sched.load_state_dict(resume["scheduler"])
         start, best, history = int(resume["epoch"]), float(resume["best"]), list(resume["history"])
         _resume_rng(resume, d, device)
@@ -568,11 +581,14 @@ def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, d
         n_seen, t0 = 0, time.perf_counter()
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, unit="batch")
         for batch in bar:
-            batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-            ls = losses(net(batch), batch, cfg)
+            batch = {k: v.to(device, non_blocking=True, memory_format=memory_format) if v.dim() == 4
+                     else v.to(device, non_blocking=True) for k, v in batch.items()}
+            with torch.autocast(device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
+                ls = losses(net(batch), batch, cfg)
             opt.zero_grad(set_to_none=True)
-            ls["loss"].backward()
-            opt.step()
+            scaler.scale(ls["loss"]).backward()
+            scaler.step(opt)
+            scaler.update()
             sched.step()
             b = batch["gaze_vec"].shape[0]
             n_seen += b
@@ -608,7 +624,8 @@ def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, d
         if d.is_main:
             save_checkpoint(out / "last.pt", {**state, "best": best, "optimizer": opt.state_dict(),
                                               "scheduler": sched.state_dict(), "rng": rng,
-                                              **({"rng_ranks": rngs} if d.enabled else {})})
+                                              **({"rng_ranks": rngs} if d.enabled else {}),
+                                              **({"scaler": scaler.state_dict()} if scaler.is_enabled() else {})})
             _write_log(out, history)
         if on_epoch is not None:
             on_epoch(epoch + 1)
