@@ -33,7 +33,8 @@ def torchrun(nproc: int, root: Path, out: Path, *args: str, wait: bool = True) -
         return proc
     text, _ = proc.communicate(timeout=600)
     if proc.returncode != 0:
-        raise AssertionError(f"torchrun exited {proc.returncode}:\n{text[-3000:]}")
+        mine = "\n".join(line for line in text.splitlines() if not line.startswith("[rank1]:"))
+        raise AssertionError(f"torchrun exited {proc.returncode}:\n{mine[-4000:]}")
     return proc.returncode
 
 
