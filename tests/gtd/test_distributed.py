@@ -101,6 +101,19 @@ def _rank_pid(launcher: int, rank: int) -> int | None:
     return None
 
 
+def _wait_group_gone(pgid: int, limit_s: float = 300.0) -> None:
+    """Wait until no process of the group ``pgid`` is left (the ranks exit on their own after
+    torchrun's SIGTERM, cleaning their temporary files); SIGKILL what remains after ``limit_s``."""
+    deadline = time.monotonic() + limit_s
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.killpg(pgid, signal.SIGKILL)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds the workers through /proc")
 def test_killed_process_fails_the_run_and_the_rerun_resumes_exactly(tiny_dataset, tmp_path):
     """Dropout and augmentation on (their generators are per rank and saved in last.pt). Rank 1 is
@@ -117,6 +130,7 @@ def test_killed_process_fails_the_run_and_the_rerun_resumes_exactly(tiny_dataset
         assert pid is not None, "no rank 1 worker while the run was going"
         os.kill(pid, signal.SIGKILL)
         text, _ = proc.communicate(timeout=300)
+        _wait_group_gone(proc.pid)  # rank 0 may still be ending (SIGTERM from torchrun) after torchrun
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
