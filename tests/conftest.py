@@ -40,7 +40,7 @@ def make_tiny(out: Path, n: int = 40, workers: int = 1, **overrides) -> Path:
     from synthgaze.options import GeneratorConfig
     from synthgaze.runner import run
 
-    settings = dict(n=n, out=Path(out), seed=0, workers=workers, persons=(1, 2), width=160, height=90)
+    settings = {"n": n, "out": Path(out), "seed": 0, "workers": workers, "persons": (1, 2), "width": 160, "height": 90}
     settings.update(overrides)
     config = GeneratorConfig(**settings)
     specs, plan, _ = prepare(config)
