@@ -13,16 +13,10 @@ ships triton, importing triton after Mesa's llvmpipe has been loaded crashes the
 from __future__ import annotations
 
 import hashlib
-import signal
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-
-# A test run started in the background by a non-interactive shell (`pytest &`, nohup) inherits
-# SIGINT ignored, and so would every process it starts: the Ctrl-C tests need the default back.
-if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
-    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 TINY_ARGS = ("--n", "40", "--seed", "0", "--persons", "1-2", "--resolution", "160x90")
 
