@@ -15,6 +15,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from synthgaze.gfie import creatable_problem
+
 
 def check_output_dir(path: str | os.PathLike, marker: str) -> Path:
     """Validate an output folder before any work: absent, empty, or a previous output.
@@ -69,11 +71,7 @@ def check_output_file(path: str | os.PathLike, flag: str) -> Path:
     p = Path(path)
     if p.is_dir():
         raise ValueError(f"{flag} {p} is a folder; give a file path (e.g. {p / 'metrics.json'})")
-    parent = p.absolute().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise ValueError(f"{flag} {p}: {parent} is a file, not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"{flag} {p}: {parent} is not writable")
+    problem = creatable_problem(p)
+    if problem:
+        raise ValueError(f"{flag} {p}: {problem}")
     return p

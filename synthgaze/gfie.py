@@ -49,6 +49,7 @@ __all__ = [
     "annotation_rows",
     "atomic_open",
     "atomic_write",
+    "creatable_problem",
     "depth_to_png16",
     "digest",
     "file_digest",
@@ -372,6 +373,21 @@ def person_keypoints(extras: dict[str, Any], person_index: int, key: str, where:
 
 
 # --------------------------------------------------------------------------- atomic writes
+
+
+def creatable_problem(path: str | os.PathLike) -> str | None:
+    """Why ``path`` (a file or folder that does not exist yet) could not be created, or None:
+    its nearest existing ancestor must be a writable folder (missing folders between are
+    created later). The reason names that ancestor: "X is a file, not a folder" or "X is not
+    writable"."""
+    parent = Path(path).absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{parent} is a file, not a folder"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"{parent} is not writable"
+    return None
 
 
 def fsync_dir(path: str | os.PathLike) -> None:

@@ -39,6 +39,7 @@ from synthgaze.gfie import (  # noqa: F401  (re-exported: the format's readers a
     annotation_file,
     annotation_rows,
     atomic_write,
+    creatable_problem,
     depth_to_png16,
     digest,
     find_depth,
@@ -582,13 +583,9 @@ def plan_output(out: Path, identity: dict[str, Any], overwrite: bool) -> OutputP
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out} is a file, not a folder")
     if not out.exists():
-        parent = out.absolute().parent
-        while not parent.exists():
-            parent = parent.parent
-        if not parent.is_dir():
-            raise OutputError(f"cannot create --out {out}: {parent} is a file, not a folder")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise OutputError(f"cannot create --out {out}: {parent} is not writable")
+        problem = creatable_problem(out)
+        if problem:
+            raise OutputError(f"cannot create --out {out}: {problem}")
         return OutputPlan(out, "new")
     if not os.access(out, os.W_OK | os.X_OK):
         raise OutputError(f"--out {out} is not writable")
