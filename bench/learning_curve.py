@@ -10,6 +10,10 @@ curve shows the value of more distinct frames rather than of more compute. The f
 every epoch's weights (``--snapshots``), and each snapshot of the largest run is scored on the
 test split, which gives the metrics against training steps as well.
 
+With ``--stage gaze`` only the gaze stage is trained (``--gaze-steps``, every epoch kept) and
+each run is scored as the field-of-view cone of its gaze (``--predictor cone:RUN/model.pt``):
+the curve of the part that maps a body to a gaze direction, at about a fifth of the cost.
+
 Writes RUNS/learning_curve.json, RUNS/learning_curve.md and RUNS/learning_curve.png.
 Rerunning resumes.
 """
@@ -29,7 +33,7 @@ METRICS = (("dist_3d", "3D distance (m)"), ("angle_deg", "angle (deg)"), ("auc",
 GAZE_BATCH, FULL_BATCH = 32, 16  # the CPU preset's
 
 
-def plot(by_size: list[dict], by_step: list[dict], path: Path) -> None:
+def plot(by_size: list[dict], by_step: list[dict], path: Path, stage: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -40,12 +44,12 @@ def plot(by_size: list[dict], by_step: list[dict], path: Path) -> None:
         ax = axes[0, j]
         ax.plot([r["n"] for r in by_size], [r[key] for r in by_size], "o-")
         ax.set_xscale("log")
-        ax.set_xlabel("synthetic training frames")
+        ax.set_xlabel("synthetic training rows")
         ax.set_title(title)
         ax.grid(alpha=0.3)
         ax = axes[1, j]
         ax.plot([r["step"] for r in by_step], [r[key] for r in by_step], "o-")
-        ax.set_xlabel(f"full-stage steps (n = {by_step[0]['n']})" if by_step else "steps")
+        ax.set_xlabel(f"{stage}-stage steps (n = {by_step[0]['n']})" if by_step else "steps")
         ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -59,6 +63,9 @@ def main() -> int:
     ap.add_argument("--sizes", default="1000,3000,10000,30000", help="training rows (comma-separated)")
     ap.add_argument("--gaze-steps", type=int, default=1300, help="gaze-stage optimiser steps per run (batch 32)")
     ap.add_argument("--full-steps", type=int, default=1300, help="full-stage optimiser steps per run (batch 16)")
+    ap.add_argument("--stage", choices=("full", "gaze"), default="full",
+                    help="full: both stages, scored as the pipeline; gaze: the gaze stage alone, "
+                         "scored as its field-of-view cone")
     ap.add_argument("--max-val", type=int, default=200)
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--num-workers", type=int, default=1)
@@ -73,22 +80,30 @@ def main() -> int:
     for n in sizes:
         eg = max(1, math.ceil(a.gaze_steps * GAZE_BATCH / n))
         ef = max(1, math.ceil(a.full_steps * FULL_BATCH / n))
-        gaze = r.train(f"gaze_{n}", [*common, "--stage", "gaze", "--max-train", str(n), "--epochs", str(eg)])
+        gaze_args = [*common, "--stage", "gaze", "--max-train", str(n), "--epochs", str(eg)]
+        if a.stage == "gaze":
+            gaze = r.train(f"gaze_{n}", [*gaze_args, "--snapshots"])
+            m = r.evaluate(f"eval_{n}", a.root, f"cone:{gaze}")
+            by_size.append({**m, "test_rows": m["n"], "n": n, "gaze_epochs": eg})
+            snapshots = [(e, gaze.parent / f"epoch{e:03d}.pt", n, GAZE_BATCH) for e in range(1, eg + 1)]
+            continue
+        gaze = r.train(f"gaze_{n}", gaze_args)
         full = r.train(f"full_{n}", [*common, "--stage", "full", "--max-train", str(n), "--epochs", str(ef),
                                      "--init-from", str(gaze), "--snapshots"])
         m = r.evaluate(f"eval_{n}", a.root, str(full))
-        by_size.append({"n": n, "gaze_epochs": eg, "full_epochs": ef, **m})
-        snapshots = [(e, full.parent / f"epoch{e:03d}.pt", ef, n) for e in range(1, ef + 1)]
+        by_size.append({**m, "test_rows": m["n"], "n": n, "gaze_epochs": eg, "full_epochs": ef})
+        snapshots = [(e, full.parent / f"epoch{e:03d}.pt", n, FULL_BATCH) for e in range(1, ef + 1)]
     by_step = []
-    for e, path, ef, n in snapshots:  # the largest run, epoch by epoch
-        m = r.evaluate(f"eval_{n}_epoch{e:03d}", a.root, str(path))
-        by_step.append({"n": n, "epoch": e, "step": e * (n // FULL_BATCH), **m})
-    table = markdown_table([{"n": x["n"], **x} for x in by_size], [("n", "training frames")])
+    for e, path, n, batch in snapshots:  # the largest run, epoch by epoch
+        predictor = f"cone:{path}" if a.stage == "gaze" else str(path)
+        m = r.evaluate(f"eval_{n}_epoch{e:03d}", a.root, predictor)
+        by_step.append({**m, "test_rows": m["n"], "n": n, "epoch": e, "step": e * max(1, n // batch)})
+    table = markdown_table(by_size, [("n", "training rows")])
     print(table)
     runs = Path(a.runs)
     write_json(runs / "learning_curve.json", {"args": vars(a), "by_size": by_size, "by_step": by_step, **r.info()})
     (runs / "learning_curve.md").write_text(table + "\n")
-    plot(by_size, by_step, runs / "learning_curve.png")
+    plot(by_size, by_step, runs / "learning_curve.png", a.stage)
     return 0
 
 
