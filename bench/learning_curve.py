@@ -3,6 +3,9 @@
     python generate.py --n 36400 --out data/synthgaze_36k --depth-format png16   # 30k training frames
     python bench/learning_curve.py --root data/synthgaze_36k --runs runs/curve --sizes 1000,3000,10000,30000
 
+    python generate.py --n 12500 --out data/synthgaze_12k --depth-format png16   # 10,312 training rows
+    python bench/learning_curve.py --root data/synthgaze_12k --runs runs/curve --stage gaze --sizes 1000,3000,10000
+
 For each size n (``--sizes``: rows of the training split, a seeded subset) the CPU recipe's two
 stages are trained with a fixed budget of optimiser steps (``--gaze-steps`` and
 ``--full-steps``: the epochs per run are ``steps * batch / n``), the same for every n, so the
