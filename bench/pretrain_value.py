@@ -9,7 +9,9 @@
    - **pretrained**: the same run, initialised from the pretrained pipeline (``--init-from``:
      its architecture and data configuration are kept);
    both with the same budget: ``--steps`` optimiser steps of ``--batch-size`` (so the epochs
-   per run are ``steps * batch / n``) and the same validation rows.
+   per run are ``steps * batch / n``) and the same validation rows; the pretrained runs once
+   per peak learning rate of ``--finetune-lr`` (``preset``: the preset's, as for scratch; e.g.
+   ``preset,5e-5`` adds a gentler fine-tune).
 3. Every model is scored on the target's test split with GFIE's protocol, next to the
    pretrained model used as it is (zero-shot) and the Center and cone references.
 
@@ -39,9 +41,9 @@ def plot(rows: list[dict], zero_shot: dict, refs: dict[str, dict], path: Path) -
 
     fig, axes = plt.subplots(1, len(METRICS), figsize=(3.4 * len(METRICS), 3.0))
     for ax, (key, title) in zip(axes, METRICS, strict=True):
-        for init, style in (("scratch", "o-"), ("pretrained", "s-")):
+        for i, init in enumerate(dict.fromkeys(r["init"] for r in rows)):
             pts = sorted((r["n"], r[key]) for r in rows if r["init"] == init)
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], style, label=init)
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "os^vD"[i % 5] + "-", label=init)
         ax.axhline(zero_shot[key], color="grey", ls="--", label="pretrained, zero-shot")
         for name, m in refs.items():
             ax.axhline(m[key], color="black", ls=":", lw=0.8)
@@ -65,6 +67,9 @@ def main() -> int:
     ap.add_argument("--sizes", default="100,300,1000", help="target training rows (comma-separated)")
     ap.add_argument("--steps", type=int, default=400, help="optimiser steps of every target run")
     ap.add_argument("--batch-size", type=int, default=16)
+    ap.add_argument("--finetune-lr", default="preset", metavar="LR[,LR...]",
+                    help="peak learning rates of the pretrained runs, one run each (default: preset, the "
+                         "preset's, as for scratch; e.g. preset,5e-5 adds a gentler fine-tune)")
     ap.add_argument("--max-val", type=int, default=100, help="target validation rows per epoch")
     ap.add_argument("--pretrain-keypoints", default="detected", choices=("detected", "exact"),
                     help="key points of the pretraining (exact = a shift to the target's detector-like ones)")
@@ -75,6 +80,16 @@ def main() -> int:
     sizes = sorted({int(x) for x in a.sizes.split(",") if x.strip()})
     if not sizes or min(sizes) < 1 or a.steps < 1 or a.batch_size < 1:
         ap.error("--sizes must be positive integers, --steps and --batch-size >= 1")
+    lrs: list[float | None] = []
+    for x in (x.strip() for x in a.finetune_lr.split(",")):
+        try:
+            lr = None if x == "preset" else float(x)
+        except ValueError:
+            lr = -1.0
+        if lr is not None and not 0 < lr < 1:
+            ap.error(f"--finetune-lr: {x!r} is neither 'preset' nor a learning rate in (0, 1)")
+        if lr not in lrs:
+            lrs.append(lr)
     r = Runner(Path(a.runs))
     common = ["--threads", str(a.threads), "--num-workers", str(a.num_workers), "--seed", str(a.seed)]
 
@@ -89,9 +104,12 @@ def main() -> int:
         epochs = max(1, math.ceil(a.steps * a.batch_size / n))
         base = ["--root", a.target, "--stage", "full", "--preset", "cpu", "--max-train", str(n),
                 "--max-val", str(a.max_val), "--epochs", str(epochs), "--batch-size", str(a.batch_size), *common]
-        for init, extra in (("scratch", []), ("pretrained", ["--init-from", pre])):
-            ckpt = r.train(f"{init}_{n}", [*base, *extra])
-            m = r.evaluate(f"eval_{init}_{n}", a.target, str(ckpt))
+        todo = [("scratch", "scratch", [])] + [
+            ("pretrained" if lr is None else f"pretrained_lr{lr:g}", "pretrained" if lr is None else f"pretrained, lr {lr:g}",
+             ["--init-from", pre] + ([] if lr is None else ["--lr", f"{lr:g}"])) for lr in lrs]
+        for name, init, extra in todo:
+            ckpt = r.train(f"{name}_{n}", [*base, *extra])
+            m = r.evaluate(f"eval_{name}_{n}", a.target, str(ckpt))
             rows.append({**m, "test_n": m["n"], "init": init, "n": n, "epochs": epochs})  # n: training rows
     zero = r.evaluate("eval_zero_shot", a.target, pre)
     refs = {k: r.evaluate(f"eval_{k}", a.target, k) for k in ("center", "cone")}

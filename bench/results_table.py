@@ -3,6 +3,7 @@
     python generate.py --n 5000
     python bench/results_table.py --root data/synthgaze --runs runs/table
 
+``--rows`` picks some rows (e.g. ``--rows headcrop,e2e``; a cone row brings its pipeline's runs).
 Every row is run through the public CLI (``python -m gtd``), each into its own folder under
 ``--runs``; rerunning skips finished runs (training resumes where it stopped). Learned rows
 are trained with ``--seeds`` seeds (default 0 and 1) and reported as the mean with the
@@ -39,24 +40,26 @@ KEYS = ("dist_3d", "angle_deg", "auc", "dist_2d", "gaze_angle_deg")
 # (label, modalities, privacy, how): how is a reference predictor name, or a dict with the
 # gaze stage to start from (None = end to end) and the full stage's extra options.
 ROWS = [
-    ("Random", "S", "no", "random"),
-    ("Center", "S", "no", "center"),
-    ("Cone of the true gaze (reference)", "D + true gaze", "-", "cone"),
-    ("kp-MLP + its cone (reference)", "UP, D", "yes", "kp-mlp"),
-    ("Head crop (GFIE baseline), end-to-end", "H, S, D", "no",
+    ("random", "Random", "S", "no", "random"),
+    ("center", "Center", "S", "no", "center"),
+    ("cone", "Cone of the true gaze (reference)", "D + true gaze", "-", "cone"),
+    ("kp-mlp", "kp-MLP + its cone (reference)", "UP, D", "yes", "kp-mlp"),
+    ("headcrop", "Head crop (GFIE baseline), end-to-end", "H, S, D", "no",
      {"gaze": None, "full": ["--variant", "headcrop", "--no-blur"]}),
-    ("Ours, multi-stage", "UP, D, S (blurred)", "yes", {"gaze": "upper", "full": ["--variant", "posedepth"]}),
-    ("Cone of ours (multi-stage)'s gaze", "UP, D", "yes", {"cone_of": 5}),
-    ("Ours, end-to-end", "UP, D, S (blurred)", "yes",
+    ("ours", "Ours, multi-stage", "UP, D, S (blurred)", "yes",
+     {"gaze": "upper", "full": ["--variant", "posedepth"]}),
+    ("cone-ours", "Cone of ours (multi-stage)'s gaze", "UP, D", "yes", {"cone_of": 5}),
+    ("e2e", "Ours, end-to-end", "UP, D, S (blurred)", "yes",
      {"gaze": None, "full": ["--variant", "posedepth", "--heatmap-grad", "on"]}),
-    ("Ours, end-to-end, stop-gradient", "UP, D, S (blurred)", "yes",
+    ("e2e-stopgrad", "Ours, end-to-end, stop-gradient", "UP, D, S (blurred)", "yes",
      {"gaze": None, "full": ["--variant", "posedepth", "--heatmap-grad", "off"]}),
-    ("Ablation: full body (17 joints), multi-stage", "P, D, S (blurred)", "yes",
+    ("ablation-17", "Ablation: full body (17 joints), multi-stage", "P, D, S (blurred)", "yes",
      {"gaze": "full", "full": ["--variant", "posedepth_full"]}),
-    ("Ablation: no blur, multi-stage", "UP, D, S", "no",
+    ("ablation-noblur", "Ablation: no blur, multi-stage", "UP, D, S", "no",
      {"gaze": "upper", "full": ["--variant", "posedepth", "--no-blur"]}),
-    ("Oracle (true gaze and heatmap)", "-", "-", "oracle"),
+    ("oracle", "Oracle (true gaze and heatmap)", "-", "-", "oracle"),
 ]
+ROW_IDS = [r[0] for r in ROWS]
 GAZE_RUNS = {"upper": ["--variant", "posedepth"], "full": ["--variant", "posedepth_full"]}
 
 
@@ -75,15 +78,27 @@ def main() -> int:
     ap.add_argument("--split", default="test")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
     ap.add_argument("--num-workers", type=int, default=1)
+    ap.add_argument("--rows", default="all",
+                    help=f"comma-separated rows to run and print (default all): {', '.join(ROW_IDS)}")
     ap.add_argument("--extra", default="", help="more train options for every run, e.g. '--max-train 800'")
     a = ap.parse_args()
     seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
+    if not seeds:
+        ap.error("--seeds: give at least one seed")
+    wanted = ROW_IDS if a.rows == "all" else [x.strip() for x in a.rows.split(",") if x.strip()]
+    unknown = [x for x in wanted if x not in ROW_IDS]
+    if unknown or not wanted:
+        ap.error(f"--rows: unknown row {', '.join(unknown) or '(none given)'}; choose from {', '.join(ROW_IDS)}")
     r = Runner(Path(a.runs))
     common = ["--root", a.root, "--preset", a.preset, "--threads", str(a.threads), "--num-workers",
               str(a.num_workers), *a.extra.split()]
 
     results, per_seed = [], {}
-    for i, (label, modalities, private, how) in enumerate(ROWS):
+    for i, (row_id, label, modalities, private, how) in enumerate(ROWS):
+        needed = row_id in wanted or any(  # a cone row needs its pipeline's runs
+            isinstance(h, dict) and h.get("cone_of") == i for rid, *_, h in ROWS if rid in wanted)
+        if not needed:
+            continue
         runs = []
         if isinstance(how, str):
             runs.append(r.evaluate(f"eval_{i}", a.root, how, a.split, ["--threads", str(a.threads)]))
@@ -101,7 +116,9 @@ def main() -> int:
                 ckpt = r.train(f"full_{i}_seed{s}", [*common, *extra])
                 per_seed[(i, s)] = ckpt
                 runs.append(r.evaluate(f"eval_{i}_seed{s}", a.root, str(ckpt), a.split))
-        row = {"method": label, "modalities": modalities, "privacy": private, "n": runs[0]["n"],
+        if row_id not in wanted:
+            continue
+        row = {"row": row_id, "method": label, "modalities": modalities, "privacy": private, "n": runs[0]["n"],
                "seeds": len(runs), "runs": runs}
         for k in KEYS:
             vals = [x[k] for x in runs if k in x]

@@ -60,6 +60,18 @@ def test_scenes_dir_is_beside_the_package() -> None:
     assert (config.scenes_dir() / "office.yaml").is_file()
 
 
+def test_the_benches_shifted_spec_differs_from_its_family_only_in_the_camera() -> None:
+    # bench/pretrain_value.py's documented target: the living room from near the ceiling
+    base = load_scene_spec("living_room")
+    high = load_scene_spec(str(config.scenes_dir().parent / "bench" / "scenes" / "living_room_high_camera.yaml"))
+    assert high.name == "living_room_high_camera"
+    assert high.camera.height == (2.0, 2.4) and high.camera.tilt_deg == (25.0, 40.0)
+    assert base.camera.height[1] < high.camera.height[0] and base.camera.tilt_deg[1] <= high.camera.tilt_deg[0]
+    assert high.camera.height[1] < base.room.height[0]  # below the lowest ceiling
+    for part in ("room", "lighting", "persons", "furniture", "objects"):
+        assert getattr(high, part) == getattr(base, part), part
+
+
 def test_spec_is_hashable_and_picklable() -> None:
     spec = load_scene_spec("office")
     assert hash(spec) == hash(load_scene_spec("office"))
