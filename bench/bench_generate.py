@@ -60,7 +60,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from synthgaze import writer
-from synthgaze.camera import Intrinsics
 from synthgaze.options import GeneratorConfig, available_cores
 from synthgaze.runner import (
     POOL_FRAMES_PER_WORKER,
@@ -107,7 +106,7 @@ def _bare_worker(config: GeneratorConfig, specs: dict, indices: list[int], lp_th
     from synthgaze.render import Renderer
     from synthgaze.sampler import SamplingError, sample_frame
 
-    k = Intrinsics.kinect(config.width, config.height)
+    k = config.camera()
     slots = split_schedule(config.n, config.shares, config.frames_per_scene)
     names = list(specs)
     frames = []
@@ -320,7 +319,7 @@ def warm_sampling(config: GeneratorConfig, specs: dict, frames: int = 12) -> flo
     from synthgaze.seeding import Slot, identity_pool
 
     spec = load_scene_spec("office")
-    k = Intrinsics.kinect(config.width, config.height)
+    k = config.camera()
     slots = [Slot(i, "train", i, 4, 12, i) for i in range(frames)]  # train scene 12 (layout index 4)
     scene_layout(spec, config.seed, 12, k)
     for pid in identity_pool("train", spec.pool_size("train")):

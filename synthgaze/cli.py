@@ -27,6 +27,8 @@ from synthgaze.options import (
     ConfigError,
     GeneratorConfig,
     available_cores,
+    intrinsics_for_hfov,
+    parse_intrinsics,
     parse_persons,
     parse_resolution,
 )
@@ -111,6 +113,13 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="people per frame: a count (2) or an inclusive range (1-3) (default: 1)")
     p.add_argument("--resolution", type=_typed(parse_resolution), default=(640, 360), metavar="WxH",
                    help="image size in pixels, even width and height (default: 640x360; GFIE: 1920x1080)")
+    p.add_argument("--intrinsics", type=_typed(parse_intrinsics), default=None, metavar="FX,FY,CX,CY|FILE",
+                   help="the camera's pinhole in pixels at --resolution, or a CameraKinect.npy file "
+                        "(default: the Azure Kinect colour camera's, scaled to --resolution, as GFIE's); "
+                        "written to CameraKinect.npy")
+    p.add_argument("--hfov", type=float, default=None, metavar="DEG",
+                   help="instead of --intrinsics: a camera of this horizontal field of view in degrees, "
+                        "square pixels, principal point at the centre (the default camera's: 92.9)")
     p.add_argument("--depth-noise", type=_depth_model, choices=tuple(DEPTH_MODELS),
                    default=DEFAULT_DEPTH_MODEL,
                    help=f"depth sensor model ({models}) (default: {DEFAULT_DEPTH_MODEL})")
@@ -182,6 +191,11 @@ def setup_logging(level: int) -> None:
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
     """The :class:`GeneratorConfig` of parsed ``generate`` arguments (not yet validated)."""
     width, height = args.resolution
+    intrinsics = args.intrinsics
+    if args.hfov is not None:
+        if intrinsics is not None:
+            raise UsageError("give the camera as --intrinsics or as --hfov, not both")
+        intrinsics = intrinsics_for_hfov(args.hfov, width, height)
     return GeneratorConfig(
         n=args.n, out=args.out, seed=args.seed,
         workers=(args.workers if args.workers is not None
@@ -189,7 +203,7 @@ def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
         scene=args.scene, persons=tuple(args.persons), width=width, height=height,
         depth_noise=args.depth_noise, depth_format=args.depth_format,
         frames_per_scene=args.frames_per_scene, gl=args.gl or "auto", overwrite=args.overwrite,
-        backend=args.backend, address=args.address,
+        backend=args.backend, address=args.address, intrinsics=intrinsics,
     )
 
 

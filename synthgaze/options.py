@@ -2,8 +2,8 @@
 
 :class:`GeneratorConfig` holds every setting of a ``generate.py`` run. Only some of them
 decide what the frames contain; :meth:`GeneratorConfig.identity` returns exactly those
-(seed, scene specs, persons, resolution, depth noise and format, frames per scene, split
-shares, attempt bound, format version). The identity is stored in ``manifest.json`` and an
+(seed, scene specs, persons, resolution, camera intrinsics when not the default Kinect's,
+depth noise and format, frames per scene, split shares, attempt bound, format version). The identity is stored in ``manifest.json`` and an
 existing output folder is only resumed or extended by a run with the same identity. The
 number of frames, the output folder, the worker count, the backend (a local pool or a Ray
 cluster), the OpenGL platform and verbosity change nothing in the files and are not part of it.
@@ -14,12 +14,14 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from synthgaze.camera import Intrinsics
 from synthgaze.seeding import DEFAULT_SHARES
 from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
@@ -39,6 +41,7 @@ MIN_SIDE = 32
 MAX_WIDTH, MAX_HEIGHT = 3840, 2160
 MAX_FRAMES_PER_SCENE = 9999  # frame numbers are written with 4 digits (GFIE's layout)
 MAX_WORKERS = 256
+FOV_RANGE_DEG = (30.0, 140.0)  # fields of view --intrinsics / --hfov may give, each axis
 
 
 class ConfigError(ValueError):
@@ -69,6 +72,48 @@ def parse_persons(text: str) -> tuple[int, int]:
     lo = int(m.group(1))
     hi = int(m.group(2)) if m.group(2) is not None else lo
     return lo, hi
+
+
+def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
+    """``"fx,fy,cx,cy"`` (pixels, at the output resolution) or the path of a
+    ``CameraKinect.npy``-style file (4 numbers, or a 3x3 K) -> ``(fx, fy, cx, cy)``.
+    Raises :class:`ConfigError`; the numbers are checked against the image size by
+    :meth:`GeneratorConfig.validate`."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) == 4:
+        try:
+            k = tuple(float(p) for p in parts)
+        except ValueError:
+            raise ConfigError(f"intrinsics must be fx,fy,cx,cy in pixels or a CameraKinect.npy file, "
+                              f"got {text!r}") from None
+        return k[0], k[1], k[2], k[3]
+    if not Path(text).is_file():
+        raise ConfigError(f"intrinsics {text!r} are neither fx,fy,cx,cy (pixels) nor an existing .npy file")
+    from synthgaze.gfie import DatasetError, read_intrinsics
+
+    try:
+        v = read_intrinsics(text)
+    except DatasetError as e:
+        raise ConfigError(f"intrinsics: {e}") from None
+    return float(v[0]), float(v[1]), float(v[2]), float(v[3])
+
+
+def intrinsics_for_hfov(hfov_deg: float, width: int, height: int) -> tuple[float, float, float, float]:
+    """A pinhole of horizontal field of view ``hfov_deg`` with square pixels and the principal
+    point at the image centre: ``(fx, fy, cx, cy)`` for ``width`` x ``height``. Raises
+    :class:`ConfigError` unless the angle is a finite number of degrees."""
+    if not math.isfinite(hfov_deg) or not 0.0 < hfov_deg < 180.0:
+        raise ConfigError(f"horizontal field of view must be in degrees, between 0 and 180, got {hfov_deg}")
+    f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+    return f, f, width / 2.0, height / 2.0
+
+
+def fields_of_view(k: tuple[float, float, float, float], width: int, height: int) -> tuple[float, float]:
+    """(horizontal, vertical) field of view in degrees of intrinsics ``k`` for that image size."""
+    fx, fy, cx, cy = k
+    h = math.degrees(math.atan2(cx, fx) + math.atan2(width - cx, fx))
+    v = math.degrees(math.atan2(cy, fy) + math.atan2(height - cy, fy))
+    return h, v
 
 
 def spec_digest(spec: Any) -> str:
@@ -109,6 +154,8 @@ class GeneratorConfig:
         :mod:`synthgaze.distributed`).
     address: the Ray cluster (``"auto"`` or ``HOST:PORT``; None: ``$RAY_ADDRESS``, else a new
         local instance); only with the ``ray`` backend.
+    intrinsics: the camera's ``(fx, fy, cx, cy)`` in pixels at ``width`` x ``height``; None
+        (default): the Azure Kinect's colour camera scaled to the resolution, as GFIE's.
     """
 
     n: int
@@ -128,6 +175,14 @@ class GeneratorConfig:
     overwrite: bool = False
     backend: str = "local"
     address: str | None = None
+    intrinsics: tuple[float, float, float, float] | None = None
+
+    def camera(self) -> Intrinsics:
+        """The pinhole every frame is rendered with (see ``intrinsics``)."""
+        if self.intrinsics is None:
+            return Intrinsics.kinect(self.width, self.height)
+        fx, fy, cx, cy = (float(v) for v in self.intrinsics)
+        return Intrinsics(fx, fy, cx, cy, int(self.width), int(self.height))
 
     def validate(self, depth_noise_models: tuple[str, ...] | None = None) -> None:
         """Raise :class:`ConfigError` naming the first invalid setting.
@@ -181,13 +236,33 @@ class GeneratorConfig:
             raise ConfigError("--address must be 'auto' or the head node's HOST:PORT, got an empty string")
         if not str(self.scene).strip():
             raise ConfigError("scene must be 'all', a built-in scene name or a spec file path")
+        if self.intrinsics is not None:
+            self._validate_intrinsics()
+
+    def _validate_intrinsics(self) -> None:
+        k = tuple(self.intrinsics or ())
+        if len(k) != 4 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in k):
+            raise ConfigError(f"intrinsics must be 4 finite numbers fx,fy,cx,cy, got {list(k)}")
+        fx, fy, cx, cy = (float(v) for v in k)
+        if fx <= 0 or fy <= 0:
+            raise ConfigError(f"intrinsics: fx and fy must be > 0 pixels, got {fx:g}, {fy:g}")
+        if not (0 < cx < self.width and 0 < cy < self.height):
+            raise ConfigError(f"intrinsics: the principal point ({cx:g}, {cy:g}) must lie inside the "
+                              f"{self.width}x{self.height} image (they are pixels at --resolution)")
+        lo, hi = FOV_RANGE_DEG
+        for axis, fov in zip(("horizontal", "vertical"), fields_of_view((fx, fy, cx, cy), self.width, self.height),
+                             strict=True):
+            if not lo <= fov <= hi:
+                raise ConfigError(f"intrinsics give a {axis} field of view of {fov:.1f} deg at "
+                                  f"{self.width}x{self.height}; synthgaze renders {lo:g} to {hi:g} deg "
+                                  "(are they pixels at --resolution?)")
 
     def identity(self, specs: dict[str, Any]) -> dict[str, Any]:
         """The settings that decide the content of every frame (JSON-serialisable, sorted).
 
         specs: the resolved scene specs, ``{name: SceneSpec}`` in the order frames pick them.
         """
-        return {
+        identity = {
             "format_version": FORMAT_VERSION,
             "seed": int(self.seed),
             "scene": "all" if self.scene == "all" else next(iter(specs)),
@@ -200,6 +275,9 @@ class GeneratorConfig:
             "split_shares": [float(s) for s in self.shares],
             "max_attempts": int(self.max_attempts),
         }
+        if self.intrinsics is not None:  # absent for the default camera: older folders keep their identity
+            identity["intrinsics"] = [float(v) for v in self.intrinsics]
+        return identity
 
 
 def describe_difference(stored: dict[str, Any], current: dict[str, Any]) -> list[str]:

@@ -53,7 +53,6 @@ from typing import Any, Self
 import numpy as np
 
 from synthgaze import writer
-from synthgaze.camera import Intrinsics
 from synthgaze.options import GeneratorConfig, available_cores
 from synthgaze.seeding import SPLITS, Slot, sensor_rng, split_schedule
 
@@ -155,7 +154,7 @@ class FrameMaker:
         self.config = config
         self.specs = dict(specs)
         self.names = list(self.specs)
-        self.intrinsics = Intrinsics.kinect(config.width, config.height)
+        self.intrinsics = config.camera()
         self._own_renderer = renderer is None
         gl = None if config.gl == "auto" else config.gl
         self.renderer = renderer if renderer is not None else Renderer(config.width, config.height, gl)
@@ -713,7 +712,7 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
     t_start = time.perf_counter()
     out = Path(config.out)
     identity = config.identity(specs)
-    intrinsics = Intrinsics.kinect(config.width, config.height).as_gfie()
+    intrinsics = config.camera().as_gfie()
     versions = package_versions()
     if plan.stored_versions and plan.stored_versions != versions:
         changed = sorted(k for k in set(versions) | set(plan.stored_versions)

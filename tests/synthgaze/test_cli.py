@@ -58,6 +58,12 @@ BAD = [
     (["--n", "5", "--scene", "{dir}/broken.yaml"], "malformed YAML"),
     (["--n", "5", "--scene", "{dir}/invalid.yaml"], "invalid.yaml"),
     (["--n", "5", "--gl", "vulkan"], "invalid choice"),
+    (["--n", "5", "--intrinsics", "500,500,320"], "neither fx,fy,cx,cy (pixels) nor an existing .npy file"),
+    (["--n", "5", "--intrinsics", "500,500,900,180"], "principal point (900, 180) must lie inside the 640x360"),
+    (["--n", "5", "--intrinsics", "{dir}/a_file"], "cannot read"),
+    (["--n", "5", "--hfov", "200"], "between 0 and 180"),
+    (["--n", "5", "--hfov", "20"], "horizontal field of view of 20.0 deg"),
+    (["--n", "5", "--hfov", "60", "--intrinsics", "500,500,320,180"], "not both"),
     (["--n", "5", "--bogus"], "unrecognized arguments"),
 ]
 
@@ -139,6 +145,28 @@ def test_other_settings_are_refused_then_overwritten(tmp_path, tiny_dataset, tin
     assert len(writer.scan_frames(out)) == 3
     assert writer.read_manifest(out)["config"]["seed"] == 7
     assert "made 3 frames" in stdout
+
+
+def test_another_camera_is_rendered_recorded_and_checked(tmp_path, capsys):
+    out = tmp_path / "narrow"
+    code, _, err = _run(["--n", "4", "--resolution", "160x90", "--hfov", "60", "--workers", "1", "--out", out],
+                        capsys)
+    assert code == 0, err
+    f = 80.0 / np.tan(np.radians(30.0))  # the half width over tan(hfov / 2)
+    k = np.load(out / "CameraKinect.npy")
+    assert k == pytest.approx([f, f, 80.0, 45.0])
+    assert writer.read_manifest(out)["config"]["intrinsics"] == pytest.approx([f, f, 80.0, 45.0])
+    # the labels agree with the pixels under that camera (the check reads CameraKinect.npy)
+    assert cli.main(["check", str(out), "-q"], prog="synthgaze") == 0, capsys.readouterr().out
+    capsys.readouterr()
+    before = hash_tree(out)
+    code, _, err = _run(["--n", "4", "--resolution", "160x90", "--workers", "1", "--out", out], capsys)
+    assert code == 2 and err.count("\n") == 1 and "intrinsics" in err, err  # the Kinect default differs
+    assert hash_tree(out) == before
+    code, _, err = _run(["--n", "4", "--resolution", "160x90", "--workers", "1", "--out", out,
+                         "--intrinsics", str(out / "CameraKinect.npy")], capsys)
+    assert code == 0, err  # the same camera given as its file resumes
+    assert hash_tree(out) == before
 
 
 def test_rerun_resumes_and_summarises(tmp_path, tiny_dataset, tiny_hashes, capsys):

@@ -16,6 +16,9 @@ from synthgaze.options import (
     GeneratorConfig,
     available_cores,
     describe_difference,
+    fields_of_view,
+    intrinsics_for_hfov,
+    parse_intrinsics,
     parse_persons,
     parse_resolution,
     spec_digest,
@@ -58,7 +61,42 @@ BAD = [
     ({"max_attempts": 0}, "max attempts must be >= 1"),
     ({"gl": "vulkan"}, "unknown OpenGL platform 'vulkan'"),
     ({"scene": "  "}, "scene must be"),
+    ({"intrinsics": (500.0, 500.0, 320.0)}, "4 finite numbers"),
+    ({"intrinsics": (500.0, float("nan"), 320.0, 180.0)}, "4 finite numbers"),
+    ({"intrinsics": (0.0, 500.0, 320.0, 180.0)}, "fx and fy must be > 0"),
+    ({"intrinsics": (500.0, 500.0, 700.0, 180.0)}, "principal point (700, 180) must lie inside the 640x360"),
+    ({"intrinsics": (80.0, 300.0, 320.0, 180.0)}, "horizontal field of view of 151.9 deg at 640x360"),
+    ({"intrinsics": (2000.0, 2000.0, 320.0, 180.0)}, "horizontal field of view of 18.2 deg"),
 ]
+
+
+def test_intrinsics_parsers(tmp_path: Path) -> None:
+    import numpy as np
+
+    assert parse_intrinsics("500, 501,320,180.5") == (500.0, 501.0, 320.0, 180.5)
+    np.save(tmp_path / "k.npy", np.array([400.0, 400.0, 320.0, 180.0]))
+    np.save(tmp_path / "K.npy", np.array([[400.0, 0, 321.0], [0, 401.0, 181.0], [0, 0, 1]]))
+    assert parse_intrinsics(str(tmp_path / "k.npy")) == (400.0, 400.0, 320.0, 180.0)
+    assert parse_intrinsics(str(tmp_path / "K.npy")) == (400.0, 401.0, 321.0, 181.0)
+    np.save(tmp_path / "bad.npy", np.array([1.0, 2.0]))
+    for bad, message in (("500,500,320,x", "fx,fy,cx,cy in pixels"), ("no-such.npy", "neither fx,fy,cx,cy"),
+                         (str(tmp_path / "bad.npy"), "4 finite numbers")):
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            parse_intrinsics(bad)
+    f, f2, cx, cy = intrinsics_for_hfov(90.0, 640, 360)
+    assert f == f2 == pytest.approx(320.0) and (cx, cy) == (320.0, 180.0)
+    assert fields_of_view((f, f, cx, cy), 640, 360)[0] == pytest.approx(90.0)
+    with pytest.raises(ConfigError, match="between 0 and 180"):
+        intrinsics_for_hfov(180.0, 640, 360)
+
+
+def test_the_camera_is_the_kinect_by_default_else_the_given_pinhole() -> None:
+    from synthgaze.camera import Intrinsics
+
+    assert GeneratorConfig(n=1, width=320, height=180).camera() == Intrinsics.kinect(320, 180)
+    k = GeneratorConfig(n=1, width=320, height=180, intrinsics=(200.0, 210.0, 150.0, 95.0))
+    k.validate()
+    assert k.camera() == Intrinsics(200.0, 210.0, 150.0, 95.0, 320, 180)
 
 
 @pytest.mark.parametrize("change,message", BAD, ids=[str(c) for c, _ in BAD])
@@ -89,8 +127,12 @@ def test_identity_holds_what_decides_the_frames_only() -> None:
     assert b.identity(specs) == ident
     for change in ({"seed": 1}, {"persons": (1, 2)}, {"width": 320}, {"depth_noise": "none"},
                    {"depth_format": "png16"}, {"frames_per_scene": 5}, {"max_attempts": 3},
-                   {"shares": (0.8, 0.1, 0.1)}):
+                   {"shares": (0.8, 0.1, 0.1)}, {"intrinsics": (400.0, 400.0, 320.0, 180.0)}):
         assert dataclasses.replace(a, **change).identity(specs) != ident, change
+    # the default camera adds no key, so folders written before the option keep their identity
+    assert "intrinsics" not in ident
+    assert dataclasses.replace(a, intrinsics=(400.0, 400.0, 320.0, 180.0)).identity(specs)["intrinsics"] == [
+        400.0, 400.0, 320.0, 180.0]
 
 
 def test_spec_digest_follows_content() -> None:
