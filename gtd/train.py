@@ -32,6 +32,7 @@ import ast
 import dataclasses
 import logging
 import math
+import os
 import random
 import time
 from collections.abc import Callable, Mapping
@@ -431,6 +432,22 @@ def freeze_batchnorm(model: nn.Module) -> None:
             m.eval()
 
 
+_PATH_FIELDS = ("root", "init_from", "pretrained")  # settings that may name a file or folder
+
+
+def _same_setting(name: str, old: Any, new: Any) -> bool:
+    """Whether a stored setting and this run's agree; a path agrees with another spelling of the
+    same existing file or folder (relative or absolute, through a symbolic link)."""
+    if old == new:
+        return True
+    if name in _PATH_FIELDS and isinstance(old, str) and isinstance(new, str) and old and new:
+        try:
+            return os.path.samefile(old, new)
+        except OSError:  # one of them does not exist (any more)
+            return False
+    return False
+
+
 def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] | None:
     """Check the run folder; returns ``last.pt`` to resume from, or None for a fresh run.
 
@@ -454,7 +471,7 @@ def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] |
                     if f.default is not dataclasses.MISSING}
         old = {**defaults, **(resume.get("train_config") or {})}  # fields newer than the run: defaults
         mine = dataclasses.asdict(cfg)
-        diff = [k for k in mine if k not in _RUNTIME_FIELDS and old.get(k) != mine[k]]
+        diff = [k for k in mine if k not in _RUNTIME_FIELDS and not _same_setting(k, old.get(k), mine[k])]
         if diff:
             shown = ", ".join(f"{k} {old.get(k)!r} -> {mine[k]!r}" for k in diff)
             raise TrainError(f"{out} holds a run with other settings ({shown}); use another --out or --overwrite")

@@ -144,6 +144,22 @@ def test_changed_settings_are_refused(gaze_run):
         train(dataclasses.replace(cfg, lr=1e-3), progress=False)
 
 
+def test_the_same_dataset_by_another_path_resumes(gaze_run, tmp_path):
+    cfg, out = gaze_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    link = tmp_path / "data_link"
+    link.symlink_to(Path(cfg.root).resolve(), target_is_directory=True)
+    before = (run / "last.pt").read_bytes()
+    for root in (str(Path(cfg.root).resolve()), str(link)):  # absolute, and through a symbolic link
+        train(dataclasses.replace(cfg, out=str(run), root=root), progress=False)  # finished: nothing to do
+        assert (run / "last.pt").read_bytes() == before
+    other = tmp_path / "other"
+    other.mkdir()
+    with pytest.raises(TrainError, match="other settings .*root"):
+        train(dataclasses.replace(cfg, out=str(run), root=str(other)), progress=False)
+
+
 def test_multi_stage_full_run_starts_from_gaze_module(gaze_run, tiny_dataset, tmp_path):
     _, gaze_out = gaze_run
     gaze_state = read_checkpoint(gaze_out / "last.pt")["state_dict"]
