@@ -37,14 +37,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _runs import Runner, write_json
 
 KEYS = ("dist_3d", "angle_deg", "auc", "dist_2d", "gaze_angle_deg")
-# (label, modalities, privacy, how): how is a reference predictor name, or a dict with the
+# (id for --rows, label, modalities, privacy, how): how is a reference predictor name, or a dict with the
 # gaze stage to start from (None = end to end) and the full stage's extra options.
 ROWS = [
     ("random", "Random", "S", "no", "random"),
     ("center", "Center", "S", "no", "center"),
     ("cone", "Cone of the true gaze (reference)", "D + true gaze", "-", "cone"),
     ("kp-mlp", "kp-MLP + its cone (reference)", "UP, D", "yes", "kp-mlp"),
-    ("headcrop", "Head crop (GFIE baseline), end-to-end", "H, S, D", "no",
+    ("headcrop", "Head crop (GFIE baseline), from scratch, stop-gradient", "H, S, D", "no",
      {"gaze": None, "full": ["--variant", "headcrop", "--no-blur"]}),
     ("ours", "Ours, multi-stage", "UP, D, S (blurred)", "yes",
      {"gaze": "upper", "full": ["--variant", "posedepth"]}),

@@ -55,6 +55,8 @@ from synthgaze.gfie import (
     read_extras,
     read_intrinsics,
 )
+from synthgaze.options import ConfigError
+from synthgaze.options import parse_intrinsics as synth_parse_intrinsics
 
 log = logging.getLogger(__name__)
 
@@ -119,27 +121,16 @@ class FrameSpec:
 
 
 def parse_intrinsics(value: str) -> np.ndarray:
-    """``"fx,fy,cx,cy"`` or a ``CameraKinect.npy``-style file -> (4,) float64 pixels.
+    """``"fx,fy,cx,cy"`` or a ``CameraKinect.npy``-style file -> (4,) float64 pixels (the
+    generator's own parser, :func:`synthgaze.options.parse_intrinsics`).
 
     Raises:
         PredictError: neither 4 numbers with fx, fy > 0 nor a readable intrinsics file.
     """
-    parts = [p.strip() for p in value.split(",")]
-    if len(parts) == 4:
-        try:
-            k = np.array([float(p) for p in parts])
-        except ValueError:
-            raise PredictError(f"--intrinsics {value!r}: give fx,fy,cx,cy in pixels or a CameraKinect.npy "
-                               f"file") from None
-        if not (np.all(np.isfinite(k)) and k[0] > 0 and k[1] > 0):
-            raise PredictError(f"--intrinsics {value!r}: fx and fy must be > 0 and all four finite")
-        return k
-    if not Path(value).is_file():
-        raise PredictError(f"--intrinsics {value!r} is neither fx,fy,cx,cy nor an existing .npy file")
     try:
-        return read_intrinsics(value)
-    except DatasetError as e:
-        raise PredictError(f"--intrinsics: {e}") from None
+        return np.array(synth_parse_intrinsics(value), dtype=np.float64)
+    except ConfigError as e:
+        raise PredictError(f"--{e}") from None
 
 
 def _depth_beside(image: Path) -> Path | None:

@@ -3,8 +3,8 @@
 :class:`GeneratorConfig` holds every setting of a ``generate.py`` run. Only some of them
 decide what the frames contain; :meth:`GeneratorConfig.identity` returns exactly those
 (seed, scene specs, persons, resolution, camera intrinsics when not the default Kinect's,
-depth noise and format, frames per scene, split shares, attempt bound, format version). The identity is stored in ``manifest.json`` and an
-existing output folder is only resumed or extended by a run with the same identity. The
+depth noise and format, frames per scene, split shares, attempt bound, format version). The
+identity is stored in ``manifest.json`` and an existing output folder is only resumed or extended by a run with the same identity. The
 number of frames, the output folder, the worker count, the backend (a local pool or a Ray
 cluster), the OpenGL platform and verbosity change nothing in the files and are not part of it.
 """
@@ -86,6 +86,8 @@ def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
         except ValueError:
             raise ConfigError(f"intrinsics must be fx,fy,cx,cy in pixels or a CameraKinect.npy file, "
                               f"got {text!r}") from None
+        if not (all(math.isfinite(v) for v in k) and k[0] > 0 and k[1] > 0):
+            raise ConfigError(f"intrinsics {text!r}: fx and fy must be > 0 and all four finite")
         return k[0], k[1], k[2], k[3]
     if not Path(text).is_file():
         raise ConfigError(f"intrinsics {text!r} are neither fx,fy,cx,cy (pixels) nor an existing .npy file")
