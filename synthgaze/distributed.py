@@ -25,6 +25,7 @@ import dataclasses
 import json
 import logging
 import os
+import socket
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,7 @@ log = logging.getLogger(__name__)
 
 MISSING_RAY = "--backend ray needs Ray, which is not installed: pip install 'synthgaze[ray]'"
 MAX_RETRIES = 3  # retries of a task whose worker process or node died (Ray's max_retries)
+HEAD_PROBE_SECONDS = 10.0  # how long a HOST:PORT head may take to accept a connection
 TASKS_PER_WORKER = 2  # chunks in flight per concurrent task slot, so that no slot waits for work
 POLL_SECONDS = 0.2  # the longest a Ctrl-C waits to be handled
 DIE_AFTER: tuple[int, str] | None = None  # tests only: produce_frames' default die_after
@@ -59,6 +61,7 @@ def connect(address: str | None) -> bool:
     ray = import_ray()
     if ray.is_initialized():
         return False
+    probe_head(address if address is not None else os.environ.get("RAY_ADDRESS"))
     try:
         ray.init(address=address, logging_level=logging.WARNING, log_to_driver=True,
                  include_dashboard=False)
@@ -67,6 +70,32 @@ def connect(address: str | None) -> bool:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise ConfigError(f"cannot connect to a Ray cluster {where}: {first}") from None
     return True
+
+
+def probe_head(address: str | None) -> None:
+    """Check that a ``HOST:PORT`` head answers (a TCP connection within
+    :data:`HEAD_PROBE_SECONDS`) before Ray is asked to join it: Ray itself retries an address
+    where nothing listens for minutes, printing warnings, before it fails. ``"auto"``, None
+    and Ray Client addresses (``ray://...``) are left to Ray, which fails fast on them.
+    Raises :class:`ConfigError` (one line) for a malformed address or a head that does not
+    answer."""
+    if address is None or address.strip() in ("", "auto", "local") or "://" in address:
+        return
+    host, sep, port = address.strip().rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"--address must be 'auto' or the head node's HOST:PORT (e.g. 10.0.0.1:6379), "
+                          f"got {address!r}")
+    try:
+        with socket.create_connection((host, int(port)), timeout=HEAD_PROBE_SECONDS):
+            pass
+    except OSError as e:
+        if isinstance(e, TimeoutError):
+            reason = f"no answer within {HEAD_PROBE_SECONDS:g} s"
+        else:
+            reason = e.strerror or type(e).__name__
+        raise ConfigError(f"cannot connect to a Ray cluster at {address!r}: {reason}; start its head with "
+                          "'ray start --head' and give the address it prints") from None
 
 
 def disconnect() -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -144,6 +145,40 @@ def test_killed_process_fails_the_run_and_the_rerun_resumes_exactly(tiny_dataset
         assert torch.equal(ref[k], res[k]), k
     assert [r["epoch"] for r in val_rows(run)] == ["1", "2", "3"]
     assert val_rows(run)[0]["val_gaze_angle_deg"] == val_rows(tmp_path / "ref")[0]["val_gaze_angle_deg"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_nodes_train_like_one_node_of_two_processes(tiny_dataset, tmp_path):
+    """Multi-node: two torchrun launchers (one process each, as on two machines) meet at a c10d
+    rendezvous and train the run of one launcher with two processes; only global rank 0 writes
+    (the second node's process is its node's LOCAL_RANK 0, and writes nothing)."""
+    torchrun(2, tiny_dataset, tmp_path / "one_node", "--epochs", "1")
+    port, run = _free_port(), tmp_path / "two_nodes"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes=2", "--nproc-per-node=1",
+           "--rdzv-backend=c10d", f"--rdzv-endpoint=127.0.0.1:{port}", "--rdzv-id=test",
+           "-m", "gtd", "--quiet", "train", "--root", str(tiny_dataset), "--out", str(run), *SMALL, "--epochs", "1"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    nodes = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              start_new_session=True) for _ in range(2)]
+    try:
+        texts = [p.communicate(timeout=600)[0] for p in nodes]
+    finally:
+        for p in nodes:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+    for p, text in zip(nodes, texts, strict=True):
+        assert p.returncode == 0, text[-3000:]
+    assert read_checkpoint(run / "last.pt")["world_size"] == 2
+    ref, got = weights(tmp_path / "one_node"), weights(run)
+    for k in ref:  # the same ranks doing the same sums: bit for bit
+        assert torch.equal(ref[k], got[k]), k
+    assert [r["epoch"] for r in val_rows(run)] == ["1"]
+    assert sorted(p.name for p in run.iterdir()) == sorted(p.name for p in (tmp_path / "one_node").iterdir())
 
 
 def test_batch_not_divisible_by_processes_is_one_line(tiny_dataset, tmp_path):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import tempfile
@@ -83,6 +84,49 @@ def test_a_run_whose_worker_died_past_its_retries_resumes_byte_identical(ray_ins
     monkeypatch.setattr(distributed, "DIE_AFTER", None)
     make_tiny(out, backend="ray", workers=2)
     assert hash_tree(out) == tiny_hashes
+
+
+@needs_ray
+def test_an_existing_two_node_cluster_makes_the_same_bytes(ray_instance, tmp_path, tiny_hashes):
+    """``generate.py --backend ray --address HOST:PORT`` on a cluster that was already running:
+    two Ray nodes of one CPU each (two raylets on this machine, as on two machines), so the
+    two tasks at a time of ``--workers 2`` run on both; the output is the local pool's."""
+    from ray.cluster_utils import Cluster
+
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+    try:
+        cluster.add_node(num_cpus=1)
+        cluster.wait_for_nodes()
+        out = tmp_path / "cluster"
+        r = subprocess.run([sys.executable, "generate.py", *TINY_ARGS, "--out", str(out), "--backend", "ray",
+                            "--address", cluster.address, "--workers", "2", "--quiet"],
+                           cwd=REPO, capture_output=True, text=True, timeout=600, check=False)
+    finally:
+        cluster.shutdown()
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert hash_tree(out) == tiny_hashes
+
+
+@needs_ray
+@pytest.mark.parametrize("address, message", [
+    ("CLOSED", "cannot connect to a Ray cluster at '127.0.0.1:"),
+    ("headnode", "--address must be 'auto' or the head node's HOST:PORT"),
+    ("10.0.0.1:http", "--address must be 'auto' or the head node's HOST:PORT"),
+])
+def test_an_address_where_no_head_answers_is_a_one_line_error(tmp_path, address, message):
+    """A closed port fails at once, in one line (Ray alone would retry it for minutes); so does an
+    address that is not HOST:PORT. Nothing is written."""
+    if address == "CLOSED":
+        with socket.socket() as s:  # a port nobody listens on
+            s.bind(("127.0.0.1", 0))
+            address = f"127.0.0.1:{s.getsockname()[1]}"
+    out = tmp_path / "none"
+    r = subprocess.run([sys.executable, "generate.py", *TINY_ARGS, "--out", str(out), "--backend", "ray",
+                        "--address", address, "--quiet"], cwd=REPO, capture_output=True, text=True, timeout=300,
+                       check=False)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and message in r.stderr
+    assert not out.exists()
 
 
 def test_without_ray_the_backend_is_a_one_line_error(tmp_path):
