@@ -21,8 +21,10 @@ Measures, at the given resolution and default settings:
    frame (npy as written; png16 estimated by re-encoding the depth files) and the size of a
    5000-frame dataset;
 6. (``--stages K``) CPU time per stage of one frame, in this process, over K frames, as
-   :class:`synthgaze.runner.FrameMaker` runs them, and the sampler's CPU time per frame
-   with warm caches (layouts and identities built); the write is also timed by the wall
+   :class:`synthgaze.runner.FrameMaker` runs them in a long run (identities already built,
+   each layout built once and its cost shared by the frames of the layout; the one-time
+   costs of an identity and a layout reported beside), and the sampler's CPU time per frame
+   of a 1-3 person office layout with warm caches (layouts and identities built); the write is also timed by the wall
    clock, durable (as the generator writes: ``fsync`` before each rename and of the folder
    after it) and without the flushes (``write_no_fsync``): the time a writer thread waits
    for the disk;
@@ -255,27 +257,49 @@ def disk_figures(out: Path, n: int) -> dict[str, float]:
             "depth_png16": png / n}
 
 
-def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str, float], dict[str, float]]:
+def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str, float], dict[str, float],
+                                                                     dict[str, float]]:
     """(CPU milliseconds per frame of each stage, in this process (rasteriser threads included),
     over the first ``k`` frames taken in the workers' order, as FrameMaker.make/encode/write run
-    them; wall milliseconds per frame of the write, durable and without the flushes).
-    ``render_bare`` is timed on its own, beside ``render`` (the same frame again)."""
+    them; wall milliseconds per frame of the write, durable and without the flushes; the
+    one-time costs). ``render_bare`` is timed on its own, beside ``render`` (the same frame
+    again).
+
+    As in a long run, the stages are timed with every identity built (a process builds each
+    identity it draws once, whatever the run's length: ``identity_each_cpu_ms``) and each
+    layout built once for the frames that share it: its cost is ``layout_each_cpu_ms``, and
+    the stage ``layout`` is the layouts' cost shared over the frames (``--frames-per-scene``
+    of them in a long run)."""
+    from synthgaze.config import SPLIT_NAMES
     from synthgaze.labels import check_frame, make_labels
+    from synthgaze.layout import scene_layout
+    from synthgaze.mannequin import mannequin_for
     from synthgaze.runner import FrameMaker, MadeFrame
     from synthgaze.sampler import sample_frame
-    from synthgaze.seeding import sensor_rng
+    from synthgaze.seeding import identity_pool, sensor_rng
     from synthgaze.sensor import simulate_depth, simulate_rgb
 
     slots = [s for c in layout_chunks(split_schedule(k, config.shares, config.frames_per_scene), 1) for s in c]
     names = list(specs)
-    stages = ("sample", "render", "render_bare", "sensor_depth", "sensor_rgb", "labels", "checks", "encode",
-              "write")
+    stages = ("layout", "sample", "render", "render_bare", "sensor_depth", "sensor_rgb", "labels", "checks",
+              "encode", "write")
     acc = dict.fromkeys(stages, 0.0)
     wall = {"write": 0.0, "write_no_fsync": 0.0}
+    ids = sorted({pid for spec in specs.values() for split in SPLIT_NAMES
+                  for pid in identity_pool(split, spec.pool_size(split))})
+    t0 = time.process_time()
+    for pid in ids:
+        mannequin_for(config.seed, pid)
+    identity_ms = 1000.0 * (time.process_time() - t0) / max(len(ids), 1)
+    layouts = list(dict.fromkeys((spec_name_for(s, names), s.scene_id) for s in slots))
     with tempfile.TemporaryDirectory() as tmp:
         cfg = dataclasses.replace(config, out=Path(tmp) / "durable", workers=1)
         with FrameMaker(cfg, specs) as maker:
             r = maker.renderer
+            t0 = time.process_time()
+            for name, scene_id in layouts:
+                scene_layout(specs[name], cfg.seed, scene_id, maker.intrinsics)
+            acc["layout"] = time.process_time() - t0
             for s in slots:
                 t = [time.process_time()]
                 frame = sample_frame(specs[spec_name_for(s, names)], s, cfg.seed, 0, cfg.persons, maker.intrinsics)
@@ -303,10 +327,12 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str,
                 writer.write_frame(Path(tmp) / "plain", enc, durable=False)  # the same without the flushes
                 wall["write"] += w1 - w0
                 wall["write_no_fsync"] += time.perf_counter() - w1
-                for name, a, b in zip(stages, t[:-1], t[1:], strict=True):
+                for name, a, b in zip(stages[1:], t[:-1], t[1:], strict=True):
                     acc[name] += b - a
     cpu = {name: 1000.0 * v / len(slots) for name, v in acc.items()}
-    return cpu, {name: 1000.0 * v / len(slots) for name, v in wall.items()}
+    once = {"identity_each_cpu_ms": identity_ms, "identities": len(ids),
+            "layout_each_cpu_ms": 1000.0 * acc["layout"] / len(layouts), "layouts": len(layouts)}
+    return cpu, {name: 1000.0 * v / len(slots) for name, v in wall.items()}, once
 
 
 def warm_sampling(config: GeneratorConfig, specs: dict, frames: int = 12) -> float:
@@ -380,7 +406,7 @@ def measure(args: argparse.Namespace) -> dict:
     log.info("pyrender's own render loop (PBR), %d processes ...", procs)
     ref_fps, _, ref_cpu = bare_loop(same, specs, reference=True)
     load1 = os.getloadavg()[0]
-    stages, write_wall = stage_times(config, specs, args.stages) if args.stages > 0 else ({}, {})
+    stages, write_wall, once = stage_times(config, specs, args.stages) if args.stages > 0 else ({}, {}, {})
     sampling = warm_sampling(config, specs) if args.stages > 0 else None
     med = {key: statistics.median(r[key] for r in runs) for key in runs[0] if runs[0][key] is not None}
     durable = ({"whole_s_durable_over_no_fsync": med["durable_cost"],
@@ -417,6 +443,7 @@ def measure(args: argparse.Namespace) -> dict:
         "disk_mib_5000": {"npy": 5000 * disk["total_npy"] / 2**20, "png16": 5000 * disk["total_png16"] / 2**20},
         "stage_cpu_ms_per_frame": stages,
         "write_wall_ms_per_frame": write_wall,
+        "one_time_cpu_ms": once,
         "durable_write_cost": durable,
         "sampling_warm_cpu_ms_per_frame": sampling,
         "runs": runs,
@@ -463,6 +490,10 @@ def table(f: dict) -> str:
     ]
     for name, ms in f["stage_cpu_ms_per_frame"].items():
         rows.append((f"stage {name} (CPU ms/frame, 1 process)", f"{ms:.1f}"))
+    once = f["one_time_cpu_ms"]
+    if once:
+        rows.append(("  one-time: an identity / a layout (CPU ms each)",
+                     f"{once['identity_each_cpu_ms']:.1f} / {once['layout_each_cpu_ms']:.1f}"))
     if f["durable_write_cost"] is not None:
         dc = f["durable_write_cost"]
         rows.append(("whole command durable / os.fsync no-op (s ratio, min-max)",
