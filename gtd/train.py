@@ -164,7 +164,10 @@ def resolve(cfg: TrainConfig) -> tuple[TrainConfig, dict[str, Any] | None]:
         tc = init.get("train_config") or {}
         arch_preset = tc.get("preset") if tc.get("preset") in PRESETS else arch_preset
         ck_data = init["data_config"]
-        if blur is not None and blur != ck_data.get("blur_head", True):
+        # The blur is of the scene image: a checkpoint whose model never read it (a gaze stage
+        # of pose and depth) holds nothing that depends on it, so any choice goes with it.
+        saw_scene = bool(ck_data.get("scene", True))
+        if blur is not None and saw_scene and blur != ck_data.get("blur_head", True):
             raise TrainError(f"{'--no-blur' if not blur else 'blurring'} contradicts --init-from "
                              f"{cfg.init_from}, trained with blur_head={ck_data.get('blur_head', True)}")
         blur = bool(ck_data.get("blur_head", True)) if blur is None else blur

@@ -291,6 +291,21 @@ def test_fine_tune_flag_contradicting_the_checkpoint_is_named(full_checkpoint, g
         resolve(TrainConfig(**{**base, "stage": "gaze"}))
 
 
+def test_no_blur_goes_with_a_gaze_stage_that_never_read_the_scene(gaze_checkpoint, full_checkpoint,
+                                                                   gfie_folder, tmp_path):
+    """The multi-stage ablation without blur starts its full stage from the usual gaze stage:
+    that checkpoint read pose and depth only, so --no-blur contradicts nothing; a full
+    pipeline (which read the blurred scene) still refuses it."""
+    assert read_checkpoint(gaze_checkpoint)["data_config"]["scene"] is False
+    base = {"root": str(gfie_folder), "out": str(tmp_path / "x"), "stage": "full"}
+    cfg, _ = resolve(TrainConfig(**base, init_from=str(gaze_checkpoint), blur_head=False))
+    assert cfg.blur_head is False
+    cfg, _ = resolve(TrainConfig(**base, init_from=str(gaze_checkpoint)))
+    assert cfg.blur_head is True  # not given: blurred, as every run by default
+    with pytest.raises(TrainError, match="--no-blur contradicts"):
+        resolve(TrainConfig(**base, init_from=str(full_checkpoint), blur_head=False))
+
+
 def test_imagenet_unavailable_is_an_error_not_random_init(tiny_dataset, tmp_path, monkeypatch):
     def offline(*args, **kwargs):
         raise OSError("no network here")
