@@ -61,7 +61,10 @@ def connect(address: str | None) -> bool:
     ray = import_ray()
     if ray.is_initialized():
         return False
-    probe_head(address if address is not None else os.environ.get("RAY_ADDRESS"))
+    if address is not None:
+        probe_head(address)
+    elif os.environ.get("RAY_ADDRESS"):
+        probe_head(os.environ["RAY_ADDRESS"], "$RAY_ADDRESS")
     try:
         ray.init(address=address, logging_level=logging.WARNING, log_to_driver=True,
                  include_dashboard=False)
@@ -72,19 +75,19 @@ def connect(address: str | None) -> bool:
     return True
 
 
-def probe_head(address: str | None) -> None:
+def probe_head(address: str, source: str = "--address") -> None:
     """Check that a ``HOST:PORT`` head answers (a TCP connection within
     :data:`HEAD_PROBE_SECONDS`) before Ray is asked to join it: Ray itself retries an address
-    where nothing listens for minutes, printing warnings, before it fails. ``"auto"``, None
-    and Ray Client addresses (``ray://...``) are left to Ray, which fails fast on them.
-    Raises :class:`ConfigError` (one line) for a malformed address or a head that does not
-    answer."""
-    if address is None or address.strip() in ("", "auto", "local") or "://" in address:
+    where nothing listens for minutes, printing warnings, before it fails (``"auto"`` fails
+    fast without a cluster). ``"auto"``, ``"local"`` and Ray Client addresses (``ray://...``)
+    are left to Ray. ``source`` names where the address came from, for the message. Raises
+    :class:`ConfigError` (one line) for a malformed address or a head that does not answer."""
+    if address.strip() in ("auto", "local") or "://" in address:
         return
     host, sep, port = address.strip().rpartition(":")
     host = host.strip("[]")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ConfigError(f"--address must be 'auto' or the head node's HOST:PORT (e.g. 10.0.0.1:6379), "
+        raise ConfigError(f"{source} must be 'auto' or the head node's HOST:PORT (e.g. 10.0.0.1:6379), "
                           f"got {address!r}")
     try:
         with socket.create_connection((host, int(port)), timeout=HEAD_PROBE_SECONDS):
