@@ -96,7 +96,7 @@ def test_an_existing_two_node_cluster_makes_the_same_bytes(ray_instance, tmp_pat
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
     try:
         cluster.add_node(num_cpus=1)
-        cluster.wait_for_nodes()
+        cluster.wait_for_nodes(timeout=300)  # (a loaded machine starts a raylet slowly)
         out = tmp_path / "cluster"
         r = subprocess.run([sys.executable, "generate.py", *TINY_ARGS, "--out", str(out), "--backend", "ray",
                             "--address", cluster.address, "--workers", "2", "--quiet"],
