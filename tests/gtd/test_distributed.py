@@ -163,16 +163,21 @@ def test_two_nodes_train_like_one_node_of_two_processes(tiny_dataset, tmp_path):
            "--rdzv-backend=c10d", f"--rdzv-endpoint=127.0.0.1:{port}", "--rdzv-id=test",
            "-m", "gtd", "--quiet", "train", "--root", str(tiny_dataset), "--out", str(run), *SMALL, "--epochs", "1"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    nodes = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              start_new_session=True) for _ in range(2)]
+    logs = [tmp_path / f"node{i}.log" for i in range(2)]  # files, not pipes: neither node can block on its output
+    nodes = []
     try:
-        texts = [p.communicate(timeout=600)[0] for p in nodes]
+        for log in logs:
+            with open(log, "w") as f:
+                nodes.append(subprocess.Popen(cmd, env=env, stdout=f, stderr=subprocess.STDOUT,
+                                              start_new_session=True))
+        for p in nodes:
+            p.wait(timeout=600)
     finally:
         for p in nodes:
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGKILL)
-    for p, text in zip(nodes, texts, strict=True):
-        assert p.returncode == 0, text[-3000:]
+    for p, log in zip(nodes, logs, strict=True):
+        assert p.returncode == 0, log.read_text()[-3000:]
     assert read_checkpoint(run / "last.pt")["world_size"] == 2
     ref, got = weights(tmp_path / "one_node"), weights(run)
     for k in ref:  # the same ranks doing the same sums: bit for bit
