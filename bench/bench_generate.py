@@ -24,8 +24,8 @@ Measures, at the given resolution and default settings:
    :class:`synthgaze.runner.FrameMaker` runs them in a long run (identities already built,
    each layout built once and its cost shared by the frames of the layout; the one-time
    costs of an identity and a layout reported beside), and the sampler's CPU time per frame
-   of a 1-3 person office layout with warm caches (layouts and identities built); the write is also timed by the wall
-   clock, durable (as the generator writes: ``fsync`` before each rename and of the folder
+   of a 1-3 person office layout with warm caches (layouts and identities built); the write
+   is also timed by the wall clock, durable (as the generator writes: ``fsync`` before each rename and of the folder
    after it) and without the flushes (``write_no_fsync``): the time a writer thread waits
    for the disk;
 7. (``--durable-cost``) the whole command once more per repeat with ``os.fsync`` made a no-op
@@ -267,9 +267,9 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str,
 
     As in a long run, the stages are timed with every identity built (a process builds each
     identity it draws once, whatever the run's length: ``identity_each_cpu_ms``) and each
-    layout built once for the frames that share it: its cost is ``layout_each_cpu_ms``, and
-    the stage ``layout`` is the layouts' cost shared over the frames (``--frames-per-scene``
-    of them in a long run)."""
+    layout built at its first frame (the slots come layout by layout) and shared by the frames
+    that follow: its cost is ``layout_each_cpu_ms``, and the stage ``layout`` is the layouts'
+    cost shared over the frames (``--frames-per-scene`` of them in a long run)."""
     from synthgaze.config import SPLIT_NAMES
     from synthgaze.labels import check_frame, make_labels
     from synthgaze.layout import scene_layout
@@ -291,18 +291,20 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str,
     for pid in ids:
         mannequin_for(config.seed, pid)
     identity_ms = 1000.0 * (time.process_time() - t0) / max(len(ids), 1)
-    layouts = list(dict.fromkeys((spec_name_for(s, names), s.scene_id) for s in slots))
+    layouts: set[tuple[str, int]] = set()
     with tempfile.TemporaryDirectory() as tmp:
         cfg = dataclasses.replace(config, out=Path(tmp) / "durable", workers=1)
         with FrameMaker(cfg, specs) as maker:
             r = maker.renderer
-            t0 = time.process_time()
-            for name, scene_id in layouts:
-                scene_layout(specs[name], cfg.seed, scene_id, maker.intrinsics)
-            acc["layout"] = time.process_time() - t0
             for s in slots:
+                spec = specs[spec_name_for(s, names)]
+                if (spec.name, s.scene_id) not in layouts:  # a layout's first frame: build it
+                    layouts.add((spec.name, s.scene_id))
+                    t0 = time.process_time()
+                    scene_layout(spec, cfg.seed, s.scene_id, maker.intrinsics)
+                    acc["layout"] += time.process_time() - t0
                 t = [time.process_time()]
-                frame = sample_frame(specs[spec_name_for(s, names)], s, cfg.seed, 0, cfg.persons, maker.intrinsics)
+                frame = sample_frame(spec, s, cfg.seed, 0, cfg.persons, maker.intrinsics)
                 t.append(time.process_time())
                 res = r.render(frame)
                 t.append(time.process_time())
