@@ -13,6 +13,7 @@ ships triton, importing triton after Mesa's llvmpipe has been loaded crashes the
 from __future__ import annotations
 
 import hashlib
+import socket
 from collections.abc import Callable
 from pathlib import Path
 
@@ -26,6 +27,13 @@ def hash_tree(root: Path) -> dict[str, str]:
     root = Path(root)
     return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def unused_port() -> int:
+    """A localhost TCP port nobody listens on (bound once by the OS, then released)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def make_tiny(out: Path, n: int = 40, workers: int = 1, **overrides) -> Path:

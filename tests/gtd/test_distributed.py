@@ -6,7 +6,6 @@ from __future__ import annotations
 import csv
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,6 +15,7 @@ import pytest
 import torch
 
 from gtd.checkpoint import read_checkpoint
+from tests.conftest import unused_port
 
 # 12 training rows, global batch 4: three optimiser steps an epoch; 4 validation rows (2 a process).
 SMALL = ("--stage", "gaze", "--preset", "cpu", "--max-train", "12", "--max-val", "4", "--batch-size", "4",
@@ -147,18 +147,12 @@ def test_killed_process_fails_the_run_and_the_rerun_resumes_exactly(tiny_dataset
     assert val_rows(run)[0]["val_gaze_angle_deg"] == val_rows(tmp_path / "ref")[0]["val_gaze_angle_deg"]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_two_nodes_train_like_one_node_of_two_processes(tiny_dataset, tmp_path):
     """Multi-node: two torchrun launchers (one process each, as on two machines) meet at a c10d
     rendezvous and train the run of one launcher with two processes; only global rank 0 writes
     (the second node's process is its node's LOCAL_RANK 0, and writes nothing)."""
     torchrun(2, tiny_dataset, tmp_path / "one_node", "--epochs", "1")
-    port, run = _free_port(), tmp_path / "two_nodes"
+    port, run = unused_port(), tmp_path / "two_nodes"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes=2", "--nproc-per-node=1",
            "--rdzv-backend=c10d", f"--rdzv-endpoint=127.0.0.1:{port}", "--rdzv-id=test",
            "-m", "gtd", "--quiet", "train", "--root", str(tiny_dataset), "--out", str(run), *SMALL, "--epochs", "1"]

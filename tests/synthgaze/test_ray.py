@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -20,7 +19,7 @@ import pytest
 
 from synthgaze import distributed, writer
 from synthgaze.runner import GenerationError
-from tests.conftest import TINY_ARGS, hash_tree, make_tiny
+from tests.conftest import TINY_ARGS, hash_tree, make_tiny, unused_port
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -117,9 +116,7 @@ def test_an_address_where_no_head_answers_is_a_one_line_error(tmp_path, address,
     """A closed port fails at once, in one line (Ray alone would retry it for minutes); so does an
     address that is not HOST:PORT. Nothing is written."""
     if address == "CLOSED":
-        with socket.socket() as s:  # a port nobody listens on
-            s.bind(("127.0.0.1", 0))
-            address = f"127.0.0.1:{s.getsockname()[1]}"
+        address = f"127.0.0.1:{unused_port()}"
     out = tmp_path / "none"
     r = subprocess.run([sys.executable, "generate.py", *TINY_ARGS, "--out", str(out), "--backend", "ray",
                         "--address", address, "--quiet"], cwd=REPO, capture_output=True, text=True, timeout=300,
