@@ -13,6 +13,7 @@ ships triton, importing triton after Mesa's llvmpipe has been loaded crashes the
 from __future__ import annotations
 
 import hashlib
+import signal
 import socket
 from collections.abc import Callable
 from pathlib import Path
@@ -34,6 +35,20 @@ def unused_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+@pytest.fixture
+def ctrl_c_delivered():
+    """Ctrl-C (SIGINT) handled by Python's default handler in this process, and so at its default
+    in the processes it starts, for the test's duration, whatever the test run inherited: a shell
+    script that starts ``pytest`` in the background (``pytest &``, no job control) starts it with
+    SIGINT ignored, and every process it starts inherits that, so a test of what Ctrl-C does
+    would see nothing happen."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def make_tiny(out: Path, n: int = 40, workers: int = 1, **overrides) -> Path:

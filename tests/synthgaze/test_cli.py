@@ -181,7 +181,7 @@ def test_rerun_resumes_and_summarises(tmp_path, tiny_dataset, tiny_hashes, capsy
 
 @pytest.mark.parametrize("sig,code,word", [(signal.SIGINT, 130, "interrupted"),
                                            (signal.SIGTERM, 143, "terminated")])
-def test_ctrl_c_or_sigterm_keeps_frames(sig, code, word, tmp_path, tiny_hashes):
+def test_ctrl_c_or_sigterm_keeps_frames(sig, code, word, tmp_path, tiny_hashes, ctrl_c_delivered):
     out = tmp_path / "interrupted"
     proc = subprocess.Popen([sys.executable, "generate.py", *TINY_ARGS, "--out", str(out), "--workers", "2"],
                             cwd=REPO, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -185,7 +185,7 @@ def _sigint_handler(queue) -> None:
     queue.put(sig.getsignal(sig.SIGINT) == sig.SIG_IGN)
 
 
-def test_workers_ignore_ctrl_c_from_their_first_moment():
+def test_workers_ignore_ctrl_c_from_their_first_moment(ctrl_c_delivered):
     # A process spawned inside the block ignores SIGINT before any of its code runs (a Ctrl-C to
     # the process group while a worker still imports must not kill it); outside, nothing changes.
     import multiprocessing as mp
@@ -208,7 +208,7 @@ def test_workers_ignore_ctrl_c_from_their_first_moment():
     assert sig.getsignal(sig.SIGINT) == before
 
 
-def test_deferred_signals_wait_for_a_safe_point():
+def test_deferred_signals_wait_for_a_safe_point(ctrl_c_delivered):
     """Ctrl-C inside the frame loop is only recorded, and raised where check() is called."""
     with runner.DeferredSignals() as signals:
         signal.raise_signal(signal.SIGINT)
