@@ -22,6 +22,15 @@ SMALL = ("--stage", "gaze", "--preset", "cpu", "--max-train", "12", "--max-val",
          "--threads", "1")
 
 
+@pytest.fixture(autouse=True)
+def launcher_temp_in_tmp_path(tmp_path, monkeypatch):
+    """The launchers' temporary folders (torchrun leaves a ``torchelastic_*`` folder in the
+    system's for every run) go to the test's own folder."""
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(temp))
+
+
 def torchrun(nproc: int, root: Path, out: Path, *args: str, wait: bool = True) -> subprocess.Popen | int:
     """``torchrun --standalone --nproc-per-node nproc -m gtd --quiet train`` as a subprocess (its
     return code, or the running process with ``wait=False``)."""
