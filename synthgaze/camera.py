@@ -14,6 +14,7 @@ only place that converts between the two; it is its own inverse.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,6 +53,14 @@ class Intrinsics:
     def matrix(self) -> np.ndarray:
         """(3, 3) float64 camera matrix K."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def fields_of_view(self) -> tuple[float, float]:
+        """(horizontal, vertical) field of view in degrees: the angles from the optical axis to
+        x = 0 and x = ``width`` (y = 0 and y = ``height``) added, wherever the principal point is."""
+        h = math.degrees(math.atan2(self.cx, self.fx) + math.atan2(self.width - self.cx, self.fx))
+        v = math.degrees(math.atan2(self.cy, self.fy) + math.atan2(self.height - self.cy, self.fy))
+        return h, v
 
     def as_gfie(self) -> np.ndarray:
         """The 4 numbers GFIE stores in ``CameraKinect.npy``: ``[fx, fy, cx, cy]``."""

@@ -110,14 +110,6 @@ def intrinsics_for_hfov(hfov_deg: float, width: int, height: int) -> tuple[float
     return f, f, width / 2.0, height / 2.0
 
 
-def fields_of_view(k: tuple[float, float, float, float], width: int, height: int) -> tuple[float, float]:
-    """(horizontal, vertical) field of view in degrees of intrinsics ``k`` for that image size."""
-    fx, fy, cx, cy = k
-    h = math.degrees(math.atan2(cx, fx) + math.atan2(width - cx, fx))
-    v = math.degrees(math.atan2(cy, fy) + math.atan2(height - cy, fy))
-    return h, v
-
-
 def spec_digest(spec: Any) -> str:
     """A short stable digest (16 hex digits) of a scene spec's content.
 
@@ -252,8 +244,8 @@ class GeneratorConfig:
             raise ConfigError(f"intrinsics: the principal point ({cx:g}, {cy:g}) must lie inside the "
                               f"{self.width}x{self.height} image (they are pixels at --resolution)")
         lo, hi = FOV_RANGE_DEG
-        for axis, fov in zip(("horizontal", "vertical"), fields_of_view((fx, fy, cx, cy), self.width, self.height),
-                             strict=True):
+        fovs = Intrinsics(fx, fy, cx, cy, self.width, self.height).fields_of_view
+        for axis, fov in zip(("horizontal", "vertical"), fovs, strict=True):
             if not lo <= fov <= hi:
                 raise ConfigError(f"intrinsics give a {axis} field of view of {fov:.1f} deg at "
                                   f"{self.width}x{self.height}; synthgaze renders {lo:g} to {hi:g} deg "

@@ -4,11 +4,13 @@ that decides resume vs refuse, and its human-readable differences."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from pathlib import Path
 
 import pytest
 
+from synthgaze.camera import Intrinsics
 from synthgaze.config import load_scene_spec
 from synthgaze.options import (
     FORMAT_VERSION,
@@ -16,7 +18,6 @@ from synthgaze.options import (
     GeneratorConfig,
     available_cores,
     describe_difference,
-    fields_of_view,
     intrinsics_for_hfov,
     parse_intrinsics,
     parse_persons,
@@ -85,7 +86,9 @@ def test_intrinsics_parsers(tmp_path: Path) -> None:
             parse_intrinsics(bad)
     f, f2, cx, cy = intrinsics_for_hfov(90.0, 640, 360)
     assert f == f2 == pytest.approx(320.0) and (cx, cy) == (320.0, 180.0)
-    assert fields_of_view((f, f, cx, cy), 640, 360)[0] == pytest.approx(90.0)
+    vertical = 2 * math.degrees(math.atan(180 / 320))
+    assert Intrinsics(f, f, cx, cy, 640, 360).fields_of_view == pytest.approx((90.0, vertical))
+    assert Intrinsics.kinect(1920, 1080).fields_of_view[0] == pytest.approx(92.9, abs=0.05)  # as docs/format.md says
     with pytest.raises(ConfigError, match="between 0 and 180"):
         intrinsics_for_hfov(180.0, 640, 360)
 
