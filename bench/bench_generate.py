@@ -25,9 +25,9 @@ Measures, at the given resolution and default settings:
    each layout built once and its cost shared by the frames of the layout; the one-time
    costs of an identity and a layout reported beside), and the sampler's CPU time per frame
    of a 1-3 person office layout with warm caches (layouts and identities built); the write
-   is also timed by the wall clock, durable (as the generator writes: ``fsync`` before each rename and of the folder
-   after it) and without the flushes (``write_no_fsync``): the time a writer thread waits
-   for the disk;
+   is also timed by the wall clock, durable (as the generator writes: ``fsync`` before each
+   rename and of the folder after it) and without the flushes (``write_no_fsync``): the time
+   a writer thread waits for the disk;
 7. (``--durable-cost``) the whole command once more per repeat with ``os.fsync`` made a no-op
    in all its processes (a measurement only; the generator never skips the flushes), so
    that the ratio of the two steady states is what durable writes cost the command, their

@@ -5,8 +5,9 @@ decide what the frames contain; :meth:`GeneratorConfig.identity` returns exactly
 (seed, scene specs, persons, resolution, camera intrinsics when not the default Kinect's,
 depth noise and format, frames per scene, split shares, attempt bound, format version). The
 identity is stored in ``manifest.json`` and an existing output folder is only resumed or
-extended by a run with the same identity. The number of frames, the output folder, the worker count, the backend (a local pool or a Ray
-cluster), the OpenGL platform and verbosity change nothing in the files and are not part of it.
+extended by a run with the same identity. The number of frames, the output folder, the worker
+count, the backend (a local pool or a Ray cluster), the OpenGL platform and verbosity change
+nothing in the files and are not part of it.
 """
 
 from __future__ import annotations
