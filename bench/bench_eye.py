@@ -1,7 +1,7 @@
 """Where the 3D eye of ``gtd predict`` goes wrong: its error against the label, per cause.
 
 ``gtd predict`` estimates each person's 3D eye from the key points and the depth map alone
-(:func:`gtd.predict.estimate_person`). The label is synthgaze's ``bridge`` landmark, the point
+(:func:`gtd.person.estimate_person`). The label is synthgaze's ``bridge`` landmark, the point
 between the eyes on the face's surface (``synthgaze.mannequin``). This bench scores the
 estimate on a synthgaze split and swaps its parts, one at a time, for the exact ones:
 
@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from gtd.geometry import KEYPOINT_MIN_CONF
-from gtd.predict import estimate_person
+from gtd.person import estimate_person
 from synthgaze.gfie import (
     KEYPOINT_KEYS,
     DatasetError,

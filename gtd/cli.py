@@ -376,7 +376,8 @@ def _run_evaluate(a: argparse.Namespace) -> int:
 
 def _run_pose(a: argparse.Namespace) -> int:
     from gtd.estimators import build_detector, build_estimator
-    from gtd.pose import compare_pose, compare_text, report_json, run_pose
+    from gtd.pose import run_pose
+    from gtd.pose_compare import compare_pose, compare_text, report_json
 
     if a.max_frames < 0 or a.threads < 0:
         raise ValueError("--max-frames and --threads must be >= 0")

@@ -318,7 +318,7 @@ def test_compare_reports_flips_and_confidence_auc(tiny_dataset, tmp_path, capsys
 
 
 def test_flip_and_auc_known_answers():
-    from gtd.pose import pair_flips, rank_auc
+    from gtd.pose_compare import pair_flips, rank_auc
 
     assert rank_auc(np.array([0.1, 0.4, 0.35, 0.8]), np.array([0, 0, 1, 1], bool)) == pytest.approx(0.75)
     assert rank_auc(np.array([0.5, 0.5]), np.array([0, 1], bool)) == pytest.approx(0.5)

@@ -27,7 +27,6 @@ from gtd.pose import (
     PersonDetector,
     PoseError,
     RTMPose,
-    _summary,
     box_center_scale,
     box_for_head,
     crop_matrix,
@@ -35,6 +34,7 @@ from gtd.pose import (
     head_prior_box,
     person_boxes,
 )
+from gtd.pose_compare import _summary
 from synthgaze.gfie import SEAL_KEY, read_annotations, read_extras
 from synthgaze.writer import check_dataset
 
@@ -412,12 +412,12 @@ def test_jpeg_frame_with_a_known_feature(models, tmp_path):
 
 
 def test_compare_checks_its_report_path_before_comparing(synth, models, tmp_path, capsys, monkeypatch):
-    import gtd.pose
+    import gtd.pose_compare
 
     def never(*args, **kwargs):
         raise AssertionError("the comparison ran before its --report path was checked")
 
-    monkeypatch.setattr(gtd.pose, "compare_pose", never)
+    monkeypatch.setattr(gtd.pose_compare, "compare_pose", never)
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     for report, msg in ((a_file / "cmp.json", "is a file, not a folder"), (tmp_path, "is a folder")):

@@ -16,15 +16,14 @@ import torch
 from gtd import cli
 from gtd.data import DataConfig, GFIEDataset, decode_rgb, decode_scale
 from gtd.evaluate import evaluate_model
-from gtd.predict import (
+from gtd.person import (
     EYE_BEHIND_SURFACE_M,
     HEAD_BOX_HEIGHT_M,
     HEAD_BOX_WIDTH_M,
     PersonEstimate,
     estimate_person,
-    load_pipeline,
-    predict_frame,
 )
+from gtd.predict import load_pipeline, predict_frame
 from gtd.train import TrainConfig, train
 from synthgaze.gfie import KEYPOINT_KEYS, person_keypoints, read_depth, read_extras
 
@@ -126,7 +125,7 @@ def head(yaw_deg, face_conf, shoulder_conf=0.9, s=300.0, center=(200.0, 150.0)):
     """(17, 3) key points of the head model (:data:`HEAD_MODEL_M`) turned by ``yaw_deg`` (0:
     facing the camera, 180: its back to it), upright, ``s`` px per metre about ``center``,
     and the shoulders (0.36 m apart, 0.25 m below)."""
-    from gtd.predict import HEAD_MODEL_M
+    from gtd.person import HEAD_MODEL_M
 
     y = np.deg2rad(yaw_deg)
     kp = np.full((17, 3), np.nan)
