@@ -123,10 +123,12 @@ def test_tour_commands_parse() -> None:
             assert program == "gtd", words
             parsed[command] = gtd_cli.build_parser().parse_args([command, *args])
     assert set(parsed) == {"generate", "preview", "train", "evaluate", "visualize", "predict"}
-    assert parsed["generate"].n == 200
-    # every later step reads what the ones before it wrote
-    data = parsed["generate"].out
-    model = Path(parsed["train"].out) / "model.pt"
-    assert Path(parsed["preview"].dir) == Path(data) == Path(parsed["train"].root)
-    assert Path(parsed["evaluate"].predictor) == Path(parsed["visualize"].predictor) == model
-    assert Path(parsed["predict"].model) == model and Path(parsed["predict"].input) == Path(data)
+    # every later step reads what the ones before it wrote (by value: flag names may change)
+    values = {step: {str(v) for v in vars(ns).values()} for step, ns in parsed.items()}
+    assert {"200", "data/tour"} <= values["generate"]
+    assert "runs/tour" in values["train"]
+    model = "runs/tour/model.pt"
+    for step in ("preview", "train", "evaluate", "visualize", "predict"):
+        assert "data/tour" in values[step], step
+    for step in ("evaluate", "visualize", "predict"):
+        assert model in values[step], step
