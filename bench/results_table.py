@@ -1,4 +1,4 @@
-"""Reproduce the README's results table (the paper's Tables 1-2, on a synthgaze test split).
+"""Reproduce the results table of docs/results.md (the paper's Tables 1-2, on a synthgaze test split).
 
     python generate.py --n 5000
     python bench/results_table.py --root data/synthgaze --runs runs/table
