@@ -23,7 +23,8 @@ import torch
 from gtd import metrics
 from gtd.data import GFIEDataset, make_loader
 from gtd.models import create_model
-from gtd.train import TrainConfig, data_config_for, losses, resolve
+from gtd.train import data_config_for, losses
+from gtd.train_config import TrainConfig, resolve
 
 
 def _timeit(fn, steps: int, warmup: int = 2) -> float:

@@ -289,7 +289,8 @@ def _run_train(a: argparse.Namespace) -> int:
 
 
 def _run_train_inner(a: argparse.Namespace) -> int:
-    from gtd.train import TrainConfig, train
+    from gtd.train import train
+    from gtd.train_config import TrainConfig
 
     cfg = TrainConfig(root=a.root, out=a.out, stage=a.stage, variant=a.variant, preset=a.preset,
                       model=a.model, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, schedule=a.schedule,
@@ -454,7 +455,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=level, format=f"{tag}%(levelname)s %(name)s: %(message)s")
     from gtd.checkpoint import CheckpointError
     from gtd.data import DatasetError
-    from gtd.train import TrainError
+    from gtd.train_config import TrainError
 
     if rank is not None and a.command != "train":
         print(f"{tag}{PROG} {a.command}: error: only train runs under torchrun (data-parallel); run "

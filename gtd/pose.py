@@ -121,17 +121,13 @@ def _ort_errors() -> tuple[type[BaseException], ...]:
     return (RuntimeError, ValueError, OSError, *(getattr(state, n) for n in names if hasattr(state, n)))
 
 
-def _providers(device: str) -> list[str]:
-    ort = _onnxruntime()
-    if device == "cpu":
-        return ["CPUExecutionProvider"]
-    if device == "cuda":
-        available = ort.get_available_providers()
-        if "CUDAExecutionProvider" not in available:
-            raise PoseError("--device cuda needs onnxruntime-gpu (pip uninstall onnxruntime; pip install "
-                            f"onnxruntime-gpu); this ONNX Runtime offers {', '.join(available)}")
-        return ["CUDAExecutionProvider", "CPUExecutionProvider"]
-    raise PoseError(f"--device must be cpu or cuda, got {device!r}")
+def _providers(device: str) -> list:
+    from gtd.device import DeviceError, onnx_providers
+
+    try:
+        return onnx_providers(device, _onnxruntime().get_available_providers())
+    except DeviceError as e:
+        raise PoseError(str(e)) from None
 
 
 def onnx_cuda_available() -> bool:
@@ -140,7 +136,8 @@ def onnx_cuda_available() -> bool:
 
 
 def load_session(path: str | os.PathLike, device: str = "cpu", threads: int = 0, what: str = "pose"):
-    """An ONNX Runtime session of the model file ``path`` on ``device`` ("cpu" or "cuda").
+    """An ONNX Runtime session of the model file ``path`` on ``device`` (a ``--device``: auto,
+    cpu, cuda or cuda:N; :func:`gtd.device.onnx_providers`).
 
     Raises:
         PoseError: onnxruntime missing, no such file, not a loadable ONNX model, or CUDA not usable.
@@ -160,7 +157,7 @@ def load_session(path: str | os.PathLike, device: str = "cpu", threads: int = 0,
     except _ort_errors() as e:
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise PoseError(f"cannot load {what} model {p} with ONNX Runtime: {first[:300]}") from None
-    if device == "cuda" and sess.get_providers()[0] != "CUDAExecutionProvider":
+    if providers[0] != "CPUExecutionProvider" and sess.get_providers()[0] != "CUDAExecutionProvider":
         raise PoseError(f"ONNX Runtime could not start CUDA for {p} (is the CUDA runtime onnxruntime-gpu "
                         f"needs installed?); use --device cpu")
     return sess

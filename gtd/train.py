@@ -37,18 +37,12 @@ shards and gathered, and ``last.pt`` keeps every rank's RNG states.
 
 from __future__ import annotations
 
-import ast
 import dataclasses
-import importlib.util
 import logging
 import math
-import os
 import random
-import re
-import shutil
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,191 +53,25 @@ from torch import nn
 from tqdm import tqdm
 
 from gtd import distributed
-from gtd.checkpoint import CheckpointError, data_config_of, read_checkpoint, save_checkpoint
+from gtd.checkpoint import data_config_of, save_checkpoint
 from gtd.data import DataConfig, GFIEDataset, make_loader
+from gtd.device import torch_device
 from gtd.evaluate import evaluate_model, summarize
-from gtd.models import PretrainedWeightsError, build_from_config, canonical_model_name, create_model
-from gtd.presets import (
-    BATCHNORM_MODES,
-    DEFAULT_KEYPOINTS,
-    DEFAULT_PRESET,
-    DEFAULT_VARIANT,
-    KEYPOINT_SOURCES,
-    PRESETS,
-    SCHEDULES,
-    STAGES,
-    VARIANTS,
-    Preset,
+from gtd.models import PretrainedWeightsError, build_from_config, create_model
+from gtd.presets import PRESETS
+from gtd.run_folder import (
+    clear_run,
+    open_tensorboard,
+    remove_stale_temporaries,
+    resume_rng,
+    rng_state,
+    seed_rank,
+    start_run,
+    write_log,
 )
-from synthgaze.gfie import atomic_open, write_csv
+from gtd.train_config import AMP_MODES, TrainConfig, TrainError, resolve
 
 log = logging.getLogger(__name__)
-
-class TrainError(ValueError):
-    """A training configuration that cannot run (the message says how to fix it)."""
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Everything a run depends on (stored in every checkpoint).
-
-    Zero, empty or None fields take their value from the checkpoint of ``init_from`` (the
-    architecture and data choices) or from the preset (the optimisation), see :func:`resolve`.
-    """
-
-    root: str
-    out: str
-    stage: str = "full"
-    variant: str = ""  # posedepth | posedepth_full | headcrop; "" = from init_from, else posedepth
-    preset: str = ""  # "" = cpu (the optimisation defaults; the architecture too without init_from)
-    model: str = ""  # registry name; "" = the preset's for stage and variant
-    epochs: int = 0
-    batch_size: int = 0
-    lr: float = 0.0
-    weight_decay: float = -1.0  # < 0 = the preset's
-    schedule: str = ""
-    w_heat: float = -1.0  # < 0 = the preset's
-    w_gaze: float = -1.0
-    seed: int = 0
-    num_workers: int = 0
-    init_from: str = ""
-    pretrained: str = ""  # "imagenet" | "none" | path to a .pth state_dict; "" = the preset's
-    blur_head: bool | None = None  # None = from init_from, else True
-    heatmap_grad: bool | None = None  # False: the heatmap loss does not reach the gaze module; None = the model's
-    augment: bool = True
-    keypoints: str = ""  # "detected" | "exact"; "" = from init_from, else detected
-    max_train: int = 0  # cap on training rows (0 = all)
-    max_val: int = 0  # cap on validation rows (0 = all)
-    threads: int = 0  # torch CPU threads (0 = torch's default)
-    device: str = "auto"
-    snapshots: bool = False  # deprecated: keep="all"
-    keep: str = "best"  # best: last.pt + model.pt | last: last.pt only | all: + epoch{N:03d}.pt (KEEP_POLICIES)
-    max_steps: int = 0  # stop after this many optimiser steps in all (0 = the epochs' count)
-    log: str = "csv"  # csv: metrics.csv + curves.png | tensorboard: also tensorboard/ event files
-    patience: int = 0  # stop early after this many epochs without a better validation score (0 = never)
-    dropout: float = -1.0  # < 0 = the model's; else every dropout while training (not the model's config)
-    batchnorm: str = "batch"  # batch | sync | frozen: what BatchNorm normalises with (BATCHNORM_MODES)
-    amp: str = "off"  # mixed precision of the training step: off | bf16 | fp16 (fp16 with a loss scaler)
-    channels_last: bool = False  # NHWC tensors for the convolutions (faster on recent GPUs)
-
-
-AMP_MODES = {"off": None, "bf16": torch.bfloat16, "fp16": torch.float16}
-RUN_FILES = ("last.pt", "model.pt", "metrics.csv", "curves.png")
-# Fields that do not change what a run computes (a resumed run may change them).
-_RUNTIME_FIELDS = ("out", "epochs", "num_workers", "threads", "device", "snapshots", "channels_last", "patience",
-                   "keep", "max_steps", "log")
-KEEP_POLICIES = ("best", "last", "all")  # what the run folder keeps (TrainConfig.keep)
-LOG_MODES = ("csv", "tensorboard")
-TENSORBOARD_DIR = "tensorboard"
-TENSORBOARD_INSTALL = "pip install 'synthgaze[tensorboard]' (or: pip install tensorboard)"
-# The temporaries of a run's atomic writes (synthgaze.gfie.temporary_path): ".{name}.{pid}.tmp".
-_RUN_TMP = re.compile(r"\.(last\.pt|model\.pt|metrics\.csv|curves\.png|epoch\d{3}\.pt)\.(\d+)\.tmp")
-
-
-def _checkpoint_variant(ck: Mapping[str, Any]) -> str:
-    """The gaze-module variant of a checkpoint (from its training config, or its architecture)."""
-    v = (ck.get("train_config") or {}).get("variant")
-    if v in VARIANTS:
-        return v
-    mc = ck["model_config"]
-    gaze = mc.get("gaze", mc)
-    if gaze.get("arch") == "HeadCropGaze":
-        return "headcrop"
-    return "posedepth_full" if gaze.get("joints") == "full" else "posedepth"
-
-
-def resolve(cfg: TrainConfig) -> tuple[TrainConfig, dict[str, Any] | None]:
-    """Fill in every default and validate; returns the resolved config and the checkpoint of
-    ``init_from`` (read once), or None.
-
-    Raises:
-        TrainError: an invalid value, or a flag that contradicts ``init_from``'s checkpoint.
-    """
-    if cfg.stage not in STAGES:
-        raise TrainError(f"--stage must be one of {', '.join(STAGES)}, got {cfg.stage!r}")
-    for name, value, choices in (("preset", cfg.preset, PRESETS), ("variant", cfg.variant, VARIANTS),
-                                 ("keypoints", cfg.keypoints, KEYPOINT_SOURCES),
-                                 ("schedule", cfg.schedule, SCHEDULES)):
-        if value and value not in choices:
-            raise TrainError(f"--{name} must be one of {', '.join(choices)}, got {value!r}")
-    init = None
-    arch_preset = cfg.preset or DEFAULT_PRESET
-    variant, keypoints = cfg.variant, cfg.keypoints
-    blur = cfg.blur_head
-    if cfg.init_from:
-        try:
-            init = read_checkpoint(cfg.init_from)
-        except CheckpointError as e:
-            raise TrainError(f"--init-from: {e}") from None
-        kind = "gaze" if cfg.stage == "gaze" else "full"
-        if init["kind"] == "full" and kind == "gaze":
-            raise TrainError(f"--init-from {cfg.init_from} is a full-pipeline checkpoint; a gaze-stage run "
-                             "starts from a gaze checkpoint (or use --stage full to fine-tune it)")
-        ck_variant = _checkpoint_variant(init)
-        if variant and variant != ck_variant:
-            raise TrainError(f"--variant {variant} contradicts --init-from {cfg.init_from}, a {ck_variant} "
-                             "model; drop --variant (the architecture comes from the checkpoint)")
-        variant = ck_variant
-        tc = init.get("train_config") or {}
-        arch_preset = tc.get("preset") if tc.get("preset") in PRESETS else arch_preset
-        ck_data = init["data_config"]
-        # The blur is of the scene image: a checkpoint whose model never read it (a gaze stage
-        # of pose and depth) holds nothing that depends on it, so any choice goes with it.
-        saw_scene = bool(ck_data.get("scene", True))
-        if blur is not None and saw_scene and blur != ck_data.get("blur_head", True):
-            raise TrainError(f"{'--no-blur' if not blur else 'blurring'} contradicts --init-from "
-                             f"{cfg.init_from}, trained with blur_head={ck_data.get('blur_head', True)}")
-        blur = bool(ck_data.get("blur_head", True)) if blur is None else blur
-        keypoints = keypoints or ck_data.get("keypoints") or DEFAULT_KEYPOINTS
-    variant = variant or DEFAULT_VARIANT
-    keypoints = keypoints or DEFAULT_KEYPOINTS
-    opt = PRESETS[cfg.preset or arch_preset]
-    stage_models = PRESETS[arch_preset].models[variant]
-    model = stage_models[0 if cfg.stage == "gaze" else 1]
-    if init is not None and init["kind"] == ("gaze" if cfg.stage == "gaze" else "full"):
-        model = canonical_model_name(init.get("model_name") or model)
-    if cfg.model:
-        wanted = canonical_model_name(cfg.model)
-        if init is not None and wanted != model and init["kind"] == ("gaze" if cfg.stage == "gaze" else "full"):
-            raise TrainError(f"--model {cfg.model} contradicts --init-from {cfg.init_from}, a {model} "
-                             "checkpoint; drop --model (the architecture comes from the checkpoint)")
-        model = wanted
-    out = dataclasses.replace(
-        cfg, variant=variant, preset=cfg.preset or arch_preset, model=model, keypoints=keypoints,
-        blur_head=True if blur is None else blur,
-        epochs=cfg.epochs or opt.epochs[cfg.stage], batch_size=cfg.batch_size or opt.batch_size[cfg.stage],
-        lr=cfg.lr or opt.lr, weight_decay=opt.weight_decay if cfg.weight_decay < 0 else cfg.weight_decay,
-        schedule=cfg.schedule or opt.schedule, w_heat=opt.w_heat if cfg.w_heat < 0 else cfg.w_heat,
-        w_gaze=opt.w_gaze if cfg.w_gaze < 0 else cfg.w_gaze, pretrained=cfg.pretrained or opt.pretrained)
-    for name in ("epochs", "batch_size"):
-        if getattr(out, name) < 1:
-            raise TrainError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(out, name)}")
-    if not (out.lr > 0 and out.weight_decay >= 0 and out.w_heat >= 0 and out.w_gaze >= 0) or not all(
-            math.isfinite(v) for v in (out.lr, out.weight_decay, out.w_heat, out.w_gaze, out.dropout)):
-        raise TrainError("--lr must be > 0 and --weight-decay, --w-heat, --w-gaze >= 0, all finite numbers")
-    if (out.num_workers < 0 or out.max_train < 0 or out.max_val < 0 or out.threads < 0 or out.seed < 0
-            or out.patience < 0):
-        raise TrainError("--num-workers, --max-train, --max-val, --threads, --seed and --patience must be >= 0")
-    if not out.dropout < 1.0:
-        raise TrainError(f"--dropout must be in [0, 1) (or omitted: the model's), got {out.dropout}")
-    if out.keep not in KEEP_POLICIES:
-        raise TrainError(f"--keep must be one of {', '.join(KEEP_POLICIES)}, got {out.keep!r}")
-    if out.snapshots:  # the deprecated spelling of keep="all"
-        out = dataclasses.replace(out, keep="all", snapshots=False)
-    if out.max_steps < 0:
-        raise TrainError(f"--max-steps must be >= 0 (0 = no limit), got {out.max_steps}")
-    if out.log not in LOG_MODES:
-        raise TrainError(f"--log must be one of {', '.join(LOG_MODES)}, got {out.log!r}")
-    if out.log == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
-        raise TrainError(f"--log tensorboard needs the tensorboard package: {TENSORBOARD_INSTALL}")
-    if out.batchnorm not in BATCHNORM_MODES:
-        raise TrainError(f"--batchnorm must be one of {', '.join(BATCHNORM_MODES)}, got {out.batchnorm!r}")
-    if out.amp not in AMP_MODES:
-        raise TrainError(f"--amp must be one of {', '.join(AMP_MODES)}, got {out.amp!r}")
-    if out.pretrained not in ("imagenet", "none") and not Path(out.pretrained).is_file():
-        raise TrainError(f"--pretrained {out.pretrained!r}: no such file (give imagenet, none or a .pth "
-                         "state_dict of a torchvision ResNet)")
-    return out, init
 
 
 def _warmup_cosine(step: int, total: int, warmup: float) -> float:
@@ -297,23 +125,6 @@ def losses(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], cfg: Tr
         return {"loss": lg, "gaze": lg}
     lh = F.mse_loss(out["heatmap"], batch["heatmap"])
     return {"loss": cfg.w_heat * lh + cfg.w_gaze * lg, "gaze": lg, "heat": lh}
-
-
-def parse_device(name: str) -> torch.device:
-    """``--device``: auto (CUDA when available, else CPU), cpu, cuda or cuda:N, checked to exist here."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        dev = torch.device(name)
-    except RuntimeError:
-        raise TrainError(f"--device {name!r} is not a torch device (use auto, cpu, cuda or cuda:N)") from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise TrainError(f"--device {name}: CUDA is not available on this machine (use --device cpu)")
-    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
-        raise TrainError(f"--device {name}: this machine has {torch.cuda.device_count()} CUDA device(s)")
-    if dev.type not in ("cpu", "cuda"):
-        raise TrainError(f"--device {name}: only cpu and cuda devices are supported")
-    return dev
 
 
 def _subset(ds: GFIEDataset, cap: int, seed: int) -> torch.utils.data.Dataset:
@@ -395,69 +206,6 @@ def epochs_since_best(history: list[dict[str, Any]], stage: str) -> int:
     return len(scores) - 1 - int(np.argmin(scores)) if scores else 0
 
 
-def _rng_state(device: torch.device | None = None) -> dict[str, Any]:
-    """The global generators' states, as tensors and plain values (``weights_only`` reads them).
-
-    gtd draws from generators of its own (augmentation, shuffling), whose states are functions
-    of (seed, epoch, index); these global ones drive dropout (torch) and any third-party code.
-    ``device``: a data-parallel process's own device (one GPU per process: only its generator is
-    kept, under ``cuda_device``); None: every visible GPU's (one process).
-    """
-    _, key, pos, has_gauss, gauss = np.random.get_state()
-    state = {"torch": torch.get_rng_state(), "numpy": torch.from_numpy(key.astype(np.int64)),
-             "numpy_pos": int(pos), "numpy_gauss": [int(has_gauss), float(gauss)],
-             "python": repr(random.getstate())}
-    if device is not None and device.type == "cuda":
-        state["cuda_device"] = torch.cuda.get_rng_state(device)
-    elif device is None and torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def _set_rng_state(state: Mapping[str, Any], device: torch.device | None = None) -> None:
-    torch.set_rng_state(state["torch"])
-    has_gauss, gauss = state["numpy_gauss"]
-    np.random.set_state(("MT19937", state["numpy"].numpy().astype(np.uint32), int(state["numpy_pos"]),
-                         int(has_gauss), float(gauss)))
-    version, internal, gauss_next = ast.literal_eval(state["python"])  # written by repr: ints and None
-    random.setstate((version, tuple(internal), gauss_next))
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-    if "cuda_device" in state and device is not None and device.type == "cuda":
-        torch.cuda.set_rng_state(state["cuda_device"], device)
-
-
-# spawn_key stream of the per-rank global seeds of a data-parallel run (apart from any other use of the seed)
-RANK_STREAM = 13
-
-
-def _seed_rank(seed: int, rank: int) -> None:
-    """Seed the global generators of data-parallel rank ``rank`` (its own dropout masks)."""
-    ss = np.random.SeedSequence(seed, spawn_key=(RANK_STREAM, rank))
-    s32 = int(ss.generate_state(1, dtype=np.uint32)[0])
-    torch.manual_seed(s32)
-    np.random.seed(s32)
-    random.seed(s32)
-
-
-def _launch(is_distributed: bool, world_size: int) -> str:
-    return f"{world_size} torchrun process(es)" if is_distributed else "one process without torchrun"
-
-
-def _resume_rng(resume: Mapping[str, Any], d: distributed.Dist, device: torch.device) -> None:
-    """Restore this rank's generators from ``last.pt`` (exact with the launch that wrote it)."""
-    was = (bool(resume.get("distributed", False)), int(resume.get("world_size", 1)))
-    if was != (d.enabled, d.world_size):
-        log.warning("%s was written by %s and this run is %s: it continues from there, but not exactly "
-                    "as the uninterrupted run (the sample order, dropout and BatchNorm statistics depend "
-                    "on the launch)", resume["path"], _launch(*was), _launch(d.enabled, d.world_size))
-    states = resume.get("rng_ranks")
-    if d.enabled and states is not None and d.rank < len(states):
-        _set_rng_state(states[d.rank], device)
-    elif d.is_main:
-        _set_rng_state(resume["rng"], device if d.enabled else None)
-
-
 def set_dropout(model: nn.Module, p: float) -> None:
     """Set every dropout probability of ``model`` to ``p``: its ``nn.Dropout`` modules and the
     attention weights' dropout of its ``nn.MultiheadAttention`` layers (a training choice: the
@@ -477,117 +225,6 @@ def freeze_batchnorm(model: nn.Module) -> None:
             m.eval()
 
 
-_PATH_FIELDS = ("root", "init_from", "pretrained")  # settings that may name a file or folder
-
-
-def _same_setting(name: str, old: Any, new: Any) -> bool:
-    """Whether a stored setting and this run's agree; a path agrees with another spelling of the
-    same existing file or folder (relative or absolute, through a symbolic link)."""
-    if old == new:
-        return True
-    if name in _PATH_FIELDS and isinstance(old, str) and isinstance(new, str) and old and new:
-        try:
-            return os.path.samefile(old, new)
-        except OSError:  # one of them does not exist (any more)
-            return False
-    return False
-
-
-def _start_run(out: Path, cfg: TrainConfig, overwrite: bool) -> dict[str, Any] | None:
-    """Check the run folder; returns ``last.pt`` to resume from, or None for a fresh run.
-
-    Nothing is deleted here: with ``overwrite`` the old run's files are deleted by
-    :func:`_clear_run` just before the new run writes its first file, once every other input
-    has been checked. Temporaries that a killed run left (:data:`_RUN_TMP`) do not count.
-    """
-    if out.exists() and not out.is_dir():
-        raise TrainError(f"--out {out} exists and is not a folder")
-    last = out / "last.pt"
-    if overwrite:
-        return None
-    if last.exists():
-        try:
-            resume = read_checkpoint(last)
-        except CheckpointError as e:
-            raise TrainError(f"{e}; use --overwrite to start afresh") from None
-        defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)
-                    if f.default is not dataclasses.MISSING}
-        old = {**defaults, **(resume.get("train_config") or {})}  # fields newer than the run: defaults
-        mine = dataclasses.asdict(cfg)
-        diff = [k for k in mine if k not in _RUNTIME_FIELDS and not _same_setting(k, old.get(k), mine[k])]
-        if diff:
-            shown = ", ".join(f"{k} {old.get(k)!r} -> {mine[k]!r}" for k in diff)
-            raise TrainError(f"{out} holds a run with other settings ({shown}); use another --out or --overwrite")
-        return resume
-    if out.exists() and _run_names(out):
-        if _first_epoch_leftovers(out, cfg):
-            log.info("%s holds the files of this run's first epoch but no last.pt (stopped while writing "
-                     "it): starting the run again", out)
-            return None
-        raise TrainError(f"--out {out} is not empty and holds no run; use another folder or --overwrite")
-    return None
-
-
-def _run_names(out: Path) -> set[str]:
-    """The names in the run folder ``out``, less the temporaries of a run's writes."""
-    return {p.name for p in out.iterdir() if not (_RUN_TMP.fullmatch(p.name) and p.is_file())}
-
-
-def _remove_stale_temporaries(out: Path) -> None:
-    """Delete the temporaries that a killed run left in ``out`` (a checkpoint's can be hundreds of
-    MB): files named as :data:`_RUN_TMP`, of a process that is no longer running."""
-    if not out.is_dir():
-        return
-    for p in out.iterdir():
-        m = _RUN_TMP.fullmatch(p.name)
-        if m is None or p.is_symlink() or not p.is_file():
-            continue
-        pid = int(m.group(2))
-        if pid != os.getpid():
-            try:
-                os.kill(pid, 0)
-                continue  # a live process: another run writing here; leave its file alone
-            except ProcessLookupError:
-                pass
-            except (PermissionError, OverflowError, OSError):
-                continue
-        p.unlink(missing_ok=True)
-        log.info("removed %s, left by a stopped run", p)
-
-
-def _clear_run(out: Path) -> None:
-    """``--overwrite``: delete the old run's files (never anything else in ``out``)."""
-    for name in RUN_FILES:
-        (out / name).unlink(missing_ok=True)
-    for snap in out.glob("epoch[0-9][0-9][0-9].pt") if out.is_dir() else ():
-        snap.unlink()
-    board = out / TENSORBOARD_DIR
-    if board.is_dir() and not board.is_symlink():
-        shutil.rmtree(board)
-
-
-def _first_epoch_leftovers(out: Path, cfg: TrainConfig) -> bool:
-    """Whether ``out`` holds only what this very run writes before its first ``last.pt`` (a
-    stop after epoch 1's ``model.pt`` or ``epoch001.pt`` and before its ``last.pt``): run files
-    only, every checkpoint of them of epoch 1 with the same settings. Temporaries do not count.
-    Anything else is not this run's and is never replaced."""
-    names = _run_names(out)
-    checkpoints = names & {"model.pt", "epoch001.pt"}
-    if not checkpoints or not names <= {*RUN_FILES, "epoch001.pt", TENSORBOARD_DIR} or "last.pt" in names:
-        return False
-    mine = dataclasses.asdict(cfg)
-    for name in checkpoints:
-        try:
-            ck = read_checkpoint(out / name)
-        except CheckpointError:
-            return False
-        old = dict(ck.get("train_config") or {})
-        if int(ck.get("epoch", 0)) != 1 or not all(old.get(k) == v for k, v in mine.items()
-                                                   if k not in _RUNTIME_FIELDS):
-            return False
-    return True
-
-
 def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
           on_epoch: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Run (or resume) a training run; returns ``{"out", "best", "history", "config"}``.
@@ -602,7 +239,7 @@ def train(cfg: TrainConfig, overwrite: bool = False, progress: bool = True,
     cfg, init = resolve(cfg)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    d, device = distributed.setup(parse_device(cfg.device))
+    d, device = distributed.setup(torch_device(cfg.device))
     try:
         return _train(cfg, init, d, device, overwrite, progress and d.is_main, on_epoch)
     finally:
@@ -627,10 +264,10 @@ def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, d
     """:func:`train` once the configuration is resolved and this process has joined the run."""
     out = Path(cfg.out)
     if d.is_main:
-        _remove_stale_temporaries(out)
+        remove_stale_temporaries(out)
     # Rank 0 alone deletes the files of --overwrite (just before its first write); every rank reads
     # the run folder.
-    resume = _start_run(out, cfg, overwrite) if (d.is_main or not overwrite) else None
+    resume = start_run(out, cfg, overwrite) if (d.is_main or not overwrite) else None
     clear = overwrite and d.is_main
     distributed.barrier(d)
 
@@ -644,7 +281,7 @@ def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, d
     if cfg.dropout >= 0:
         set_dropout(model, cfg.dropout)
     if d.enabled:  # the same initial weights on every rank (above); then each rank draws its own dropout
-        _seed_rank(cfg.seed, d.rank)
+        seed_rank(cfg.seed, d.rank)
     train_ds = GFIEDataset(cfg.root, "train", data_cfg, train=True, seed=cfg.seed)
     val_ds = GFIEDataset(cfg.root, "valid", data_cfg, train=False, seed=cfg.seed)
     for ds in (train_ds, val_ds):
@@ -684,12 +321,12 @@ def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, d
             scaler.load_state_dict(resume["scaler"])
         sched.load_state_dict(resume["scheduler"])
         start, best, history = int(resume["epoch"]), float(resume["best"]), list(resume["history"])
-        _resume_rng(resume, d, device)
+        resume_rng(resume, d, device)
         log.info("resuming %s after epoch %d", out, start)
     if d.is_main:
         out.mkdir(parents=True, exist_ok=True)
     if history and d.is_main:  # a kill after last.pt and before the log files: bring them up to date
-        _write_log(out, history)
+        write_log(out, history)
     kind = "gaze" if cfg.stage == "gaze" else "full"
     payload = {"kind": kind, "model_name": cfg.model, "model_config": dataclasses.asdict(model.config),
                "data_config": dataclasses.asdict(data_cfg), "train_config": dataclasses.asdict(cfg),
@@ -752,10 +389,10 @@ def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, d
         score = _score(val, cfg.stage)
         log.info("epoch %d: %s", epoch + 1, ", ".join(f"{k} {v:.4g}" for k, v in rec.items() if k != "epoch"))
         state = {**payload, "state_dict": model.state_dict(), "epoch": epoch + 1, "history": history}
-        rng = _rng_state(device if d.enabled else None)
+        rng = rng_state(device if d.enabled else None)
         rngs = distributed.all_gather(d, rng)  # every rank's generators, for an exact resume
         if clear:  # --overwrite: the old run goes only now, everything checked and an epoch trained
-            _clear_run(out)
+            clear_run(out)
             clear = False
         if cfg.keep == "all" and d.is_main:
             save_checkpoint(out / f"epoch{epoch + 1:03d}.pt", {**state, "best": best})
@@ -768,13 +405,13 @@ def _train(cfg: TrainConfig, init: dict[str, Any] | None, d: distributed.Dist, d
                                               "scheduler": sched.state_dict(), "rng": rng,
                                               **({"rng_ranks": rngs} if d.enabled else {}),
                                               **({"scaler": scaler.state_dict()} if scaler.is_enabled() else {})})
-            _write_log(out, history)
+            write_log(out, history)
             if cfg.keep == "last" and (out / "model.pt").is_file():  # of an earlier --keep: not this run's best
                 (out / "model.pt").unlink()
                 log.info("removed %s/model.pt (--keep last keeps last.pt only)", out)
             if cfg.log == "tensorboard":
                 if board is None:
-                    board = _tensorboard(out)
+                    board = open_tensorboard(out)
                 for k, v in rec.items():
                     if k != "epoch" and isinstance(v, (int, float)):
                         board.add_scalar(k.replace("_", "/", 1), v, epoch + 1)
@@ -804,45 +441,4 @@ def _check_finite(model: nn.Module, sums: dict[str, float], n_seen: int, epoch: 
     raise TrainError(f"training diverged in epoch {epoch + 1}: {what}; {kept}; lower --lr (now {cfg.lr:g})")
 
 
-def _tensorboard(out: Path) -> Any:
-    """A ``torch.utils.tensorboard.SummaryWriter`` on ``out/tensorboard`` (one scalar per metrics.csv
-    column and epoch, named ``train/loss``, ``val/dist_3d``, ...)."""
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError as e:  # (checked in resolve; a broken install still gets one line)
-        raise TrainError(f"--log tensorboard needs the tensorboard package ({e}): {TENSORBOARD_INSTALL}") from None
-    return SummaryWriter(log_dir=str(out / TENSORBOARD_DIR))
-
-
-def _write_log(out: Path, history: list[dict[str, Any]]) -> None:
-    """metrics.csv (one row per epoch) and curves.png, both written atomically."""
-    write_csv(out / "metrics.csv", history)
-    plot_curves(history, out / "curves.png")
-
-
-def plot_curves(history: list[dict[str, Any]], path: Path) -> None:
-    """One panel per metric family: training losses and validation metrics per epoch."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    panels = [k for k in ("train_loss", "val_dist_3d", "val_angle_deg", "val_gaze_angle_deg", "val_auc",
-                          "val_dist_2d") if any(k in r for r in history)]
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.8), squeeze=False)
-    for ax, k in zip(axes[0], panels, strict=False):
-        ep = [r["epoch"] for r in history if k in r]
-        ax.plot(ep, [r[k] for r in history if k in r], marker="o")
-        ax.set_title(k)
-        ax.set_xlabel("epoch")
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    try:
-        with atomic_open(path) as f:
-            fig.savefig(f, format="png", dpi=100)
-    finally:
-        plt.close(fig)
-
-
-__all__ = ["PRESETS", "STAGES", "VARIANTS", "CheckpointError", "Preset", "TrainConfig", "TrainError",
-           "build_model", "data_config_for", "gaze_loss", "losses", "plot_curves", "resolve", "train"]
+__all__ = ["build_model", "data_config_for", "gaze_loss", "losses", "train"]

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from gtd.train import TrainConfig, train
+from gtd.train import train
+from gtd.train_config import TrainConfig
 
 
 def user_folder(d: Path, marker: str, marker_text: str) -> dict[str, str]:

@@ -465,7 +465,8 @@ def test_resize_valid_area_averages_valid_pixels_only() -> None:
 @pytest.mark.parametrize("name", list_models())
 def test_every_model_overfits_a_fixed_batch(name: str) -> None:
     """A few Adam steps on one fixed batch lower the training loss (the losses of gtd.train)."""
-    from gtd.train import TrainConfig, losses, resolve
+    from gtd.train import losses
+    from gtd.train_config import TrainConfig, resolve
 
     torch.manual_seed(0)
     model = create_model(name, **small_overrides(name)).train()

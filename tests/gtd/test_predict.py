@@ -24,7 +24,8 @@ from gtd.person import (
     estimate_person,
 )
 from gtd.predict import load_pipeline, predict_frame
-from gtd.train import TrainConfig, train
+from gtd.train import train
+from gtd.train_config import TrainConfig
 from synthgaze.gfie import KEYPOINT_KEYS, person_keypoints, read_depth, read_extras
 
 FAST = {"preset": "cpu", "epochs": 1, "batch_size": 4, "max_train": 8, "max_val": 4, "threads": 1}

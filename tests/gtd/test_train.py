@@ -20,7 +20,9 @@ import torchvision
 from gtd.checkpoint import model_from_checkpoint, read_checkpoint
 from gtd.data import DataConfig, GFIEDataset
 from gtd.evaluate import evaluate_model, summarize
-from gtd.train import PRESETS, TrainConfig, TrainError, losses, resolve, train
+from gtd.presets import PRESETS
+from gtd.train import losses, train
+from gtd.train_config import TrainConfig, TrainError, resolve
 from synthgaze import gfie
 
 FAST = {"preset": "cpu", "batch_size": 4, "max_train": 8, "max_val": 4, "threads": 1}

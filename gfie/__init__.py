@@ -1,0 +1,1 @@
+"""The GFIE on-disk format and conventions shared by synthgaze and gtd."""
