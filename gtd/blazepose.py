@@ -46,7 +46,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from gtd.pose import NUM_JOINTS, PoseError, head_prior_box
+from gtd.keypoints import NUM_JOINTS
+from gtd.pose import PoseError, head_prior_box
 from synthgaze.gfie import file_digest
 
 # ---------------------------------------------------------------------------------------

@@ -454,8 +454,8 @@ def main(argv: list[str] | None = None) -> int:
     level = logging.DEBUG if a.verbose else (logging.WARNING if a.quiet or rank else logging.INFO)
     logging.basicConfig(level=level, format=f"{tag}%(levelname)s %(name)s: %(message)s")
     from gtd.checkpoint import CheckpointError
-    from gtd.data import DatasetError
     from gtd.train_config import TrainError
+    from synthgaze.gfie import DatasetError
 
     if rank is not None and a.command != "train":
         print(f"{tag}{PROG} {a.command}: error: only train runs under torchrun (data-parallel); run "

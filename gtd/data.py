@@ -43,12 +43,9 @@ from tqdm import tqdm
 
 from gtd import transforms as T
 from gtd.geometry import KEYPOINT_MIN_CONF, POSE_JOINTS, keypoints_3d, normalize_pose
-from synthgaze.gfie import (  # noqa: F401  (re-exported: gtd's readers are the format module's)
+from synthgaze.gfie import (
     CAMERA_FILE,
-    GFIE_COLUMNS,
-    INTEGER_COLUMNS,
     KEYPOINT_KEYS,
-    SPLITS,
     DatasetError,
     annotation_rows,
     extras_numbers,

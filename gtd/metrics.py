@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from gtd.retrieval import argmax_2d, argmax_cell, check_heatmap, retrieve_target  # noqa: F401
+from gtd.retrieval import argmax_2d, check_heatmap, retrieve_target
 
 METRIC_KEYS = ("dist_3d", "angle_deg", "auc", "dist_2d")
 

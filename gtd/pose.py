@@ -35,7 +35,6 @@ imported only here.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
 from dataclasses import dataclass, field
@@ -46,11 +45,13 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from gtd.keypoints import NUM_JOINTS, keypoints_json
 from synthgaze.gfie import (
     KEYPOINT_KEYS,
     SPLITS,
     DatasetError,
     annotation_file,
+    file_digest,
     frame_file,
     read_annotations,
     read_extras,
@@ -60,10 +61,6 @@ from synthgaze.gfie import (
 
 log = logging.getLogger(__name__)
 
-COCO17_NAMES = ("nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
-                "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
-                "right_knee", "left_ankle", "right_ankle")
-NUM_JOINTS = 17
 
 # RTMPose (rtmlib's RTMPose class)
 POSE_MEAN = (123.675, 116.28, 103.53)
@@ -190,15 +187,6 @@ def _run(sess, outputs: list[str], feed: dict[str, np.ndarray], path: Path) -> l
     except _ort_errors() as e:
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise PoseError(f"{path} failed on its input: {first[:300]}") from None
-
-
-def file_digest(path: str | os.PathLike) -> str:
-    """First 16 hex digits of the SHA-256 of a file (identifies weights in the extras)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:16]
 
 
 # ---------------------------------------------------------------------------------------
@@ -483,10 +471,10 @@ def resolve_splits(root: Path, split: str | None) -> list[str]:
 
 def pose_signature(pose: RTMPose, detector: PersonDetector | None) -> dict[str, Any]:
     """What made a frame's key points (stored as the extras' ``pose_stage``; resume compares it)."""
-    return {"estimator": pose.path.name, "estimator_sha256": file_digest(pose.path),
+    return {"estimator": pose.path.name, "estimator_sha256": file_digest(pose.path)["sha256"][:16],
             "channel_order": pose.channel_order,
             "detector": detector.path.name if detector else None,
-            "detector_sha256": file_digest(detector.path) if detector else None,
+            "detector_sha256": file_digest(detector.path)["sha256"][:16] if detector else None,
             "detector_kind": detector.kind if detector else None}
 
 
@@ -527,16 +515,6 @@ def frame_keypoints(bgr: np.ndarray, head_boxes: list[np.ndarray], pose: Any, de
         return estimate(pose, bgr, boxes, rois), boxes, sources
     boxes, sources = person_boxes(bgr, head_boxes, detector)
     return estimate(pose, bgr, boxes), boxes, sources
-
-
-def keypoints_json(kp: np.ndarray) -> list[list[float | None]]:
-    """(17, 3) ``[u, v, conf]`` -> JSON lists (u, v to 0.001 px, conf to 1e-4; NaN -> null)."""
-    out = []
-    for u, v, c in np.asarray(kp, dtype=np.float64):
-        ok = np.isfinite(u) and np.isfinite(v)
-        out.append([round(float(u), 3) if ok else None, round(float(v), 3) if ok else None,
-                    round(float(c), 4) if np.isfinite(c) else 0.0])
-    return out
 
 
 def _status(extras: dict | None, job: FrameJob, signature: dict[str, Any]) -> str:

@@ -18,9 +18,8 @@ import numpy as np
 from tqdm import tqdm
 
 from gtd.geometry import keypoint_valid
+from gtd.keypoints import COCO17_NAMES, NUM_JOINTS
 from gtd.pose import (
-    COCO17_NAMES,
-    NUM_JOINTS,
     PersonDetector,
     RTMPose,
     _frames,

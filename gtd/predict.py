@@ -25,7 +25,6 @@ whose gaze module reads the unblurred face, are refused.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import math
@@ -42,6 +41,7 @@ from tqdm import tqdm
 from gtd import transforms as T
 from gtd.data import DataConfig, decode_rgb, decode_scale, frame_inputs, scene_image
 from gtd.geometry import keypoint_valid
+from gtd.keypoints import BODY_BONES, keypoints_json
 from gtd.person import PersonEstimate, estimate_person
 from gtd.retrieval import argmax_cell, retrieve_target
 from synthgaze.gfie import (
@@ -53,6 +53,7 @@ from synthgaze.gfie import (
     atomic_write,
     creatable_problem,
     extras_numbers,
+    file_digest,
     frame_file,
     image_size,
     npy_header,
@@ -76,8 +77,6 @@ VIS_JPEG_QUALITY = 90
 # refused as not metres (millimetres, most likely: an indoor frame's median is 1-5 m).
 MAX_MEDIAN_DEPTH_M = 20.0
 # COCO-17 limbs drawn in --vis (the face's are not: nothing is drawn inside a head box).
-BODY_LIMBS = ((5, 6), (5, 7), (7, 9), (6, 8), (8, 10), (5, 11), (6, 12), (11, 12), (11, 13), (13, 15),
-              (12, 14), (14, 16))
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png")
 RUN_FILE = "predict_run.json"
 
@@ -314,12 +313,6 @@ def _r(values: Any, nd: int = 4) -> list[float] | None:
     return [round(float(v), nd) for v in np.asarray(values, dtype=np.float64).reshape(-1)]
 
 
-def keypoints_list(kp: np.ndarray) -> list[list[float | None]]:
-    """(17, 3) -> JSON lists, NaN -> null."""
-    return [[None if not np.isfinite(v) else round(float(v), 3 if i < 2 else 4) for i, v in enumerate(j)]
-            for j in np.asarray(kp, dtype=np.float64)]
-
-
 @torch.no_grad()
 def predict_frame(model: torch.nn.Module, cfg: DataConfig, scene_bgr: np.ndarray, depth: np.ndarray,
                   intrinsics: np.ndarray, estimates: list[PersonEstimate], device: torch.device
@@ -374,7 +367,7 @@ def confidence(heatmap_peak: float, est: PersonEstimate) -> float:
 
 def person_json(est: PersonEstimate, res: dict[str, Any] | None) -> dict[str, Any]:
     """The JSON record of one person (``res`` None for a rejected one)."""
-    d: dict[str, Any] = {"source_index": est.source_index, "keypoints": keypoints_list(est.keypoints),
+    d: dict[str, Any] = {"source_index": est.source_index, "keypoints": keypoints_json(est.keypoints),
                          "person_box": _r(est.person_box, 2),
                          "head_box": _r(est.head_box, 2), "head_box_source": est.head_box_source,
                          "eye_uv": _r(est.eye_uv, 2), "eye_uv_source": est.eye_uv_source}
@@ -448,7 +441,7 @@ def draw_vis(bgr: np.ndarray, estimates: list[PersonEstimate], results: list[dic
     for e, res in zip(estimates, results, strict=True):
         ok = keypoint_valid(e.keypoints, min_conf)
         color = (0, 200, 0) if res is not None else (0, 0, 200)
-        for a, b in BODY_LIMBS:
+        for a, b in BODY_BONES:
             if ok[a] and ok[b]:
                 cv2.line(img, tuple(round(v) for v in e.keypoints[a, :2]),
                          tuple(round(v) for v in e.keypoints[b, :2]), color, t, cv2.LINE_AA)
@@ -507,14 +500,6 @@ class PredictConfig:
     max_frames: int = 0
     device: str = "auto"
     threads: int = 0
-
-
-def _digest(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:16]
 
 
 def _read_keypoints(path: Path, key: str) -> tuple[list[np.ndarray], list[np.ndarray | None], list[int]]:
@@ -638,14 +623,14 @@ def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = Tr
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise PredictError(f"--out {out} exists and is not a folder")
-    record = {"model": str(Path(ckpt["path"]).resolve()), "model_sha256": _digest(ckpt["path"]),
+    record = {"model": str(Path(ckpt["path"]).resolve()), "model_sha256": file_digest(ckpt["path"])["sha256"][:16],
               "input": str(Path(cfg.input).resolve()), "intrinsics": [float(v) for v in intrinsics],
               "depth_scale": cfg.depth_scale,
               "keypoints_from": str(Path(cfg.keypoints_from).resolve()) if cfg.keypoints_from else None,
               "keypoints_key": cfg.keypoints_key,
               "estimator": type(pose).__name__ if pose is not None else None,
-              "pose_weights": _digest(pose.path) if pose is not None else None,
-              "det_weights": _digest(det.path) if det is not None else None,
+              "pose_weights": file_digest(pose.path)["sha256"][:16] if pose is not None else None,
+              "det_weights": file_digest(det.path)["sha256"][:16] if det is not None else None,
               "det_kind": det.kind if det is not None else None, "channel_order": cfg.channel_order,
               "vis": cfg.vis, "save_heatmaps": cfg.save_heatmaps}
     run_file = out / RUN_FILE

@@ -22,12 +22,12 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
+from gtd.keypoints import COCO17_FLIP
+
 # ImageNet statistics of RGB in [0, 1] (torchvision's backbones expect them).
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
-# COCO-17 index of each joint's mirror image (left <-> right); the nose maps to itself.
-COCO17_FLIP = (0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15)
 
 # Head-box jitter: each side moves outwards by a fraction of the box size drawn from
 # U(0, HEAD_JITTER). The box only grows, so the privacy blur still covers the whole head.
@@ -131,7 +131,7 @@ def flip_geometry(g: Geometry) -> Geometry:
     Pixel centres map as ``u -> W - 1 - u`` (column c becomes column W - 1 - c), the principal
     point as ``cx -> W - 1 - cx``, and 3D points as ``X -> -X``: projecting a mirrored point
     with the mirrored intrinsics gives the mirrored pixel. Key points also swap left and
-    right joints (:data:`COCO17_FLIP`), so ``left_eye`` stays the person's own left eye.
+    right joints (:data:`gtd.keypoints.COCO17_FLIP`), so ``left_eye`` stays the person's own left eye.
     """
     w = g.size[0]
     k = g.intrinsics.copy()

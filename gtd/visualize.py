@@ -303,7 +303,7 @@ def skeleton_panel(keypoints: np.ndarray | None, valid: np.ndarray | None, side:
     joint as a filled disc of :data:`JOINT_RADIUS` in :func:`joint_color` centred on
     :func:`skeleton_pixels`; missing joints are not drawn.
     """
-    from synthgaze.frame import COCO17_BONES
+    from gtd.keypoints import COCO17_BONES
 
     img = np.zeros((side, side, 3), dtype=np.uint8)
     if keypoints is None or valid is None or not np.any(valid):
@@ -400,7 +400,7 @@ def scene_thumbnail(view: SampleView, pred: dict[str, Any], width: int) -> np.nd
     Without a retrieved point (a gaze-only checkpoint) the blue line is the raw gaze,
     drawn to the true target's distance from the eye.
     """
-    from gtd.metrics import argmax_2d
+    from gtd.retrieval import argmax_2d
 
     h, w = view.scene.shape[:2]
     size = (int(width), max(1, round(width * h / w)))

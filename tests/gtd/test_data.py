@@ -11,8 +11,9 @@ import pytest
 import torch
 
 from gtd import transforms as T
-from gtd.data import DataConfig, DatasetError, GFIEDataset, make_loader, read_annotations
+from gtd.data import DataConfig, GFIEDataset, make_loader
 from gtd.geometry import normalize_pose
+from synthgaze.gfie import DatasetError, read_annotations
 
 torch.set_num_threads(1)
 

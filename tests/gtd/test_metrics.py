@@ -9,7 +9,6 @@ from PIL import Image
 from gtd import metrics
 from gtd.metrics import (
     angle_error_deg,
-    argmax_2d,
     auc,
     auc_naive,
     dist_2d,
@@ -17,6 +16,7 @@ from gtd.metrics import (
     pil_nearest_index,
     summarize,
 )
+from gtd.retrieval import argmax_2d
 
 
 def _pil_resize_index(n_src: int, n_dst: int) -> np.ndarray:
