@@ -95,7 +95,7 @@ def main() -> int:
             import torch
 
             torch.set_num_threads(a.threads)
-            c = run_predict(PredictConfig(model=a.model, input=str(sub), out=str(Path(tmp) / "pred"), split=a.split,
+            c = run_predict(PredictConfig(predictor=a.model, input=str(sub), out=str(Path(tmp) / "pred"), split=a.split,
                                           device="cpu", threads=a.threads), progress=False)
             res["predict_frames_per_s"] = c["frames_per_s"]
             res["predict_persons"] = c["persons"]

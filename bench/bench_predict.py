@@ -64,7 +64,7 @@ def main() -> int:
 
     # predict, end to end, timed
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = PredictConfig(model=a.model, input=str(root), out=tmp, keypoints_from=str(root), split=a.split,
+        cfg = PredictConfig(predictor=a.model, input=str(root), out=tmp, keypoints_from=str(root), split=a.split,
                             save_heatmaps=True, max_frames=a.max_frames, device="cpu", threads=a.threads)
         t0 = time.perf_counter()
         counts = run_predict(cfg, progress=True)

@@ -12,20 +12,105 @@ import sys
 import threading
 from typing import NoReturn
 
-from synthgaze.gfie import atomic_write, write_csv
+from gfie.command import (
+    EXIT_USAGE,
+    Parser,
+    UsageError,
+    add_deprecated_alias,
+    add_device,
+    add_overwrite,
+    add_verbosity,
+    check_verbosity,
+    error_line,
+)
+from synthgaze.gfie import atomic_write
 
 # the `gtd` console script, or `python -m gtd` (whose sys.argv[0] is gtd/__main__.py)
 PROG = "gtd" if os.path.basename(sys.argv[0]) == "gtd" else "python -m gtd"
 
 
+# The shared vocabulary of gtd's commands (docs/cli.md): one flag, one help text per concept.
+ROOT_HELP = "dataset folder (GFIE layout)"
+KEYPOINTS_HELP = ("which 2D key points to read from the extras: detected (keypoints_2d_detected, the "
+                  "detector-like ones or a pose estimator's) or exact (synthgaze's keypoints_2d)")
+MAX_FRAMES_HELP = "a frame cap: only the first N frames (0 = all)"
+MAX_SAMPLES_HELP = "a sample cap: {what} (0 = all)"
+ESTIMATOR_HELP = ("the pose stage: blazepose (LiteRT, its files from bash scripts/setup.sh pose) or rtmpose "
+                  "(needs --pose-weights); default: rtmpose with --pose-weights, else blazepose")
+POSE_WEIGHTS_HELP = "RTMPose COCO-17 ONNX file (e.g. RTMPose-m body7 256x192; see README)"
+POSE_MODELS_HELP = ("folder of BlazePose's model files (default $SYNTHGAZE_MODELS, else "
+                    "~/.cache/synthgaze/blazepose)")
+DET_WEIGHTS_HELP = "person detector ONNX file (rtmlib's YOLOX/RTMDet, NMS inside)"
+DET_KIND_HELP = ("the detector's input normalisation: yolox (raw pixels, default) or rtmdet; or blazepose: "
+                 "BlazePose's own detector (no --det-weights)")
+CHANNEL_ORDER_HELP = "colour order fed to RTMPose: rgb (as trained, default) or bgr (as rtmlib feeds it)"
+_ONNX_DEVICE = ("ONNX Runtime (its CUDA provider needs onnxruntime-gpu); BlazePose's LiteRT models run on "
+                "the CPU")
+
+
+def _command(sub: argparse._SubParsersAction, name: str, **kwargs) -> argparse.ArgumentParser:
+    """A command's parser, with -q/-v accepted after the command word too."""
+    p = sub.add_parser(name, **kwargs)
+    add_verbosity(p, sub=True)
+    return p
+
+
+def _add_root(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--root", required=True, metavar="DIR", help=ROOT_HELP)
+
+
+def _add_predictor(p: argparse.ArgumentParser, pipeline: bool = False, note: str = "") -> None:
+    from gtd.predictors import PREDICTOR_HELP, PREDICTOR_METAVAR
+
+    text = PREDICTOR_HELP + (f"; {note}" if note else "")
+    if pipeline:  # predict: a checkpoint of the whole pipeline (--model: its old spelling)
+        add_deprecated_alias(p, "--predictor", "--model", required=True, metavar=PREDICTOR_METAVAR,
+                             help="RUN/model.pt (or RUN) of a pose+depth pipeline (--stage full): predict runs "
+                                  "a trained pipeline, not a reference or cone: predictor")
+    else:
+        p.add_argument("--predictor", required=True, metavar=PREDICTOR_METAVAR, help=text)
+
+
+def _add_keypoints(p: argparse.ArgumentParser, default: str, note: str, choices=("detected", "exact"),
+                   old: tuple[str, ...] = ()) -> None:
+    add_deprecated_alias(p, "--keypoints", *old, default=default, choices=tuple(choices),
+                         help=f"{KEYPOINTS_HELP} ({note})")
+
+
+def _add_max_frames(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--max-frames", type=int, default=0, metavar="N", help=MAX_FRAMES_HELP)
+
+
+def _add_max_samples(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--max-samples", type=int, default=0, metavar="N", help=MAX_SAMPLES_HELP.format(what=what))
+
+
+def _add_pose_model(p: argparse.ArgumentParser, deprecated_weights: bool = False) -> None:
+    """The pose model's flags, the same in pose and predict (pose's --weights: the old spelling)."""
+    from gtd.estimators import DETECTOR_KINDS, ESTIMATORS
+
+    p.add_argument("--estimator", default=None, choices=ESTIMATORS, help=ESTIMATOR_HELP)
+    add_deprecated_alias(p, "--pose-weights", *(("--weights",) if deprecated_weights else ()), default="",
+                         metavar="POSE.onnx", help=POSE_WEIGHTS_HELP)
+    p.add_argument("--pose-models", default="", metavar="DIR", help=POSE_MODELS_HELP)
+    p.add_argument("--det-weights", default="", metavar="DET.onnx",
+                   help=DET_WEIGHTS_HELP + ("; default: the person box is the head box's body prior"
+                                            if deprecated_weights else
+                                            "; default: BlazePose's detector with --estimator blazepose, else "
+                                            "the whole frame is one person"))
+    p.add_argument("--det-kind", default="yolox", choices=DETECTOR_KINDS, help=DET_KIND_HELP)
+    p.add_argument("--channel-order", default="rgb", choices=("rgb", "bgr"), help=CHANNEL_ORDER_HELP)
+
+
 def _add_train(sub: argparse._SubParsersAction) -> None:
     from gtd.presets import BATCHNORM_MODES, KEYPOINT_SOURCES, PRESETS, SCHEDULES, VARIANTS
 
-    p = sub.add_parser("train", help="train a gaze module or the full pipeline",
+    p = _command(sub, "train", help="train a gaze module or the full pipeline",
                        description="Train on a GFIE-layout folder (synthgaze's output or the real GFIE). "
                                    "Rerunning the same command resumes an interrupted run, exactly.")
-    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
-    p.add_argument("--out", required=True, help="run folder: last.pt, model.pt, metrics.csv, curves.png")
+    _add_root(p)
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="run folder: last.pt, model.pt, metrics.csv, curves.png")
     p.add_argument("--stage", default="full", choices=("gaze", "full"),
                    help="gaze: the gaze module alone (cosine loss); full: the whole pipeline (default)")
     p.add_argument("--variant", default="", choices=VARIANTS,
@@ -34,7 +119,9 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--preset", default="", choices=tuple(PRESETS),
                    help="; ".join(f"{k}: {v.description}" for k, v in PRESETS.items())
                         + " (default cpu). With --init-from it sets the optimisation only")
-    p.add_argument("--model", default="", help="registry name overriding stage/variant/preset (see 'models')")
+    p.add_argument("--model", default="", metavar="NAME",
+                   help="registry name overriding stage/variant/preset (see 'models'); a checkpoint to start "
+                        "from is --init-from")
     p.add_argument("--init-from", default="", metavar="CKPT",
                    help="start from a checkpoint: a gaze-stage one for the multi-stage regime, "
                         "a full one to fine-tune (e.g. synthgaze -> GFIE; its architecture and data "
@@ -52,9 +139,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pretrained", default="",
                    help="backbone weights: imagenet (torchvision's; an error if they cannot be loaded), "
                         "none (random initialisation) or a .pth file; default: the preset's")
-    p.add_argument("--keypoints", default="", choices=KEYPOINT_SOURCES,
-                   help="which 2D key points to read from the extras (default: detected, the detector-like "
-                        "ones or a pose estimator's)")
+    _add_keypoints(p, default="", choices=KEYPOINT_SOURCES, note="default: detected, or --init-from's")
     p.add_argument("--no-blur", action="store_true",
                    help="do not blur the head in the scene image (ablation)")
     p.add_argument("--no-augment", action="store_true", help="no crop/flip/colour/head-box augmentation")
@@ -75,13 +160,15 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                         "validation stays in float32 (default off)")
     p.add_argument("--channels-last", action="store_true",
                    help="NHWC memory layout for the convolutions (faster with AMP on recent GPUs)")
-    p.add_argument("--max-train", type=int, default=0, help="train on at most this many rows (0 = all)")
-    p.add_argument("--max-val", type=int, default=0, help="validate on at most this many rows (0 = all)")
+    p.add_argument("--max-train", type=int, default=0, metavar="N",
+                   help="a sample cap: train on at most N rows (persons) (0 = all)")
+    p.add_argument("--max-val", type=int, default=0, metavar="N",
+                   help="a sample cap: validate on at most N rows (persons) (0 = all)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--num-workers", type=int, default=0, help="data-loader processes")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, ...")
-    p.add_argument("--overwrite", action="store_true", help="start afresh in a non-empty --out")
+    add_device(p)
+    add_overwrite(p, "train: start afresh in --out, deleting the run there (rerunning without it resumes)")
     p.add_argument("--keep", default="best", choices=("best", "last", "all"),
                    help="checkpoints the run folder keeps: best (default) last.pt (to resume) and model.pt "
                         "(best validation score); last: last.pt only (the last epoch's weights: evaluate "
@@ -100,79 +187,59 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_evaluate(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate", help="score a checkpoint or a reference predictor with GFIE's protocol",
+    p = _command(sub, "evaluate", help="score a checkpoint or a reference predictor with GFIE's protocol",
                        description="GFIE's evaluation protocol: argmax of the heatmap, window retrieval "
                                    "on the full-resolution depth, 3D distance, angle, AUC, 2D distance.")
-    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
+    _add_root(p)
     p.add_argument("--split", default="test", help="train, valid or test (default test)")
-    p.add_argument("--predictor", required=True,
-                   help="RUN/model.pt (or RUN); a reference: oracle, center, random, cone (the true "
-                        "gaze's field-of-view cone as the heatmap), kp-mlp (an MLP on the 2D key points, "
-                        "fitted on the training split, with its cone), kp-mlp-3d (the same MLP on the gaze "
-                        "module's pose inputs: 2D key points, 3D joints, eye ray); or cone:RUN/model.pt (a model's "
-                        "gaze with its cone instead of its heatmap)")
-    p.add_argument("--out", default="", help="write the summary JSON here (default: print only)")
+    _add_predictor(p)
+    p.add_argument("--out", default="", metavar="JSON", help="write the summary JSON here (default: print only)")
     p.add_argument("--json", action="store_true",
                    help="print the summary as one JSON line (what --out writes) instead of a table")
     p.add_argument("--per-sample", default="", metavar="CSV", help="also write one row per sample")
     p.add_argument("--report", default="", metavar="DIR",
                    help="also write a report folder: index.html with histograms, metrics by distance, "
                         "gaze yaw, activity and persons, and the worst cases (see gtd.report)")
-    p.add_argument("--max-samples", type=int, default=0, help="evaluate the first N rows only (0 = all)")
+    _add_max_samples(p, "evaluate the first N rows (persons) only")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--num-workers", type=int, default=0)
     p.add_argument("--seed", type=int, default=0, help="seed of the random predictor")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
-    p.add_argument("--device", default="auto")
+    add_device(p)
+    add_overwrite(p, "evaluate: --out, --per-sample and --report")
 
 
 def _add_pose(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("pose", help="2D COCO-17 key points for real frames (BlazePose or RTMPose)",
+    p = _command(sub, "pose", help="2D COCO-17 key points for real frames (BlazePose or RTMPose)",
                        description="Run a top-down pose estimator (BlazePose through LiteRT, or an RTMPose "
                                    "ONNX model) on every annotated person of a "
                                    "GFIE-layout folder and write extras/{split}/scene{N}/{FFFF}.json "
                                    "(persons[i].keypoints_2d_detected). Rerunning the same command resumes. "
                                    "With --compare (synthgaze folders), score it against the exact key "
                                    "points instead and write nothing into the folder.")
-    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
-    p.add_argument("--estimator", default=None, choices=("blazepose", "rtmpose"),
-                   help="blazepose (LiteRT; its files from bash scripts/setup.sh pose) or rtmpose (needs "
-                        "--weights); default: rtmpose with --weights, else blazepose")
-    p.add_argument("--weights", default="", metavar="POSE.onnx",
-                   help="RTMPose COCO-17 ONNX file (e.g. RTMPose-m body7 256x192; see README)")
-    p.add_argument("--pose-models", default="", metavar="DIR",
-                   help="folder of BlazePose's model files (default $SYNTHGAZE_MODELS, else "
-                        "~/.cache/synthgaze/blazepose)")
-    p.add_argument("--det-weights", default="", metavar="DET.onnx",
-                   help="person detector ONNX file (rtmlib's YOLOX/RTMDet, NMS inside); default: the "
-                        "person box is the head box's body prior")
-    p.add_argument("--det-kind", default="yolox", choices=("yolox", "rtmdet", "blazepose"),
-                   help="the detector's input normalisation: yolox (raw pixels, default) or rtmdet; or "
-                        "blazepose: BlazePose's own detector (no --det-weights)")
+    _add_root(p)
+    _add_pose_model(p, deprecated_weights=True)
     p.add_argument("--split", default="", help="train, valid or test (default: every split present)")
-    p.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
-                   help="ONNX Runtime device; cuda needs onnxruntime-gpu")
-    p.add_argument("--channel-order", default="rgb", choices=("rgb", "bgr"),
-                   help="colour order fed to RTMPose: rgb (as trained, default) or bgr (as rtmlib feeds it)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace keypoints_2d_detected that other models (or synthgaze) wrote")
+    add_device(p, default="cpu", note=_ONNX_DEVICE)
+    add_overwrite(p, "pose: keypoints_2d_detected that other models (or synthgaze) wrote, and --compare's "
+                     "--report")
     p.add_argument("--compare", action="store_true",
                    help="score against the exact key points (synthgaze folders): found rate, PCK@0.05, pixel "
                         "error, left/right flips and the confidence's visible-vs-occluded AUC")
     p.add_argument("--report", default="pose_compare.json", metavar="JSON",
                    help="where --compare writes its report (default pose_compare.json)")
-    p.add_argument("--max-frames", type=int, default=0, help="only the first N frames (0 = all)")
+    _add_max_frames(p)
     p.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0 = its default)")
 
 
 def _add_predict(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("predict", help="3D gaze targets from your own RGB-D frames (no annotations)",
+    p = _command(sub, "predict", help="3D gaze targets from your own RGB-D frames (no annotations)",
                        description="Run a pipeline checkpoint on raw RGB-D frames: key points (the pose "
                                    "stage, or --keypoints-from), a head box and the 3D eye from the face key "
                                    "points and the depth, the gaze, the heatmap and the 3D target retrieved "
                                    "from the estimated eye. Writes OUT/{frame}.json (and OUT/{frame}.jpg with "
                                    "--vis, faces blurred). Rerunning the same command resumes.")
-    p.add_argument("--model", required=True, help="RUN/model.pt (or RUN) of a pose+depth pipeline (--stage full)")
+    _add_predictor(p, pipeline=True)
     p.add_argument("--input", required=True,
                    help="an RGB image (depth beside it: NAME.npy, NAME_depth.npy or NAME_depth.png), a folder "
                         "of such pairs, or a GFIE/synthgaze folder (annotations are not read)")
@@ -184,46 +251,33 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--depth-scale", type=float, default=0.001,
                    help="metres per unit of integer depth, a 16-bit PNG or an integer .npy (default 0.001: "
                         "millimetres); a float .npy is metres")
-    p.add_argument("--estimator", default=None, choices=("blazepose", "rtmpose"),
-                   help="the pose stage: blazepose (LiteRT, with its own person detector) or rtmpose (needs "
-                        "--pose-weights); default: rtmpose with --pose-weights, else blazepose")
-    p.add_argument("--pose-weights", default="", metavar="POSE.onnx", help="RTMPose COCO-17 ONNX file")
-    p.add_argument("--pose-models", default="", metavar="DIR",
-                   help="folder of BlazePose's model files (default $SYNTHGAZE_MODELS, else "
-                        "~/.cache/synthgaze/blazepose)")
-    p.add_argument("--det-weights", default="", metavar="DET.onnx",
-                   help="person detector ONNX file (rtmlib's YOLOX/RTMDet); default: BlazePose's detector "
-                        "with --estimator blazepose, else the whole frame is one person")
-    p.add_argument("--det-kind", default="yolox", choices=("yolox", "rtmdet", "blazepose"))
-    p.add_argument("--channel-order", default="rgb", choices=("rgb", "bgr"), help="colour order fed to RTMPose")
+    _add_pose_model(p)
     p.add_argument("--keypoints-from", default="", metavar="DIR",
                    help="read key points in the extras layout instead of running the pose model: "
                         "DIR/extras/{split}/scene{N}/{FFFF}.json (GFIE folders) or DIR/NAME.json (pairs)")
-    p.add_argument("--keypoints-key", default="detected", choices=("detected", "exact"),
-                   help="with --keypoints-from: keypoints_2d_detected (default) or synthgaze's exact keypoints_2d")
+    _add_keypoints(p, default="detected", note="with --keypoints-from; default detected", old=("--keypoints-key",))
     p.add_argument("--split", default="", help="GFIE folders: train, valid or test (default: all present)")
-    p.add_argument("--out", default="predictions", help="output folder (default ./predictions)")
+    p.add_argument("--out", default="predictions", metavar="DIR", help="output folder (default ./predictions)")
     p.add_argument("--vis", action="store_true", help="also write a picture per frame (faces blurred)")
     p.add_argument("--save-heatmaps", action="store_true", help="also write OUT/{frame}.heatmaps.npy (P, Hm, Hm)")
-    p.add_argument("--max-frames", type=int, default=0, help="only the first N frames (0 = all)")
-    p.add_argument("--device", default="auto",
-                   help="auto (the GPU when torch finds one, and ONNX Runtime's CUDA provider when "
-                        "onnxruntime-gpu offers it), cpu, or cuda (both on the GPU)")
+    _add_max_frames(p)
+    add_device(p, note="the pipeline on torch, and RTMPose / a detector on " + _ONNX_DEVICE)
     p.add_argument("--threads", type=int, default=0, help="CPU threads (0 = default)")
-    p.add_argument("--overwrite", action="store_true", help="recompute frames already written, or other settings")
+    add_overwrite(p, "predict: recompute frames already written, or with other settings (rerunning without "
+                     "it resumes)")
 
 
 def _add_visualize(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("visualize", help="draw predictions in the paper's four-panel figure",
+    p = _command(sub, "visualize", help="draw predictions in the paper's four-panel figure",
                        description="Per chosen sample: the depth input, the normalised skeleton, the "
                                    "blurred scene with the heatmap and 2D targets, and the point cloud "
                                    "with the true (red) and predicted (blue) gaze rays (off-screen "
                                    "OpenGL); plus a contact sheet and, with --ply, PLY files.")
-    p.add_argument("--root", required=True, help="dataset folder (GFIE layout)")
+    _add_root(p)
     p.add_argument("--split", default="test", help="train, valid or test (default test)")
-    p.add_argument("--predictor", required=True,
-                   help="RUN/model.pt (or RUN) of a full pipeline, or one of: oracle, center, random")
-    p.add_argument("--out", required=True, help="output folder (written whole; a previous one is replaced)")
+    _add_predictor(p, note="a gaze-stage checkpoint only as cone:RUN/model.pt (it draws no heatmap of its own)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder (written whole; a previous one is replaced with --overwrite)")
     p.add_argument("--n", type=int, default=16, help="number of samples to draw (default 16)")
     p.add_argument("--select", default="worst", choices=("worst", "best", "random"),
                    help="which samples: worst or best by --by, or random with --seed (default worst)")
@@ -232,39 +286,28 @@ def _add_visualize(sub: argparse._SubParsersAction) -> None:
                    help="metric that ranks the samples (default dist_3d)")
     p.add_argument("--ply", action="store_true",
                    help="also write each sample's coloured point cloud and gaze rays as PLY files")
-    p.add_argument("--max-samples", type=int, default=0, help="choose among the first N rows only (0 = all)")
+    _add_max_samples(p, "choose among the first N rows (persons) only")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--num-workers", type=int, default=0)
     p.add_argument("--seed", type=int, default=0, help="seed of --select random and of the random predictor")
     p.add_argument("--gl", default=None, choices=("auto", "egl", "osmesa"),
                    help="OpenGL platform of the point-cloud view (default: as the generator chooses)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
-    p.add_argument("--device", default="auto")
-
-
-class UsageError(Exception):
-    """Bad command-line input; the message is the whole explanation."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors raise :class:`UsageError` (main prints them as one line)."""
-
-    def error(self, message: str) -> NoReturn:
-        raise UsageError(f"{self.prog}: error: {message}")
+    add_device(p)
+    add_overwrite(p, "visualize: a previous --out of visualize")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description="Privacy-preserving 3D gaze target detection "
-                                     "(upper-body pose + depth) on GFIE-layout datasets.")
-    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    parser.add_argument("-q", "--quiet", action="store_true", help="warnings only, no progress bars")
+    parser = Parser(prog=PROG, description="Privacy-preserving 3D gaze target detection "
+                                    "(upper-body pose + depth) on GFIE-layout datasets.")
+    add_verbosity(parser)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_train(sub)
     _add_evaluate(sub)
     _add_visualize(sub)
     _add_pose(sub)
     _add_predict(sub)
-    sub.add_parser("models", help="list the registered models")
+    _command(sub, "models", help="list the registered models")
     return parser
 
 
@@ -313,59 +356,13 @@ def _run_train_inner(a: argparse.Namespace) -> int:
 
 
 def _run_evaluate(a: argparse.Namespace) -> int:
-    import torch
+    from gtd.evaluate_run import EvaluateConfig, run_evaluate
 
-    from gtd.checkpoint import data_config_of, model_from_checkpoint, read_checkpoint
-    from gtd.data import DataConfig, GFIEDataset
-    from gtd.evaluate import REFERENCES, evaluate_baseline, evaluate_model, summarize
-    from gtd.outputs import check_output_file
-    from gtd.train import parse_device
-
-    if a.max_samples < 0 or a.batch_size < 1 or a.num_workers < 0 or a.threads < 0:
-        raise ValueError("--max-samples, --num-workers and --threads must be >= 0, --batch-size >= 1")
-    for flag, path in (("--out", a.out), ("--per-sample", a.per_sample)):
-        if path:
-            check_output_file(path, flag)  # before the evaluation, not after it
-    device = parse_device(a.device)
-    if a.threads:
-        torch.set_num_threads(a.threads)
-    report = None
-    if a.report:
-        from gtd.report import ReportBuilder
-
-        report = ReportBuilder(a.report, command=getattr(a, "command_line", "unknown"))  # checks the folder now
-    hook = report.on_sample if report is not None else None
-    if a.predictor in REFERENCES:
-        kp = "detected" if a.predictor.startswith("kp-mlp") else None
-        ds = GFIEDataset(a.root, a.split, DataConfig(keypoints=kp, head_crop_size=None), train=False)
-        train_ds = (GFIEDataset(a.root, "train", DataConfig(keypoints=kp, head_crop_size=None), train=False)
-                    if a.predictor.startswith("kp-mlp") else None)
-        for d in (ds, train_ds):
-            if d is not None:
-                d.preflight(progress=not a.quiet)
-        rows = evaluate_baseline(a.predictor, ds, seed=a.seed, max_samples=a.max_samples,
-                                 progress=not a.quiet, train_ds=train_ds, on_sample=hook)
-        info = {"predictor": a.predictor}
-    else:
-        cone = a.predictor.startswith("cone:")
-        ckpt = read_checkpoint(a.predictor[5:] if cone else a.predictor)
-        model = model_from_checkpoint(ckpt)
-        model.to(device)
-        data_cfg = data_config_of(ckpt)
-        ds = GFIEDataset(a.root, a.split, data_cfg, train=False)
-        ds.preflight(progress=not a.quiet)
-        rows = evaluate_model(model, ds, ckpt["kind"], batch_size=a.batch_size, num_workers=a.num_workers,
-                              max_samples=a.max_samples, progress=not a.quiet, device=device,
-                              heatmap="cone" if cone else "model", on_sample=hook)
-        info = {"predictor": ("cone:" if cone else "") + ckpt["path"], "model": ckpt.get("model_name"),
-                "kind": ckpt["kind"], "epoch": ckpt.get("epoch")}
-    summary = {**summarize(rows, intervals=True), **info, "split": a.split, "root": str(a.root)}
-    if a.out:
-        atomic_write(a.out, json.dumps(summary, indent=2) + "\n")
-    if a.per_sample:
-        write_csv(a.per_sample, rows)
-    if report is not None:
-        report.write(rows, summary, ds, progress=not a.quiet)
+    cfg = EvaluateConfig(root=a.root, predictor=a.predictor, split=a.split, out=a.out, per_sample=a.per_sample,
+                         report=a.report, max_samples=a.max_samples, batch_size=a.batch_size,
+                         num_workers=a.num_workers, seed=a.seed, threads=a.threads, device=a.device,
+                         overwrite=a.overwrite, command_line=getattr(a, "command_line", "unknown"))
+    summary = run_evaluate(cfg, progress=not a.quiet)
     if a.json:
         print(json.dumps(summary))
     else:
@@ -376,6 +373,7 @@ def _run_evaluate(a: argparse.Namespace) -> int:
 
 
 def _run_pose(a: argparse.Namespace) -> int:
+    from gfie.command import refuse_existing
     from gtd.estimators import build_detector, build_estimator
     from gtd.pose import run_pose
     from gtd.pose_compare import compare_pose, compare_text, report_json
@@ -386,8 +384,9 @@ def _run_pose(a: argparse.Namespace) -> int:
         from gtd.outputs import check_output_file
 
         check_output_file(a.report, "--report")  # before the comparison, not after it
-    pose = build_estimator(a.estimator, a.weights, a.pose_models, device=a.device, channel_order=a.channel_order,
-                           threads=a.threads)
+        refuse_existing(a.report, "--report", a.overwrite)
+    pose = build_estimator(a.estimator, a.pose_weights, a.pose_models, device=a.device, channel_order=a.channel_order,
+                           threads=a.threads, weights_flag="--pose-weights")
     det = build_detector(a.det_kind, a.det_weights, a.pose_models, device=a.device, threads=a.threads)
     if a.compare:
         report = compare_pose(a.root, pose, det, split=a.split or None, max_frames=a.max_frames,
@@ -405,8 +404,8 @@ def _run_pose(a: argparse.Namespace) -> int:
 def _run_predict(a: argparse.Namespace) -> int:
     from gtd.predict import PredictConfig, run_predict
 
-    cfg = PredictConfig(model=a.model, input=a.input, out=a.out, intrinsics=a.intrinsics, depth=a.depth,
-                        depth_scale=a.depth_scale, keypoints_from=a.keypoints_from, keypoints_key=a.keypoints_key,
+    cfg = PredictConfig(predictor=a.predictor, input=a.input, out=a.out, intrinsics=a.intrinsics, depth=a.depth,
+                        depth_scale=a.depth_scale, keypoints_from=a.keypoints_from, keypoints=a.keypoints,
                         pose_weights=a.pose_weights, det_weights=a.det_weights, det_kind=a.det_kind,
                         estimator=a.estimator, pose_models=a.pose_models,
                         channel_order=a.channel_order, split=a.split, vis=a.vis, save_heatmaps=a.save_heatmaps,
@@ -425,7 +424,7 @@ def _run_visualize(a: argparse.Namespace) -> int:
         torch.set_num_threads(a.threads)
     m = visualize(a.root, a.split, a.predictor, a.out, n=a.n, select=a.select, by=a.by, ply=a.ply,
                   max_samples=a.max_samples, seed=a.seed, batch_size=a.batch_size, num_workers=a.num_workers,
-                  device=a.device, platform=a.gl, progress=not a.quiet)
+                  device=a.device, platform=a.gl, progress=not a.quiet, overwrite=a.overwrite)
     print(f"wrote {len(m['samples'])} figures and contact_sheet.png to {a.out} "
           f"({a.select} {len(m['samples'])} of {m['n_evaluated']} rows by {a.by})")
     return 0
@@ -447,9 +446,10 @@ def main(argv: list[str] | None = None) -> int:
     tag = f"[rank {rank}] " if rank else ""  # under torchrun, every rank but 0 says who it is
     try:
         a = parser.parse_args(argv)
+        check_verbosity(a)
     except UsageError as e:
-        print(f"{tag}{e} (see --help)", file=sys.stderr)
-        return 2
+        print(f"{tag}{error_line(e.prog or PROG, str(e))}", file=sys.stderr)
+        return EXIT_USAGE
     a.command_line = f"{PROG} {shlex.join(sys.argv[1:] if argv is None else argv)}"  # (report stamps)
     level = logging.DEBUG if a.verbose else (logging.WARNING if a.quiet or rank else logging.INFO)
     logging.basicConfig(level=level, format=f"{tag}%(levelname)s %(name)s: %(message)s")

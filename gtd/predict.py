@@ -40,250 +40,56 @@ from tqdm import tqdm
 
 from gtd import transforms as T
 from gtd.data import DataConfig, decode_rgb, decode_scale, frame_inputs, scene_image
-from gtd.geometry import keypoint_valid
-from gtd.keypoints import BODY_BONES, keypoints_json
+from gtd.device import onnx_device, torch_device
+from gtd.keypoints import keypoints_json
 from gtd.person import PersonEstimate, estimate_person
+from gtd.predict_vis import VIS_JPEG_QUALITY, draw_vis
+from gtd.predictors import load_predictor
 from gtd.retrieval import argmax_cell, retrieve_target
+from gtd.rgbd_frames import (
+    FrameSpec,
+    PredictError,
+    check_sizes,
+    find_frames,
+    parse_intrinsics,
+    read_frame_depth,
+)
 from synthgaze.gfie import (
-    CAMERA_FILE,
     KEYPOINT_KEYS,
-    SPLITS,
     DatasetError,
     atomic_open,
     atomic_write,
     creatable_problem,
     extras_numbers,
     file_digest,
-    frame_file,
-    image_size,
-    npy_header,
     person_keypoints,
-    read_depth,
     read_extras,
     read_image,
     read_intrinsics,
     read_json,
-    read_npy,
 )
-from synthgaze.options import ConfigError
-from synthgaze.options import parse_intrinsics as synth_parse_intrinsics
 
 log = logging.getLogger(__name__)
 
-# --vis: the blur covers the head box grown by this fraction of its size on each side.
-VIS_BLUR_GROW = 0.1
-VIS_JPEG_QUALITY = 90
-# A float .npy depth is metres (GFIE); one whose valid values have a median above this is
-# refused as not metres (millimetres, most likely: an indoor frame's median is 1-5 m).
-MAX_MEDIAN_DEPTH_M = 20.0
-# COCO-17 limbs drawn in --vis (the face's are not: nothing is drawn inside a head box).
-IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png")
 RUN_FILE = "predict_run.json"
-
-
-class PredictError(ValueError):
-    """Bad input to ``gtd predict`` (the message says what is wrong and how to fix it)."""
-
-
-# ---------------------------------------------------------------------------------------
-# Inputs
-
-
-@dataclass(frozen=True)
-class FrameSpec:
-    """One RGB-D frame to predict on.
-
-    name: output path stem relative to ``--out`` (``NAME`` or ``{split}/scene{N}/{FFFF}``).
-    rgb, depth: files. keypoints: the extras-layout key-point file (``--keypoints-from``) or None.
-    """
-
-    name: str
-    rgb: Path
-    depth: Path
-    keypoints: Path | None = None
-
-
-def parse_intrinsics(value: str) -> np.ndarray:
-    """``"fx,fy,cx,cy"`` or a ``CameraKinect.npy``-style file -> (4,) float64 pixels (the
-    generator's own parser, :func:`synthgaze.options.parse_intrinsics`).
-
-    Raises:
-        PredictError: neither 4 numbers with fx, fy > 0 nor a readable intrinsics file.
-    """
-    try:
-        return np.array(synth_parse_intrinsics(value), dtype=np.float64)
-    except ConfigError as e:
-        raise PredictError(f"--{e}") from None
-
-
-def _depth_beside(image: Path) -> Path | None:
-    stem = image.with_suffix("")
-    for cand in (stem.with_suffix(".npy"), Path(f"{stem}_depth.npy"), Path(f"{stem}_depth.png")):
-        if cand.is_file():
-            return cand
-    return None
-
-
-def _is_gfie(root: Path) -> bool:
-    return (root / "rgb").is_dir() and (root / "depth").is_dir()
-
-
-def find_frames(input_path: str | os.PathLike, depth: str | os.PathLike | None = None,
-                keypoints_from: str | os.PathLike | None = None, split: str | None = None
-                ) -> tuple[list[FrameSpec], Path | None]:
-    """The frames of ``input_path`` and the intrinsics file it brings (GFIE layout), if any.
-
-    ``input_path`` is one of:
-
-    - an RGB image (``.jpg``/``.jpeg``/``.png``) with ``depth`` or, beside it, ``NAME.npy``,
-      ``NAME_depth.npy`` or ``NAME_depth.png`` (depth as ``.npy`` float metres, or integer units
-      times ``depth_scale``: an integer ``.npy`` or a 16-bit PNG, see :func:`read_frame_depth`);
-    - a folder of such pairs (matched by name; files named ``*_depth.*`` are depth maps);
-    - a GFIE/synthgaze folder (``rgb/{split}/scene{N}/{FFFF}.jpg`` and ``depth/...``;
-      annotations are not read): every split present, or ``split``.
-
-    With ``keypoints_from``, each frame's key points are read from
-    ``DIR/extras/{split}/scene{N}/{FFFF}.json`` (GFIE layout) or ``DIR/NAME.json`` (pairs).
-
-    Raises:
-        PredictError: no such input, an image without depth, no frame, a missing key-point file.
-    """
-    src = Path(input_path)
-    kdir = Path(keypoints_from) if keypoints_from else None
-    if kdir is not None and not kdir.is_dir():
-        raise PredictError(f"--keypoints-from {kdir} is not a folder")
-    frames: list[FrameSpec] = []
-    camera: Path | None = None
-    if src.is_file():
-        if src.suffix.lower() not in IMAGE_EXTENSIONS:
-            raise PredictError(f"--input {src}: expected an RGB image ({', '.join(IMAGE_EXTENSIONS)}) or a folder")
-        d = Path(depth) if depth else _depth_beside(src)
-        if d is None or not d.is_file():
-            raise PredictError(f"no depth for {src}: pass --depth FILE or put {src.stem}.npy "
-                               f"(or {src.stem}_depth.png) beside it")
-        kp = kdir / f"{src.stem}.json" if kdir else None
-        frames.append(FrameSpec(src.stem, src, d, kp))
-    elif src.is_dir() and _is_gfie(src):
-        splits = [split] if split else [s for s in SPLITS if (src / "rgb" / s).is_dir()]
-        if split and split not in SPLITS:
-            raise PredictError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
-        for s in splits:
-            for scene_dir in sorted((src / "rgb" / s).glob("scene*"), key=lambda p: (len(p.name), p.name)):
-                if not scene_dir.name[5:].isdigit():
-                    continue
-                n = int(scene_dir.name[5:])
-                for img in sorted(scene_dir.glob("*.jpg")):
-                    if not img.stem.isdigit():
-                        continue
-                    f = int(img.stem)
-                    d = next((p for p in (frame_file(src, "depth", s, n, f, e) for e in (".npy", ".png"))
-                              if p.is_file()), None)
-                    if d is None:
-                        raise PredictError(f"no depth for {img}: expected {frame_file(src, 'depth', s, n, f, '.npy')}")
-                    kp = frame_file(kdir, "extras", s, n, f, ".json") if kdir else None
-                    frames.append(FrameSpec(f"{s}/scene{n}/{f:04d}", img, d, kp))
-        if (src / CAMERA_FILE).is_file():
-            camera = src / CAMERA_FILE
-    elif src.is_dir():
-        if depth:
-            raise PredictError("--depth goes with a single RGB image, not a folder")
-        images = sorted(p for p in src.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS
-                        and not p.stem.endswith("_depth"))
-        for img in images:
-            d = _depth_beside(img)
-            if d is None:
-                raise PredictError(f"no depth for {img}: put {img.stem}.npy (float metres) or {img.stem}_depth.png "
-                                   f"(16-bit) beside it")
-            kp = kdir / f"{img.stem}.json" if kdir else None
-            frames.append(FrameSpec(img.stem, img, d, kp))
-    else:
-        raise PredictError(f"--input {src} does not exist")
-    if not frames:
-        raise PredictError(f"--input {src} holds no RGB-D frame (see python -m gtd predict --help)")
-    if kdir is not None:
-        missing = [f.keypoints for f in frames if not f.keypoints.is_file()]
-        if missing:
-            raise PredictError(f"--keypoints-from {kdir} lacks {len(missing)} key-point file(s), e.g. {missing[0]} "
-                               f"(write them with python -m gtd pose, or run the pose model: --pose-weights)")
-    return frames, camera
-
-
-def check_sizes(frames: list[FrameSpec]) -> None:
-    """Every frame's RGB and depth have the same size (read from the file headers only).
-
-    Raises:
-        PredictError: an unreadable file or sizes that differ (the depth must be registered to
-            the colour frame, pixel for pixel).
-    """
-    for fr in frames:
-        try:
-            rgb_wh = image_size(fr.rgb)
-            if fr.depth.suffix.lower() == ".npy":
-                shape = npy_header(fr.depth)[0]
-                depth_wh = (shape[1], shape[0]) if len(shape) == 2 else None
-            else:
-                depth_wh = image_size(fr.depth, where=f"depth {fr.depth}")
-        except DatasetError as e:
-            raise PredictError(str(e)) from None
-        if depth_wh is None:
-            raise PredictError(f"depth {fr.depth} must be an (H, W) map")
-        if rgb_wh != depth_wh:
-            raise PredictError(f"{fr.rgb} is {rgb_wh[0]}x{rgb_wh[1]} but its depth {fr.depth} is "
-                               f"{depth_wh[0]}x{depth_wh[1]}: register the depth to the colour frame first")
-
-
-def read_frame_depth(path: Path, depth_scale: float) -> np.ndarray:
-    """(H, W) float32 metres, NaN invalid.
-
-    A float ``.npy`` is metres (GFIE's convention; refused when the median of its valid values
-    exceeds :data:`MAX_MEDIAN_DEPTH_M`, as no metres); integer depth, a 16-bit PNG or an
-    integer-dtype ``.npy``, is in sensor units (millimetres by default) times ``depth_scale``,
-    0 invalid.
-
-    Raises:
-        PredictError: an unreadable file, or values implausible for their unit (one line).
-    """
-    try:
-        if path.suffix.lower() == ".png":
-            raw = read_image(path, cv2.IMREAD_UNCHANGED, what="depth")
-            if raw.ndim != 2 or raw.dtype != np.uint16:
-                raise PredictError(f"depth PNG {path} must be single-channel 16-bit, got {raw.dtype} {raw.shape}")
-        else:
-            _, dtype, _ = npy_header(path)
-            if not np.issubdtype(dtype, np.integer):
-                d = read_depth(path)
-                valid = d[np.isfinite(d)]
-                median = float(np.median(valid)) if valid.size else 0.0
-                if median > MAX_MEDIAN_DEPTH_M:
-                    raise PredictError(
-                        f"depth {path} holds {dtype} values with median {median:.4g}, implausible for metres "
-                        f"(a float .npy depth is metres): save sensor units (millimetres) as an integer .npy "
-                        f"or 16-bit PNG, which --depth-scale (now {depth_scale:g} m per unit) converts")
-                return d
-            raw = read_npy(path)
-            if raw.ndim != 2:
-                raise PredictError(f"depth {path} must be an (H, W) map, got shape {raw.shape}")
-    except DatasetError as e:
-        raise PredictError(str(e)) from None
-    d = raw.astype(np.float32) * np.float32(depth_scale)
-    d[raw <= 0] = np.nan
-    return d
 
 
 # ---------------------------------------------------------------------------------------
 # Model, retrieval, output
 
 
-def load_pipeline(path: str | os.PathLike, device: torch.device) -> tuple[torch.nn.Module, DataConfig, dict]:
-    """The pipeline model of a checkpoint and its data configuration (blur forced on).
+def load_pipeline(predictor: str | os.PathLike, device: torch.device) -> tuple[torch.nn.Module, DataConfig, dict]:
+    """The pipeline model of a ``--predictor`` checkpoint and its data configuration (blur forced on).
 
     Raises:
+        PredictorError: a reference predictor or ``cone:`` (:func:`gtd.predictors.load_predictor`).
         PredictError: not a pipeline (``kind != "full"``), or a head-crop pipeline.
         CheckpointError: not a readable checkpoint.
     """
-    from gtd.checkpoint import data_config_of, model_from_checkpoint, read_checkpoint
+    from gtd.checkpoint import data_config_of
 
-    ckpt = read_checkpoint(path)
+    resolved = load_predictor(str(predictor), need="pipeline")
+    ckpt = resolved.ckpt
     if ckpt["kind"] != "full":
         raise PredictError(f"{ckpt['path']} is a {ckpt['kind']!r} checkpoint (a gaze module alone); predict needs "
                            f"a whole pipeline: train with --stage full")
@@ -294,7 +100,7 @@ def load_pipeline(path: str | os.PathLike, device: torch.device) -> tuple[torch.
     if not cfg.get("blur_head", True):
         log.warning("%s was trained without the head blur; predict blurs the head boxes anyway", ckpt["path"])
     cfg["blur_head"] = True
-    model = model_from_checkpoint(ckpt).to(device).eval()
+    model = resolved.model.to(device).eval()
     return model, DataConfig(**cfg), ckpt
 
 
@@ -383,95 +189,6 @@ def person_json(est: PersonEstimate, res: dict[str, Any] | None) -> dict[str, An
 
 
 # ---------------------------------------------------------------------------------------
-# Pictures
-
-
-def blur_head_boxes(image: np.ndarray, boxes: list[np.ndarray], grow: float = VIS_BLUR_GROW) -> np.ndarray:
-    """Gaussian-blur each box (px, grown by ``grow`` of its size per side) of a (H, W, 3) uint8
-    frame in place, sigma = :data:`gtd.transforms.HEAD_BLUR_SIGMA` times the grown box's longer
-    side (the training blur's rule), reading a 3-sigma margin around the box."""
-    h, w = image.shape[:2]
-    for b in boxes:
-        bw, bh = b[2] - b[0], b[3] - b[1]
-        x0, y0, x1, y1 = b[0] - grow * bw, b[1] - grow * bh, b[2] + grow * bw, b[3] + grow * bh
-        c0, r0 = max(math.floor(x0), 0), max(math.floor(y0), 0)
-        c1, r1 = min(math.ceil(x1) + 1, w), min(math.ceil(y1) + 1, h)
-        if c1 <= c0 or r1 <= r0:
-            continue
-        sigma = max(T.HEAD_BLUR_SIGMA * max(x1 - x0, y1 - y0), 1.0)
-        rad = math.ceil(3 * sigma)
-        pc0, pr0, pc1, pr1 = max(c0 - rad, 0), max(r0 - rad, 0), min(c1 + rad, w), min(r1 + rad, h)
-        patch = cv2.GaussianBlur(image[pr0:pr1, pc0:pc1], (2 * rad + 1, 2 * rad + 1), sigma,
-                                 borderType=cv2.BORDER_REFLECT_101)
-        image[r0:r1, c0:c1] = patch[r0 - pr0:r1 - pr0, c0 - pc0:c1 - pc0]
-    return image
-
-
-def _outside(p: np.ndarray, q: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """The part of segment p -> q outside ``box`` that ends at q (None if q is inside the box)."""
-    x0, y0, x1, y1 = box
-    if x0 <= q[0] <= x1 and y0 <= q[1] <= y1:
-        return None
-    if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
-        return p, q
-    d = q - p
-    t = 1.0
-    for k, lo, hi in ((0, x0, x1), (1, y0, y1)):
-        if d[k] > 0:
-            t = min(t, (hi - p[k]) / d[k])
-        elif d[k] < 0:
-            t = min(t, (lo - p[k]) / d[k])
-    return p + (t + 1e-3) * d, q
-
-
-def draw_vis(bgr: np.ndarray, estimates: list[PersonEstimate], results: list[dict[str, Any] | None],
-             min_conf: float) -> np.ndarray:
-    """The ``--vis`` picture: a copy of the frame blurred inside every head box (grown by
-    :data:`VIS_BLUR_GROW`), then body skeletons, head boxes, gaze rays (from the head box's
-    edge to the retrieved target) and targets; nothing is drawn inside a head box."""
-    img = blur_head_boxes(bgr.copy(), [e.head_box for e in estimates if e.head_box is not None])
-    h, w = img.shape[:2]
-    t = max(1, round(min(h, w) / 300))
-    grown = []
-    for e in estimates:
-        if e.head_box is not None:
-            b = e.head_box
-            gw, gh = VIS_BLUR_GROW * (b[2] - b[0]), VIS_BLUR_GROW * (b[3] - b[1])
-            grown.append(np.array([b[0] - gw, b[1] - gh, b[2] + gw, b[3] + gh]))
-    for e, res in zip(estimates, results, strict=True):
-        ok = keypoint_valid(e.keypoints, min_conf)
-        color = (0, 200, 0) if res is not None else (0, 0, 200)
-        for a, b in BODY_BONES:
-            if ok[a] and ok[b]:
-                cv2.line(img, tuple(round(v) for v in e.keypoints[a, :2]),
-                         tuple(round(v) for v in e.keypoints[b, :2]), color, t, cv2.LINE_AA)
-        for j in range(5, 17):
-            if ok[j]:
-                cv2.circle(img, tuple(round(v) for v in e.keypoints[j, :2]), t + 1, color, -1, cv2.LINE_AA)
-        if e.head_box is not None:
-            x0, y0, x1, y1 = (round(v) for v in e.head_box)
-            cv2.rectangle(img, (x0, y0), (x1, y1), (255, 255, 255), 1)
-        if res is not None:
-            seg = _outside(np.asarray(e.eye_uv, float), np.asarray(res["target_uv"], float), e.head_box)
-            if seg is not None:
-                p, q = (tuple(round(v) for v in s) for s in seg)
-                cv2.line(img, p, q, (0, 255, 255), t + 1, cv2.LINE_AA)
-                cv2.circle(img, q, 3 * t + 2, (0, 0, 255), -1, cv2.LINE_AA)
-    # a privacy guard: whatever was drawn, the (grown) head boxes hold only the blurred frame
-    blurred = blur_head_boxes(bgr.copy(), [e.head_box for e in estimates if e.head_box is not None])
-    for b in grown:
-        c0, r0 = max(math.floor(b[0]) + 1, 0), max(math.floor(b[1]) + 1, 0)
-        c1, r1 = min(math.ceil(b[2]), w), min(math.ceil(b[3]), h)
-        if c1 > c0 and r1 > r0:
-            img[r0:r1, c0:c1] = blurred[r0:r1, c0:c1]
-    for e in estimates:
-        if e.head_box is not None:
-            x0, y0, x1, y1 = (round(v) for v in e.head_box)
-            cv2.rectangle(img, (x0, y0), (x1, y1), (255, 255, 255), 1)
-    return img
-
-
-# ---------------------------------------------------------------------------------------
 # The run
 
 
@@ -480,14 +197,14 @@ class PredictConfig:
     """Settings of a predict run (recorded in ``OUT/predict_run.json``; a rerun with the same
     settings resumes)."""
 
-    model: str
+    predictor: str  # --predictor: RUN/model.pt (or RUN) of a pipeline (gtd.predictors)
     input: str
     out: str
     intrinsics: str = ""
     depth: str = ""
     depth_scale: float = 0.001
     keypoints_from: str = ""
-    keypoints_key: str = "detected"
+    keypoints: str = "detected"  # with keypoints_from: which key points (KEYPOINT_KEYS)
     pose_weights: str = ""
     det_weights: str = ""
     det_kind: str = "yolox"
@@ -574,8 +291,8 @@ def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = Tr
         raise PredictError(f"--depth-scale must be > 0 (metres per depth unit), got {cfg.depth_scale}")
     if cfg.max_frames < 0:
         raise PredictError("--max-frames must be >= 0")
-    if cfg.keypoints_key not in KEYPOINT_KEYS:
-        raise PredictError(f"--keypoints-key must be one of {sorted(KEYPOINT_KEYS)}, got {cfg.keypoints_key!r}")
+    if cfg.keypoints not in KEYPOINT_KEYS:
+        raise PredictError(f"--keypoints must be one of {sorted(KEYPOINT_KEYS)}, got {cfg.keypoints!r}")
     if cfg.keypoints_from and (cfg.pose_weights or cfg.estimator):
         raise PredictError("give --estimator/--pose-weights (the pose stage) or --keypoints-from, not both")
     frames, camera = find_frames(cfg.input, cfg.depth or None, cfg.keypoints_from or None, cfg.split or None)
@@ -585,7 +302,7 @@ def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = Tr
     check_sizes(frames)
     read_frame_depth(frames[0].depth, cfg.depth_scale)  # a depth in the wrong unit: refused before --out is made
     # every key-point file read (and checked) before --out is made; they are small
-    given = ([_read_keypoints(fr.keypoints, KEYPOINT_KEYS[cfg.keypoints_key]) for fr in frames]
+    given = ([_read_keypoints(fr.keypoints, KEYPOINT_KEYS[cfg.keypoints]) for fr in frames]
              if cfg.keypoints_from else [None] * len(frames))
     if cfg.intrinsics:
         intrinsics = parse_intrinsics(cfg.intrinsics)
@@ -594,25 +311,17 @@ def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = Tr
     else:
         raise PredictError("missing intrinsics: pass --intrinsics fx,fy,cx,cy (pixels of the RGB frame) or a "
                            "CameraKinect.npy file")
-    if cfg.device == "auto":
-        device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    else:
-        try:
-            device = torch.device(cfg.device)
-        except RuntimeError as e:
-            raise PredictError(f"--device {cfg.device!r}: {e}") from None
+    device = torch_device(cfg.device)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    model, data_cfg, ckpt = load_pipeline(cfg.model, device)
+    model, data_cfg, ckpt = load_pipeline(cfg.predictor, device)
     pose = det = None
     if not cfg.keypoints_from:
         from gtd.estimators import build_detector, build_estimator, default_estimator
-        from gtd.pose import onnx_cuda_available
 
         name = cfg.estimator or default_estimator(cfg.pose_weights)
         onnx = name == "rtmpose" or bool(cfg.det_weights)
-        ort_device = "cuda" if onnx and device.type == "cuda" and (cfg.device != "auto" or onnx_cuda_available()) \
-            else "cpu"
+        ort_device = onnx_device(cfg.device) if onnx and device.type == "cuda" else "cpu"
         pose = build_estimator(name, cfg.pose_weights, cfg.pose_models, device=ort_device,
                                channel_order=cfg.channel_order, threads=cfg.threads, weights_flag="--pose-weights")
         kind = "blazepose" if name == "blazepose" and not cfg.det_weights else cfg.det_kind
@@ -627,7 +336,7 @@ def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = Tr
               "input": str(Path(cfg.input).resolve()), "intrinsics": [float(v) for v in intrinsics],
               "depth_scale": cfg.depth_scale,
               "keypoints_from": str(Path(cfg.keypoints_from).resolve()) if cfg.keypoints_from else None,
-              "keypoints_key": cfg.keypoints_key,
+              "keypoints_key": cfg.keypoints,
               "estimator": type(pose).__name__ if pose is not None else None,
               "pose_weights": file_digest(pose.path)["sha256"][:16] if pose is not None else None,
               "det_weights": file_digest(det.path)["sha256"][:16] if det is not None else None,

@@ -39,7 +39,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from gtd.data import DataConfig, GFIEDataset
+from gtd.data import GFIEDataset
 from gtd.geometry import POSE_JOINTS
 from gtd.transforms import IMAGENET_MEAN, IMAGENET_STD
 
@@ -487,42 +487,36 @@ def _sample_metrics(row: dict[str, Any]) -> dict[str, float]:
 def visualize(root: str | os.PathLike, split: str, predictor: str, out: str | os.PathLike, n: int = 16,
               select: str = "worst", by: str = "dist_3d", ply: bool = False, max_samples: int = 0,
               seed: int = 0, batch_size: int = 32, num_workers: int = 0, device: str = "auto",
-              platform: str | None = None, progress: bool = True) -> dict[str, Any]:
+              platform: str | None = None, progress: bool = True, overwrite: bool = False) -> dict[str, Any]:
     """Evaluate ``predictor`` on a split and draw the chosen samples (see the module docstring).
 
-    predictor: a checkpoint (``RUN/model.pt`` or ``RUN``) of a full pipeline, or a reference
-    predictor of :data:`gtd.evaluate.BASELINES`. max_samples: evaluate (and choose among)
-    the first N rows only (0 = all). Returns the manifest written to ``out/visualize.json``.
+    predictor: a ``--predictor`` (:mod:`gtd.predictors`): a full pipeline's checkpoint
+    (``RUN/model.pt`` or ``RUN``), ``cone:`` a checkpoint, or a reference predictor. max_samples:
+    evaluate (and choose among) the first N rows only (0 = all). overwrite: replace a previous
+    output in ``out`` (without it a non-empty ``out`` is refused). Returns the manifest written
+    to ``out/visualize.json``.
 
     Raises VisualizeError (a ValueError) for bad arguments, a gaze-only checkpoint or no
     OpenGL; DatasetError / CheckpointError for bad files. Nothing is written then.
     """
-    import torch
     from tqdm import tqdm
 
+    from gfie.command import refuse_existing
     from gtd import evaluate as E
-    from gtd.checkpoint import data_config_of, model_from_checkpoint, read_checkpoint
+    from gtd.device import torch_device
     from gtd.outputs import check_output_dir, staged_dir
     from gtd.pointcloud_view import PointCloudViewer, depth_points, view_stride, write_ply
+    from gtd.predictors import load_predictor
 
     if max_samples < 0 or batch_size < 1 or num_workers < 0:
         raise VisualizeError("--max-samples and --num-workers must be >= 0, --batch-size >= 1")
-    check_output_dir(out, MARKER, COMMAND)
+    check_output_dir(out, MARKER, COMMAND)  # another's folder: refused even with overwrite
+    refuse_existing(out, "--out", overwrite)  # a previous output: replaced only with overwrite
     PredictionKeeper(n, select, by, n_total=0)  # validates n, select and by before any work
-    if predictor in E.BASELINES:
-        ds = GFIEDataset(root, split, DataConfig(keypoints=None, head_crop_size=None), train=False)
-        info: dict[str, Any] = {"predictor": predictor}
-        model = ckpt = None
-    else:
-        ckpt = read_checkpoint(predictor)
-        if ckpt["kind"] != "full":
-            raise VisualizeError(f"{ckpt['path']} is a {ckpt['kind']!r}-stage checkpoint: it predicts no "
-                                 "heatmap or 3D target to draw; give a full pipeline checkpoint "
-                                 "(or use 'evaluate' for its gaze angle)")
-        model = model_from_checkpoint(ckpt)
-        ds = GFIEDataset(root, split, data_config_of(ckpt), train=False)
-        info = {"predictor": ckpt["path"], "model": ckpt.get("model_name"), "kind": ckpt["kind"],
-                "epoch": ckpt.get("epoch")}
+    resolved = load_predictor(predictor, need="figures")
+    dev = torch_device(device)
+    ds, train_ds = resolved.datasets(root, split)
+    info: dict[str, Any] = resolved.info()
     n_eval = len(ds) if max_samples <= 0 else min(max_samples, len(ds))
     if n_eval == 0:
         raise VisualizeError(f"the {split} split of {root} has no rows to draw")
@@ -534,15 +528,8 @@ def visualize(root: str | os.PathLike, split: str, predictor: str, out: str | os
     except RenderBackendError as e:
         raise VisualizeError(f"the point-cloud view needs OpenGL: {e}") from e
     with viewer:
-        if model is None:
-            rows = E.evaluate_baseline(predictor, ds, seed=seed, max_samples=n_eval, progress=progress,
-                                       on_sample=keeper)
-        else:
-            dev = torch.device("cuda" if device == "auto" and torch.cuda.is_available() else
-                               ("cpu" if device == "auto" else device))
-            model.to(dev)
-            rows = E.evaluate_model(model, ds, ckpt["kind"], batch_size=batch_size, num_workers=num_workers,
-                                    max_samples=n_eval, progress=progress, device=dev, on_sample=keeper)
+        rows = resolved.evaluate(ds, train_ds, seed=seed, max_samples=n_eval, batch_size=batch_size,
+                                 num_workers=num_workers, device=dev, progress=progress, on_sample=keeper)
         chosen = keeper.selected()
         shown = display_dataset(ds)
         samples, figures = [], []

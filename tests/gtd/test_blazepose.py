@@ -167,7 +167,7 @@ def test_pose_cli_bad_setup_is_one_line_exit_2(case, tiny_dataset, tmp_path, cap
         monkeypatch.setitem(sys.modules, "ai_edge_litert.interpreter", None)
         want = "needs LiteRT (ai-edge-litert): run bash scripts/setup.sh pose"
     elif case == "weights_to_blazepose":
-        argv += ["--weights", tmp_path / "x.onnx"]
+        argv += ["--pose-weights", tmp_path / "x.onnx"]
         want = "--estimator blazepose uses its own model files"
     else:
         argv[4] = "rtmpose"
@@ -248,7 +248,7 @@ def test_predict_on_a_photograph_with_no_pose_flags(full_checkpoint, tmp_path, c
     shutil.copy(photo("astronaut"), src / "astronaut.png")
     np.save(src / "astronaut.npy", np.full((512, 512), 2.0, np.float32))  # a plane 2 m away
     out = tmp_path / "out"
-    code, stdout, err = _run(["predict", "--model", full_checkpoint, "--input", src, "--intrinsics",
+    code, stdout, err = _run(["predict", "--predictor", full_checkpoint, "--input", src, "--intrinsics",
                               "500,500,256,256", "--out", out], capsys)
     assert code == 0, err
     doc = json.loads((out / "astronaut.json").read_text())

@@ -246,11 +246,11 @@ def _expected_const(head_box: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 def test_synthgaze_keypoints_are_replaced_only_with_overwrite(synth, models, capsys):
     before = _tree(synth)
-    code, _, err = _run(["pose", "--root", synth, "--weights", models["const"], "--split", "test"], capsys)
+    code, _, err = _run(["pose", "--root", synth, "--pose-weights", models["const"], "--split", "test"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "--overwrite" in err
     assert _tree(synth) == before
 
-    code, out, err = _run(["pose", "--root", synth, "--weights", models["const"], "--split", "test",
+    code, out, err = _run(["pose", "--root", synth, "--pose-weights", models["const"], "--split", "test",
                            "--overwrite"], capsys)
     assert code == 0, err
     after = _tree(synth)
@@ -282,13 +282,13 @@ def test_synthgaze_keypoints_are_replaced_only_with_overwrite(synth, models, cap
     assert report.corrupt == [] and report.n_failures == 0
 
     # a rerun resumes: nothing to do, nothing rewritten
-    code, out, _ = _run(["pose", "--root", synth, "--weights", models["const"], "--split", "test"], capsys)
+    code, out, _ = _run(["pose", "--root", synth, "--pose-weights", models["const"], "--split", "test"], capsys)
     assert code == 0 and json.loads(out)["skipped"] == json.loads(out)["frames"] and _tree(synth) == after
 
 
 def test_gfie_folder_gets_new_extras_that_the_loader_reads(gfie_like, models, capsys):
     before = _tree(gfie_like)
-    code, out, err = _run(["pose", "--root", gfie_like, "--weights", models["band"], "--det-weights",
+    code, out, err = _run(["pose", "--root", gfie_like, "--pose-weights", models["band"], "--det-weights",
                            models["det"]], capsys)
     assert code == 0, err
     counts = json.loads(out)
@@ -317,14 +317,14 @@ def test_an_unreadable_image_stops_the_run_whole_and_a_rerun_resumes(gfie_like, 
     bad = gfie_like / "rgb" / "train" / f"scene{ann['scene_id'][-1]}" / f"{ann['frame_id'][-1]:04d}.jpg"
     good = bad.read_bytes()
     bad.write_bytes(b"not a jpeg")
-    code, _, err = _run(["pose", "--root", gfie_like, "--weights", models["const"], "--split", "train"], capsys)
+    code, _, err = _run(["pose", "--root", gfie_like, "--pose-weights", models["const"], "--split", "train"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "cannot read image" in err and str(bad) in err
     written = sorted((gfie_like / "extras").rglob("*.json"))
     assert written and not list((gfie_like / "extras").rglob("*.tmp"))
     for p in written:
         assert len(read_extras(p)["persons"][0]["keypoints_2d_detected"]) == 17
     bad.write_bytes(good)
-    code, out, _ = _run(["pose", "--root", gfie_like, "--weights", models["const"], "--split", "train"], capsys)
+    code, out, _ = _run(["pose", "--root", gfie_like, "--pose-weights", models["const"], "--split", "train"], capsys)
     counts = json.loads(out)
     assert code == 0 and counts["skipped"] == len(written) and counts["written"] == counts["frames"] - len(written)
 
@@ -332,7 +332,7 @@ def test_an_unreadable_image_stops_the_run_whole_and_a_rerun_resumes(gfie_like, 
 def test_compare_reports_pck_and_writes_no_extras(synth, models, tmp_path, capsys):
     before = _tree(synth)
     report = tmp_path / "cmp.json"
-    code, out, err = _run(["pose", "--root", synth, "--weights", models["band"], "--compare", "--report", report,
+    code, out, err = _run(["pose", "--root", synth, "--pose-weights", models["band"], "--compare", "--report", report,
                            "--split", "train"], capsys)
     assert code == 0, err
     assert _tree(synth) == before
@@ -357,7 +357,7 @@ def test_pck_summary_known_answer():
 @pytest.mark.parametrize("case", ["missing_weights", "other_io", "det_other_io", "bad_split", "absent_split",
                                   "not_gfie", "no_onnxruntime"])
 def test_bad_input_is_one_line_and_writes_nothing(case, synth, models, capsys, monkeypatch, tmp_path):
-    argv = ["pose", "--root", synth, "--weights", models["const"], "--overwrite"]
+    argv = ["pose", "--root", synth, "--pose-weights", models["const"], "--overwrite"]
     want = {"missing_weights": "do not exist", "other_io": "not an RTMPose", "det_other_io": "not a person detector",
             "bad_split": "--split must be one of", "absent_split": "has no test_annotation.txt",
             "not_gfie": "not a GFIE-layout folder", "no_onnxruntime": "pip install 'synthgaze[pose]'"}[case]
@@ -421,7 +421,7 @@ def test_compare_checks_its_report_path_before_comparing(synth, models, tmp_path
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     for report, msg in ((a_file / "cmp.json", "is a file, not a folder"), (tmp_path, "is a folder")):
-        code, _, err = _run(["pose", "--root", synth, "--weights", models["band"], "--compare", "--report",
+        code, _, err = _run(["pose", "--root", synth, "--pose-weights", models["band"], "--compare", "--report",
                              report, "--split", "train"], capsys)
         assert code == 2 and len(err.strip().splitlines()) == 1 and msg in err, err
     assert a_file.read_text() == "x"

@@ -246,7 +246,7 @@ def pairs(tmp_path):
 
 def test_predict_on_pairs_writes_json_and_blurred_pictures(runs, pairs, tmp_path, capsys):
     out = tmp_path / "out"
-    argv = ["predict", "--model", runs["full"], "--input", pairs, "--keypoints-from", pairs, "--intrinsics",
+    argv = ["predict", "--predictor", runs["full"], "--input", pairs, "--keypoints-from", pairs, "--intrinsics",
             "100,100,80,45", "--out", out, "--vis", "--save-heatmaps"]
     code, stdout, err = _run(argv, capsys)
     assert code == 0, err
@@ -283,7 +283,7 @@ def test_predict_on_pairs_writes_json_and_blurred_pictures(runs, pairs, tmp_path
 
 def test_predict_on_a_gfie_folder_and_a_single_pair(runs, tiny_dataset, pairs, tmp_path, capsys):
     out = tmp_path / "gfie"
-    code, _, err = _run(["predict", "--model", runs["full"], "--input", tiny_dataset, "--keypoints-from",
+    code, _, err = _run(["predict", "--predictor", runs["full"], "--input", tiny_dataset, "--keypoints-from",
                               tiny_dataset, "--split", "test", "--out", out], capsys)
     assert code == 0, err
     files = sorted(out.rglob("*.json"))
@@ -295,7 +295,7 @@ def test_predict_on_a_gfie_folder_and_a_single_pair(runs, tiny_dataset, pairs, t
         n = len(read_extras(tiny_dataset / "extras" / rel)["persons"])
         assert len(doc["persons"]) + len(doc["rejected"]) == n
     single = tmp_path / "single"
-    code, _stdout, err = _run(["predict", "--model", runs["full"], "--input", pairs / "a.png", "--keypoints-from",
+    code, _stdout, err = _run(["predict", "--predictor", runs["full"], "--input", pairs / "a.png", "--keypoints-from",
                               pairs, "--intrinsics", "100,100,80,45", "--out", single], capsys)
     assert code == 0 and (single / "a.json").is_file(), err
 
@@ -310,7 +310,7 @@ def test_predict_with_the_pose_stage_on_the_whole_frame(runs, pairs, tmp_path, c
     bins_y = np.array([200, 190, 190, 194, 194] + [300] * 12)
     weights = constant_pose_model(tmp_path / "pose.onnx", bins_x, bins_y)
     out = tmp_path / "pose_out"
-    code, _stdout, err = _run(["predict", "--model", runs["full"], "--input", pairs, "--pose-weights", weights,
+    code, _stdout, err = _run(["predict", "--predictor", runs["full"], "--input", pairs, "--pose-weights", weights,
                               "--intrinsics", "100,100,80,45", "--out", out], capsys)
     assert code == 0, err
     a = json.loads((out / "a.json").read_text())
@@ -325,7 +325,7 @@ def test_predict_with_the_pose_stage_on_the_whole_frame(runs, pairs, tmp_path, c
                                   "mm_as_float_npy", "huge_image", "deep_json", "pose_box_type", "npy_header"])
 def test_bad_input_is_one_line(case, runs, pairs, tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
-    argv = ["predict", "--model", runs["full"], "--input", pairs, "--keypoints-from", pairs, "--intrinsics",
+    argv = ["predict", "--predictor", runs["full"], "--input", pairs, "--keypoints-from", pairs, "--intrinsics",
             "100,100,80,45", "--out", out]
     want = {"sizes": "register the depth", "no_intrinsics": "missing intrinsics", "bad_intrinsics": "--intrinsics",
             "gaze_ckpt": "a whole pipeline", "headcrop": "head-crop pipeline", "not_ckpt": "not a torch file",
@@ -382,14 +382,14 @@ def test_integer_npy_depth_is_millimetres_times_depth_scale(runs, pairs, tmp_pat
     np.save(pairs / "a.npy", np.nan_to_num(np.round(d * 1000), nan=0).astype(np.uint16))  # mm, 0 = hole
     np.save(pairs / "b.npy", np.full((90, 160), 2000, np.int32))
     out = tmp_path / "out"
-    code, _stdout, err = _run(["predict", "--model", runs["full"], "--input", pairs, "--keypoints-from", pairs,
+    code, _stdout, err = _run(["predict", "--predictor", runs["full"], "--input", pairs, "--keypoints-from", pairs,
                                "--intrinsics", "100,100,80,45", "--out", out], capsys)
     assert code == 0, err
     a = json.loads((out / "a.json").read_text())
     (p,), (r,) = a["persons"], a["rejected"]  # as with float metres: the hole still rejects the second
     assert np.allclose(p["eye_xyz"], [-0.14, -0.3, 2.0]) and r["rejected"] == "no valid depth at the head"
     out2 = tmp_path / "out2"
-    code, _stdout, err = _run(["predict", "--model", runs["full"], "--input", pairs, "--keypoints-from", pairs,
+    code, _stdout, err = _run(["predict", "--predictor", runs["full"], "--input", pairs, "--keypoints-from", pairs,
                                "--intrinsics", "100,100,80,45", "--out", out2, "--depth-scale", "0.002"], capsys)
     assert code == 0, err
     (p,) = json.loads((out2 / "a.json").read_text())["persons"]
@@ -398,7 +398,7 @@ def test_integer_npy_depth_is_millimetres_times_depth_scale(runs, pairs, tmp_pat
 
 def test_an_out_among_the_inputs_is_refused_and_nothing_is_overwritten(runs, pairs, tmp_path, capsys):
     before = {p.name: p.read_bytes() for p in pairs.iterdir()}
-    argv = ["predict", "--model", runs["full"], "--keypoints-from", pairs, "--intrinsics", "100,100,80,45",
+    argv = ["predict", "--predictor", runs["full"], "--keypoints-from", pairs, "--intrinsics", "100,100,80,45",
             "--vis", "--overwrite"]
     for inp, out, word in ((pairs, pairs, "is the input folder"),
                            (pairs, tmp_path, "contains the input folder"),
@@ -409,7 +409,7 @@ def test_an_out_among_the_inputs_is_refused_and_nothing_is_overwritten(runs, pai
     assert {p.name: p.read_bytes() for p in pairs.iterdir()} == before  # key points and pictures intact
     kp = tmp_path / "kp"
     shutil.copytree(pairs, kp, ignore=shutil.ignore_patterns("*.png", "*.npy"))
-    code, _stdout, err = _run(["predict", "--model", runs["full"], "--keypoints-from", kp, "--intrinsics",
+    code, _stdout, err = _run(["predict", "--predictor", runs["full"], "--keypoints-from", kp, "--intrinsics",
                                "100,100,80,45", "--input", pairs / "a.png", "--out", tmp_path], capsys)
     assert code == 2 and "contains the input" in err, err
 
@@ -418,6 +418,6 @@ def test_a_deeply_nested_run_record_is_other_settings(runs, pairs, tmp_path, cap
     out = tmp_path / "out"
     out.mkdir()
     (out / "predict_run.json").write_text("[" * 100_000 + "]" * 100_000)  # RecursionError before
-    code, _stdout, err = _run(["predict", "--model", runs["full"], "--input", pairs, "--keypoints-from", pairs,
+    code, _stdout, err = _run(["predict", "--predictor", runs["full"], "--input", pairs, "--keypoints-from", pairs,
                                "--intrinsics", "100,100,80,45", "--out", out], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "other settings" in err, err

@@ -187,11 +187,14 @@ def test_a_folder_merely_holding_a_report_json_is_refused_and_kept(tiny_dataset,
     assert r.returncode == 2 and "did not write" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert {n: (rep / n).read_text() for n in mine} == mine
     assert not (tmp_path / "metrics.json").exists()
-    # a folder the command wrote itself is replaced on a rerun
+    # a folder the command wrote itself is replaced on a rerun with --overwrite (refused without it)
     shutil.rmtree(rep)
-    for _ in range(2):
-        r = _evaluate(tiny_dataset, tmp_path, "--predictor", "oracle", "--max-samples", "4")
-        assert r.returncode == 0, r.stderr
+    r = _evaluate(tiny_dataset, tmp_path, "--predictor", "oracle", "--max-samples", "4")
+    assert r.returncode == 0, r.stderr
+    r = _evaluate(tiny_dataset, tmp_path, "--predictor", "oracle", "--max-samples", "4")
+    assert r.returncode == 2 and "--overwrite" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = _evaluate(tiny_dataset, tmp_path, "--predictor", "oracle", "--max-samples", "4", "--overwrite")
+    assert r.returncode == 0, r.stderr
     assert json.loads((rep / "report.json").read_text())["written_by"]["command"] == "gtd evaluate --report"
 
 

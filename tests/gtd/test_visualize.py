@@ -167,9 +167,13 @@ def test_visualize_center_writes_figures_and_plys(tiny_dataset, tmp_path):
         cloud = trimesh.load(out / s["ply"][0])
         assert len(cloud.vertices) == int((ev["depth"] > 0).sum())  # every valid pixel of 160 x 90
     assert cv2.imread(str(out / "contact_sheet.png")) is not None
-    # rerunning replaces the previous output
-    r = _run("--root", str(tiny_dataset), "--split", "train", "--predictor", "oracle", "--out", str(out),
+    # rerunning refuses to replace the previous output without --overwrite, and replaces it with it
+    again = ("--root", str(tiny_dataset), "--split", "train", "--predictor", "oracle", "--out", str(out),
              "--n", "2", "--select", "random")
+    r = _run(*again)
+    assert r.returncode == 2 and "--overwrite" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert len(json.loads((out / "visualize.json").read_text())["samples"]) == 3
+    r = _run(*again, "--overwrite")
     assert r.returncode == 0, r.stderr
     assert len(json.loads((out / "visualize.json").read_text())["samples"]) == 2
     assert not list(out.glob("*.ply"))
