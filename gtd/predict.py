@@ -44,7 +44,7 @@ from gtd.device import onnx_device, torch_device
 from gtd.keypoints import keypoints_json
 from gtd.person import PersonEstimate, estimate_person
 from gtd.predict_vis import VIS_JPEG_QUALITY, draw_vis
-from gtd.predictors import load_predictor
+from gtd.predictors import check_predictor, load_predictor
 from gtd.retrieval import argmax_cell, retrieve_target
 from gtd.rgbd_frames import (
     FrameSpec,
@@ -287,6 +287,7 @@ def run_predict(cfg: PredictConfig, overwrite: bool = False, progress: bool = Tr
     """
     import time
 
+    check_predictor(cfg.predictor, need="pipeline")  # a reference or cone: predictor, before any work
     if cfg.depth_scale <= 0 or not math.isfinite(cfg.depth_scale):
         raise PredictError(f"--depth-scale must be > 0 (metres per depth unit), got {cfg.depth_scale}")
     if cfg.max_frames < 0:

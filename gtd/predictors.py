@@ -122,6 +122,21 @@ class Predictor:
                               heatmap=self.spec.heatmap, on_sample=on_sample)
 
 
+def check_predictor(text: str | PredictorSpec, need: str = "scores") -> PredictorSpec:
+    """Parse a ``--predictor`` and refuse, reading no file, what a command that needs ``need``
+    (:data:`NEEDS`) cannot use: ``pipeline`` takes a checkpoint only, with its own heatmap."""
+    if need not in NEEDS:
+        raise ValueError(f"need must be one of {NEEDS}, got {need!r}")
+    spec = text if isinstance(text, PredictorSpec) else parse_predictor(text)
+    if need == "pipeline" and spec.checkpoint is None:
+        raise PredictorError(f"--predictor {spec.text} is a reference predictor: this command runs a trained "
+                             "pipeline; give RUN/model.pt (or RUN) of one")
+    if need == "pipeline" and spec.heatmap == "cone":
+        raise PredictorError(f"--predictor {spec.text}: this command runs a trained pipeline with its own "
+                             "heatmap; give RUN/model.pt without 'cone:'")
+    return spec
+
+
 def load_predictor(text: str | PredictorSpec, need: str = "scores") -> Predictor:
     """Resolve a ``--predictor``: read its checkpoint and build its model (on the CPU).
 
@@ -135,15 +150,7 @@ def load_predictor(text: str | PredictorSpec, need: str = "scores") -> Predictor
     """
     from gtd.checkpoint import model_from_checkpoint, read_checkpoint
 
-    if need not in NEEDS:
-        raise ValueError(f"need must be one of {NEEDS}, got {need!r}")
-    spec = text if isinstance(text, PredictorSpec) else parse_predictor(text)
-    if need == "pipeline" and spec.checkpoint is None:
-        raise PredictorError(f"--predictor {spec.text} is a reference predictor: this command runs a trained "
-                             "pipeline; give RUN/model.pt (or RUN) of one")
-    if need == "pipeline" and spec.heatmap == "cone":
-        raise PredictorError(f"--predictor {spec.text}: this command runs a trained pipeline with its own "
-                             "heatmap; give RUN/model.pt without 'cone:'")
+    spec = check_predictor(text, need)
     if spec.checkpoint is None:
         return Predictor(spec)
     ckpt = read_checkpoint(spec.checkpoint)

@@ -19,8 +19,22 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
+from gfie.command import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    UsageError,
+    add_overwrite,
+    add_verbosity,
+    check_verbosity,
+    split_verbosity,
+    unknown_command,
+)
+from gfie.command import Parser as _Parser
 from synthgaze.options import (
     BACKENDS,
     DEFAULT_OUT,
@@ -38,24 +52,12 @@ from synthgaze.options import (
 
 log = logging.getLogger("synthgaze.cli")
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 SUBCOMMANDS = ("generate", "check", "preview")
 COMMAND_HELP = {
     "generate": "write a synthgaze dataset: RGB-D frames with GFIE-layout labels",
     "check": "check every file and annotation row of a GFIE-layout folder (exit 1 on a failure)",
     "preview": "draw a contact sheet of a few frames of a GFIE-layout folder",
 }
-
-
-class UsageError(Exception):
-    """Bad command-line input; the message is the whole explanation."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors raise :class:`UsageError` (main prints one line)."""
-
-    def error(self, message: str) -> NoReturn:
-        raise UsageError(message)
 
 
 def _positive_int(name: str, lo: int = 1):
@@ -137,9 +139,8 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
                         "docs/format.md)")
     p.add_argument("--frames-per-scene", type=_positive_int("--frames-per-scene"), default=25, metavar="F",
                    help="frames per scene layout (room, furniture, camera) (default: 25)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="delete an existing synthgaze dataset in --out first (needed when its settings "
-                        "differ from this run's); other folders are never deleted")
+    add_overwrite(p, "generate: delete an existing synthgaze dataset in --out first (needed when its settings "
+                     "differ from this run's; rerunning without it resumes); other folders are never deleted")
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="local: a process pool on this machine (default); ray: Ray tasks on a Ray "
                         "cluster (pip install 'synthgaze[ray]'), writing into --out, which every node "
@@ -151,10 +152,7 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--gl", choices=GL_CHOICES, default=None,
                    help="OpenGL platform for offscreen rendering (default: $SYNTHGAZE_GL, else auto: "
                         "EGL, then OSMesa)")
-    verbosity = p.add_mutually_exclusive_group()
-    verbosity.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
-    verbosity.add_argument("-v", "--verbose", action="store_true",
-                           help="debug messages (e.g. why a sample was rejected and resampled)")
+    add_verbosity(p)
     return p
 
 
@@ -162,8 +160,8 @@ def build_check_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The ``check`` subcommand's argument parser."""
     p = _Parser(prog=prog, description="Check every annotation row of a GFIE-layout folder (synthgaze's or "
                                        "GFIE's) against its depth map and intrinsics. Exit 1 if any fails.")
-    p.add_argument("dir", type=Path, help="dataset folder")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_dataset(p)
+    add_verbosity(p)
     return p
 
 
@@ -181,13 +179,30 @@ def build_preview_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The ``preview`` subcommand's argument parser."""
     p = _Parser(prog=prog, description="Draw a contact sheet of a few frames of a GFIE-layout folder with "
                                        "their labels.")
-    p.add_argument("dir", type=Path, help="dataset folder")
+    _add_dataset(p)
     p.add_argument("--out", type=_image_path, default=None, metavar="FILE",
                    help="image to write, in the format its suffix names: .png, .jpg/.jpeg, .webp, .bmp or "
                         ".tif/.tiff (default: DIR/preview.png)")
     p.add_argument("--n", type=_positive_int("--n"), default=8, metavar="K",
                    help="frames to draw, spread over the splits (default: 8)")
+    add_overwrite(p, "preview: an existing --out file")
+    add_verbosity(p)
     return p
+
+
+def _add_dataset(p: argparse.ArgumentParser) -> None:
+    """The dataset folder: a positional DIR, or --root DIR as in every other command."""
+    p.add_argument("dir", type=Path, nargs="?", default=None, metavar="DIR", help="dataset folder (GFIE layout)")
+    p.add_argument("--root", type=Path, default=None, metavar="DIR", help="dataset folder (GFIE layout): the same as DIR")
+
+
+def _dataset_dir(args: argparse.Namespace) -> Path:
+    if args.dir is not None and args.root is not None and args.dir != args.root:
+        raise UsageError(f"give the dataset folder once: DIR {args.dir} or --root {args.root}")
+    folder = args.dir if args.dir is not None else args.root
+    if folder is None:
+        raise UsageError("the dataset folder is required: DIR or --root DIR")
+    return folder
 
 
 _handler: logging.Handler | None = None
@@ -292,6 +307,7 @@ def _generate(argv: Sequence[str], prog: str | None, note: str = "") -> int:
 
 def _generate_inner(argv: Sequence[str], prog: str | None, note: str = "") -> int:
     args = build_generate_parser(prog).parse_args(argv)
+    check_verbosity(args)
     setup_logging(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
     config = config_from_args(args)
     specs, plan, platform = prepare(config, args.gl)
@@ -346,8 +362,10 @@ def _check(argv: Sequence[str], prog: str | None) -> int:
     from synthgaze import writer
 
     args = build_check_parser(prog).parse_args(argv)
-    setup_logging(logging.WARNING if args.quiet else logging.INFO)
-    report = writer.check_dataset(args.dir, progress=not args.quiet)
+    check_verbosity(args)
+    folder = _dataset_dir(args)
+    setup_logging(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
+    report = writer.check_dataset(folder, progress=not args.quiet)
     sys.stdout.write(report.text() + "\n")
     return EXIT_FAILED if report.n_failures else EXIT_OK
 
@@ -357,17 +375,23 @@ def _preview(argv: Sequence[str], prog: str | None) -> int:
     from synthgaze.preview import write_preview
 
     args = build_preview_parser(prog).parse_args(argv)
-    setup_logging(logging.INFO)
-    why = writer.gfie_layout_problem(args.dir)
+    check_verbosity(args)
+    folder = _dataset_dir(args)
+    setup_logging(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
+    why = writer.gfie_layout_problem(folder)
     if why:
         raise writer.OutputError(why)
+    target = args.out if args.out is not None else folder / writer.PREVIEW_FILE
+    if target.is_file() and not args.overwrite:
+        raise writer.OutputError(f"--out {target} exists; give another path or --overwrite to replace it")
     try:
-        path = write_preview(args.dir, args.out, n=args.n)
+        path = write_preview(folder, args.out, n=args.n)
     except (OSError, ValueError) as e:
         raise writer.OutputError(str(e)) from None
     if path is None:
-        raise writer.OutputError(f"{args.dir} has no annotated frames to draw")
-    sys.stdout.write(f"{path}\n")
+        raise writer.OutputError(f"{folder} has no annotated frames to draw")
+    if not args.quiet:
+        sys.stdout.write(f"{path}\n")
     return EXIT_OK
 
 
@@ -386,14 +410,6 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     return p
 
 
-def _unknown_command(word: str) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(word, SUBCOMMANDS, n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"unknown command {word!r}{hint}; choose one of: {', '.join(SUBCOMMANDS)}"
-
-
 def main(argv: Sequence[str] | None = None, prog: str | None = None,
          default_command: str | None = None) -> int:
     """Entry point of ``synthgaze COMMAND ...`` (the console script, ``python -m synthgaze``).
@@ -405,16 +421,18 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None,
     (``generate.py`` passes ``"generate"``). Returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     note = ""
-    if argv and argv[0] in SUBCOMMANDS:
-        command = argv.pop(0)
+    verbosity, rest = split_verbosity(argv)  # -q/-v before the command word: as after it
+    if rest and rest[0] in SUBCOMMANDS:
+        command = rest.pop(0)
+        argv = [*rest, *verbosity]
         sub_prog = f"{_prog(prog)} {command}"
     elif default_command is not None:
         command, sub_prog = default_command, _prog(prog)
     elif argv and argv[0] in ("-h", "--help"):
         build_parser(_prog(prog)).print_help()
         return EXIT_OK
-    elif not argv or not argv[0].startswith("-"):
-        what = _unknown_command(argv[0]) if argv else f"a command is required: {', '.join(SUBCOMMANDS)}"
+    elif not rest or not rest[0].startswith("-"):
+        what = unknown_command(rest[0], SUBCOMMANDS) if rest else f"a command is required: {', '.join(SUBCOMMANDS)}"
         sys.stderr.write(f"{_prog(prog)}: error: {what} (see --help)\n")
         return EXIT_USAGE
     else:
