@@ -106,8 +106,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     from gtd.presets import BATCHNORM_MODES, KEYPOINT_SOURCES, PRESETS, SCHEDULES, VARIANTS
 
     p = _command(sub, "train", help="train a gaze module or the full pipeline",
-                       description="Train on a GFIE-layout folder (synthgaze's output or the real GFIE). "
-                                   "Rerunning the same command resumes an interrupted run, exactly.")
+                     description="Train on a GFIE-layout folder (synthgaze's output or the real GFIE). "
+                                 "Rerunning the same command resumes an interrupted run, exactly.")
     _add_root(p)
     p.add_argument("--out", required=True, metavar="DIR",
                    help="run folder: last.pt, model.pt, metrics.csv, curves.png")
@@ -188,8 +188,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 
 def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p = _command(sub, "evaluate", help="score a checkpoint or a reference predictor with GFIE's protocol",
-                       description="GFIE's evaluation protocol: argmax of the heatmap, window retrieval "
-                                   "on the full-resolution depth, 3D distance, angle, AUC, 2D distance.")
+                     description="GFIE's evaluation protocol: argmax of the heatmap, window retrieval "
+                                 "on the full-resolution depth, 3D distance, angle, AUC, 2D distance.")
     _add_root(p)
     p.add_argument("--split", default="test", help="train, valid or test (default test)")
     _add_predictor(p)
@@ -211,12 +211,12 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
 
 def _add_pose(sub: argparse._SubParsersAction) -> None:
     p = _command(sub, "pose", help="2D COCO-17 key points for real frames (BlazePose or RTMPose)",
-                       description="Run a top-down pose estimator (BlazePose through LiteRT, or an RTMPose "
-                                   "ONNX model) on every annotated person of a "
-                                   "GFIE-layout folder and write extras/{split}/scene{N}/{FFFF}.json "
-                                   "(persons[i].keypoints_2d_detected). Rerunning the same command resumes. "
-                                   "With --compare (synthgaze folders), score it against the exact key "
-                                   "points instead and write nothing into the folder.")
+                     description="Run a top-down pose estimator (BlazePose through LiteRT, or an RTMPose "
+                                 "ONNX model) on every annotated person of a "
+                                 "GFIE-layout folder and write extras/{split}/scene{N}/{FFFF}.json "
+                                 "(persons[i].keypoints_2d_detected). Rerunning the same command resumes. "
+                                 "With --compare (synthgaze folders), score it against the exact key "
+                                 "points instead and write nothing into the folder.")
     _add_root(p)
     _add_pose_model(p, deprecated_weights=True)
     p.add_argument("--split", default="", help="train, valid or test (default: every split present)")
@@ -234,11 +234,11 @@ def _add_pose(sub: argparse._SubParsersAction) -> None:
 
 def _add_predict(sub: argparse._SubParsersAction) -> None:
     p = _command(sub, "predict", help="3D gaze targets from your own RGB-D frames (no annotations)",
-                       description="Run a pipeline checkpoint on raw RGB-D frames: key points (the pose "
-                                   "stage, or --keypoints-from), a head box and the 3D eye from the face key "
-                                   "points and the depth, the gaze, the heatmap and the 3D target retrieved "
-                                   "from the estimated eye. Writes OUT/{frame}.json (and OUT/{frame}.jpg with "
-                                   "--vis, faces blurred). Rerunning the same command resumes.")
+                     description="Run a pipeline checkpoint on raw RGB-D frames: key points (the pose "
+                                 "stage, or --keypoints-from), a head box and the 3D eye from the face key "
+                                 "points and the depth, the gaze, the heatmap and the 3D target retrieved "
+                                 "from the estimated eye. Writes OUT/{frame}.json (and OUT/{frame}.jpg with "
+                                 "--vis, faces blurred). Rerunning the same command resumes.")
     _add_predictor(p, pipeline=True)
     p.add_argument("--input", required=True,
                    help="an RGB image (depth beside it: NAME.npy, NAME_depth.npy or NAME_depth.png), a folder "
@@ -269,10 +269,10 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
 
 def _add_visualize(sub: argparse._SubParsersAction) -> None:
     p = _command(sub, "visualize", help="draw predictions in the paper's four-panel figure",
-                       description="Per chosen sample: the depth input, the normalised skeleton, the "
-                                   "blurred scene with the heatmap and 2D targets, and the point cloud "
-                                   "with the true (red) and predicted (blue) gaze rays (off-screen "
-                                   "OpenGL); plus a contact sheet and, with --ply, PLY files.")
+                     description="Per chosen sample: the depth input, the normalised skeleton, the "
+                                 "blurred scene with the heatmap and 2D targets, and the point cloud "
+                                 "with the true (red) and predicted (blue) gaze rays (off-screen "
+                                 "OpenGL); plus a contact sheet and, with --ply, PLY files.")
     _add_root(p)
     p.add_argument("--split", default="test", help="train, valid or test (default test)")
     _add_predictor(p, note="a gaze-stage checkpoint only as cone:RUN/model.pt (it draws no heatmap of its own)")

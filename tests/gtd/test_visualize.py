@@ -194,6 +194,20 @@ def test_visualize_a_checkpoint(tiny_dataset, full_checkpoint, gaze_checkpoint, 
     assert not (tmp_path / "g").exists()
 
 
+@pytest.mark.slow
+def test_visualize_takes_the_predictors_evaluate_takes(tiny_dataset, gaze_checkpoint, tmp_path):
+    """The one --predictor grammar: the key-point MLP and a gaze-stage checkpoint's cone, which
+    visualize used to refuse, are drawn as evaluate scores them."""
+    for spec, name in (("kp-mlp", "kp-mlp"), (f"cone:{gaze_checkpoint}", None)):
+        out = tmp_path / spec.split(":")[0]
+        r = _run("--root", str(tiny_dataset), "--split", "train", "--predictor", spec, "--out", str(out),
+                 "--n", "1", "--max-samples", "4")
+        assert r.returncode == 0, r.stderr
+        m = json.loads((out / "visualize.json").read_text())
+        assert m["n_evaluated"] == 4 and len(m["samples"]) == 1 and "dist_3d" in m["summary"]
+        assert m["predictor"] == (name or f"cone:{m['predictor'][5:]}") and m["predictor"].startswith(spec[:5])
+
+
 def test_visualize_bad_input_is_one_line_and_writes_nothing(tiny_dataset, tmp_path):
     base = ["--root", str(tiny_dataset), "--split", "train", "--predictor", "oracle"]
     foreign = tmp_path / "data"
