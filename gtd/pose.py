@@ -35,7 +35,6 @@ imported only here.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
 from dataclasses import dataclass, field
@@ -46,11 +45,13 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from gtd.keypoints import NUM_JOINTS, keypoints_json
 from synthgaze.gfie import (
     KEYPOINT_KEYS,
     SPLITS,
     DatasetError,
     annotation_file,
+    file_digest,
     frame_file,
     read_annotations,
     read_extras,
@@ -60,10 +61,6 @@ from synthgaze.gfie import (
 
 log = logging.getLogger(__name__)
 
-COCO17_NAMES = ("nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
-                "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
-                "right_knee", "left_ankle", "right_ankle")
-NUM_JOINTS = 17
 
 # RTMPose (rtmlib's RTMPose class)
 POSE_MEAN = (123.675, 116.28, 103.53)
@@ -121,17 +118,13 @@ def _ort_errors() -> tuple[type[BaseException], ...]:
     return (RuntimeError, ValueError, OSError, *(getattr(state, n) for n in names if hasattr(state, n)))
 
 
-def _providers(device: str) -> list[str]:
-    ort = _onnxruntime()
-    if device == "cpu":
-        return ["CPUExecutionProvider"]
-    if device == "cuda":
-        available = ort.get_available_providers()
-        if "CUDAExecutionProvider" not in available:
-            raise PoseError("--device cuda needs onnxruntime-gpu (pip uninstall onnxruntime; pip install "
-                            f"onnxruntime-gpu); this ONNX Runtime offers {', '.join(available)}")
-        return ["CUDAExecutionProvider", "CPUExecutionProvider"]
-    raise PoseError(f"--device must be cpu or cuda, got {device!r}")
+def _providers(device: str) -> list:
+    from gtd.device import DeviceError, onnx_providers
+
+    try:
+        return onnx_providers(device, _onnxruntime().get_available_providers())
+    except DeviceError as e:
+        raise PoseError(str(e)) from None
 
 
 def onnx_cuda_available() -> bool:
@@ -140,7 +133,8 @@ def onnx_cuda_available() -> bool:
 
 
 def load_session(path: str | os.PathLike, device: str = "cpu", threads: int = 0, what: str = "pose"):
-    """An ONNX Runtime session of the model file ``path`` on ``device`` ("cpu" or "cuda").
+    """An ONNX Runtime session of the model file ``path`` on ``device`` (a ``--device``: auto,
+    cpu, cuda or cuda:N; :func:`gtd.device.onnx_providers`).
 
     Raises:
         PoseError: onnxruntime missing, no such file, not a loadable ONNX model, or CUDA not usable.
@@ -160,7 +154,7 @@ def load_session(path: str | os.PathLike, device: str = "cpu", threads: int = 0,
     except _ort_errors() as e:
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise PoseError(f"cannot load {what} model {p} with ONNX Runtime: {first[:300]}") from None
-    if device == "cuda" and sess.get_providers()[0] != "CUDAExecutionProvider":
+    if providers[0] != "CPUExecutionProvider" and sess.get_providers()[0] != "CUDAExecutionProvider":
         raise PoseError(f"ONNX Runtime could not start CUDA for {p} (is the CUDA runtime onnxruntime-gpu "
                         f"needs installed?); use --device cpu")
     return sess
@@ -193,15 +187,6 @@ def _run(sess, outputs: list[str], feed: dict[str, np.ndarray], path: Path) -> l
     except _ort_errors() as e:
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise PoseError(f"{path} failed on its input: {first[:300]}") from None
-
-
-def file_digest(path: str | os.PathLike) -> str:
-    """First 16 hex digits of the SHA-256 of a file (identifies weights in the extras)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:16]
 
 
 # ---------------------------------------------------------------------------------------
@@ -486,10 +471,10 @@ def resolve_splits(root: Path, split: str | None) -> list[str]:
 
 def pose_signature(pose: RTMPose, detector: PersonDetector | None) -> dict[str, Any]:
     """What made a frame's key points (stored as the extras' ``pose_stage``; resume compares it)."""
-    return {"estimator": pose.path.name, "estimator_sha256": file_digest(pose.path),
+    return {"estimator": pose.path.name, "estimator_sha256": file_digest(pose.path)["sha256"][:16],
             "channel_order": pose.channel_order,
             "detector": detector.path.name if detector else None,
-            "detector_sha256": file_digest(detector.path) if detector else None,
+            "detector_sha256": file_digest(detector.path)["sha256"][:16] if detector else None,
             "detector_kind": detector.kind if detector else None}
 
 
@@ -530,16 +515,6 @@ def frame_keypoints(bgr: np.ndarray, head_boxes: list[np.ndarray], pose: Any, de
         return estimate(pose, bgr, boxes, rois), boxes, sources
     boxes, sources = person_boxes(bgr, head_boxes, detector)
     return estimate(pose, bgr, boxes), boxes, sources
-
-
-def keypoints_json(kp: np.ndarray) -> list[list[float | None]]:
-    """(17, 3) ``[u, v, conf]`` -> JSON lists (u, v to 0.001 px, conf to 1e-4; NaN -> null)."""
-    out = []
-    for u, v, c in np.asarray(kp, dtype=np.float64):
-        ok = np.isfinite(u) and np.isfinite(v)
-        out.append([round(float(u), 3) if ok else None, round(float(v), 3) if ok else None,
-                    round(float(c), 4) if np.isfinite(c) else 0.0])
-    return out
 
 
 def _status(extras: dict | None, job: FrameJob, signature: dict[str, Any]) -> str:

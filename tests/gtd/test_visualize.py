@@ -167,9 +167,13 @@ def test_visualize_center_writes_figures_and_plys(tiny_dataset, tmp_path):
         cloud = trimesh.load(out / s["ply"][0])
         assert len(cloud.vertices) == int((ev["depth"] > 0).sum())  # every valid pixel of 160 x 90
     assert cv2.imread(str(out / "contact_sheet.png")) is not None
-    # rerunning replaces the previous output
-    r = _run("--root", str(tiny_dataset), "--split", "train", "--predictor", "oracle", "--out", str(out),
+    # rerunning refuses to replace the previous output without --overwrite, and replaces it with it
+    again = ("--root", str(tiny_dataset), "--split", "train", "--predictor", "oracle", "--out", str(out),
              "--n", "2", "--select", "random")
+    r = _run(*again)
+    assert r.returncode == 2 and "--overwrite" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert len(json.loads((out / "visualize.json").read_text())["samples"]) == 3
+    r = _run(*again, "--overwrite")
     assert r.returncode == 0, r.stderr
     assert len(json.loads((out / "visualize.json").read_text())["samples"]) == 2
     assert not list(out.glob("*.ply"))
@@ -188,6 +192,20 @@ def test_visualize_a_checkpoint(tiny_dataset, full_checkpoint, gaze_checkpoint, 
              "--out", str(tmp_path / "g"))
     assert r.returncode == 2 and "predicts no heatmap" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "g").exists()
+
+
+@pytest.mark.slow
+def test_visualize_takes_the_predictors_evaluate_takes(tiny_dataset, gaze_checkpoint, tmp_path):
+    """The one --predictor grammar: the key-point MLP and a gaze-stage checkpoint's cone, which
+    visualize used to refuse, are drawn as evaluate scores them."""
+    for spec, name in (("kp-mlp", "kp-mlp"), (f"cone:{gaze_checkpoint}", None)):
+        out = tmp_path / spec.split(":")[0]
+        r = _run("--root", str(tiny_dataset), "--split", "train", "--predictor", spec, "--out", str(out),
+                 "--n", "1", "--max-samples", "4")
+        assert r.returncode == 0, r.stderr
+        m = json.loads((out / "visualize.json").read_text())
+        assert m["n_evaluated"] == 4 and len(m["samples"]) == 1 and "dist_3d" in m["summary"]
+        assert m["predictor"] == (name or f"cone:{m['predictor'][5:]}") and m["predictor"].startswith(spec[:5])
 
 
 def test_visualize_bad_input_is_one_line_and_writes_nothing(tiny_dataset, tmp_path):
