@@ -36,17 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
+from gfie.atomic import atomic_write
+from gfie.depth import read_depth
+from gfie.errors import DatasetError
+from gfie.extras import KEYPOINT_KEYS, person_keypoints, read_extras
+from gfie.layout import frame_file
 from gtd.geometry import KEYPOINT_MIN_CONF
 from gtd.person import estimate_person
-from synthgaze.gfie import (
-    KEYPOINT_KEYS,
-    DatasetError,
-    atomic_write,
-    frame_file,
-    person_keypoints,
-    read_depth,
-    read_extras,
-)
 
 ROWS = {
     "a_predict": "a. predict (estimated 2D eye and depth)",
@@ -67,12 +63,12 @@ class ExactDepth:
     """The noise-free depth of a synthgaze frame, rendered again from the generator's seeds."""
 
     def __init__(self, root: Path) -> None:
-        from synthgaze import writer
-        from synthgaze.camera import Intrinsics
+        from gfie import manifest
+        from gfie.camera import Intrinsics
         from synthgaze.render import Renderer
         from synthgaze.runner import resolve_specs
 
-        man = writer.read_manifest(root)
+        man = manifest.read_manifest(root)
         if man is None:
             raise DatasetError(f"{root} has no manifest.json: --exact-depth needs a synthgaze dataset")
         c = man["config"]

@@ -61,6 +61,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from gfie import frame_files, layout
 from synthgaze import writer
 from synthgaze.options import GeneratorConfig, available_cores
 from synthgaze.runner import (
@@ -80,7 +81,7 @@ def _pyrender_scene(frame):
     """The frame as a plain pyrender scene (its default PBR shading), for the reference loop."""
     import pyrender
 
-    from synthgaze.camera import opencv_to_opengl_pose
+    from gfie.camera import opencv_to_opengl_pose
 
     scene = pyrender.Scene(ambient_light=np.full(3, frame.ambient), bg_color=np.zeros(4))
     for o in frame.objects:
@@ -248,10 +249,10 @@ def whole_command(config: GeneratorConfig, out: Path, fsync: bool = True) -> tup
 
 def disk_figures(out: Path, n: int) -> dict[str, float]:
     """Bytes per frame by kind, and the npy / png16 totals per frame."""
-    kinds = {d: writer.disk_usage(out / d) / n for d in writer.FRAME_DIRS}
+    kinds = {d: writer.disk_usage(out / d) / n for d in layout.FRAME_DIRS}
     png = 0
     for f in sorted((out / "depth").rglob("*.npy")):
-        png += len(writer.encode_depth(np.load(f), "png16"))
+        png += len(frame_files.encode_depth(np.load(f), "png16"))
     total = writer.disk_usage(out) / n
     return {**kinds, "total_npy": total, "total_png16": total - kinds["depth"] + png / n,
             "depth_png16": png / n}
@@ -323,10 +324,10 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str,
                 enc = maker.encode(MadeFrame(frame, res, rgb, depth, labels, 0))
                 t.append(time.process_time())
                 w0 = time.perf_counter()
-                writer.write_frame(cfg.out, enc)  # fsync before each rename, the folder after
+                frame_files.write_frame(cfg.out, enc)  # fsync before each rename, the folder after
                 t.append(time.process_time())
                 w1 = time.perf_counter()
-                writer.write_frame(Path(tmp) / "plain", enc, durable=False)  # the same without the flushes
+                frame_files.write_frame(Path(tmp) / "plain", enc, durable=False)  # the same without the flushes
                 wall["write"] += w1 - w0
                 wall["write_no_fsync"] += time.perf_counter() - w1
                 for name, a, b in zip(stages[1:], t[:-1], t[1:], strict=True):

@@ -27,10 +27,10 @@ from pathlib import Path
 
 import cv2
 
+from gfie.layout import annotation_file, frame_file
 from gtd.blazepose import BlazePose, BlazePoseDetector
 from gtd.pose import _frames, run_pose
 from gtd.predict import PredictConfig, run_predict
-from synthgaze.gfie import annotation_file, frame_file
 
 
 def _copy_subset(root: Path, split: str, n: int, dest: Path) -> Path:

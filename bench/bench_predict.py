@@ -31,13 +31,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gfie.atomic import atomic_write
 from gtd import metrics
 from gtd.checkpoint import model_from_checkpoint, read_checkpoint
 from gtd.data import DataConfig, GFIEDataset
 from gtd.evaluate import evaluate_model
 from gtd.predict import PredictConfig, run_predict
 from gtd.retrieval import retrieve_target
-from synthgaze.gfie import atomic_write
 
 KEYS = ("dist_3d", "angle_deg", "auc", "dist_2d")
 

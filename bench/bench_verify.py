@@ -25,16 +25,18 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from synthgaze import gfie, runner, writer
-from synthgaze.options import SEALED_FORMAT
+from gfie import frame_files, integrity, layout
+from gfie import manifest as gfie_manifest
+from gfie.layout import SEALED_FORMAT
+from synthgaze import runner
 
 log = logging.getLogger("bench_verify")
 
 
-def _digest_frame(paths: writer.FramePaths) -> list[tuple[Path, str]]:
+def _digest_frame(paths: layout.FramePaths) -> list[tuple[Path, str]]:
     """The verification's work on a frame without records: read and hash every file, parse the extras."""
     for p in paths.data_files():
-        gfie.file_digest(p)
+        integrity.file_digest(p)
     json.loads(paths.extras.read_bytes())
     return []
 
@@ -51,14 +53,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--passes", type=int, default=2, help="passes over the frames (default 2)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    manifest = writer.read_manifest(args.root)
+    manifest = gfie_manifest.read_manifest(args.root)
     if manifest is None:
         p.error(f"{args.root} holds no synthgaze manifest.json")
     depth_format = manifest["config"]["depth_format"]
-    records = writer.scan_frames(args.root)[: args.n or None]
-    frames = [writer.frame_paths(args.root, r.split, r.scene_id, r.frame_id, depth_format) for r in records]
+    records = layout.scan_frames(args.root)[: args.n or None]
+    frames = [layout.frame_paths(args.root, r.split, r.scene_id, r.frame_id, depth_format) for r in records]
     sealed = manifest.get("format_version", 1) >= SEALED_FORMAT
-    verify = writer.verify_frame if sealed else _digest_frame
+    verify = frame_files.verify_frame if sealed else _digest_frame
     nbytes = sum(f.stat().st_size for fr in frames for f in fr.all_files())
     what = ("writer.verify_frame (records)" if sealed else
             "the same reads and SHA-256 of every file, extras parsed (no records in this format)")

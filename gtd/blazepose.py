@@ -46,8 +46,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from gfie.integrity import file_digest
 from gtd.pose import NUM_JOINTS, PoseError, head_prior_box
-from synthgaze.gfie import file_digest
 
 # ---------------------------------------------------------------------------------------
 # The model files

@@ -23,7 +23,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from synthgaze.gfie import atomic_open
+from gfie.atomic import atomic_open
 
 FORMAT = "gtd-checkpoint"
 VERSION = 1
@@ -38,7 +38,7 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
-    """Write ``payload`` atomically and durably (:func:`synthgaze.gfie.atomic_open`): a kill or a
+    """Write ``payload`` atomically and durably (:func:`gfie.atomic.atomic_open`): a kill or a
     failed save leaves the previous file (or none) and no temporary file.
 
     Raises:

@@ -12,7 +12,7 @@ import sys
 import threading
 from typing import NoReturn
 
-from synthgaze.gfie import atomic_write, write_csv
+from gfie.atomic import atomic_write, write_csv
 
 # the `gtd` console script, or `python -m gtd` (whose sys.argv[0] is gtd/__main__.py)
 PROG = "gtd" if os.path.basename(sys.argv[0]) == "gtd" else "python -m gtd"
@@ -452,8 +452,8 @@ def main(argv: list[str] | None = None) -> int:
     a.command_line = f"{PROG} {shlex.join(sys.argv[1:] if argv is None else argv)}"  # (report stamps)
     level = logging.DEBUG if a.verbose else (logging.WARNING if a.quiet or rank else logging.INFO)
     logging.basicConfig(level=level, format=f"{tag}%(levelname)s %(name)s: %(message)s")
+    from gfie.errors import DatasetError
     from gtd.checkpoint import CheckpointError
-    from gtd.data import DatasetError
     from gtd.train import TrainError
 
     if rank is not None and a.command != "train":

@@ -5,7 +5,7 @@ Reads the layout of GFIE (Hu et al., CVPR 2023) described in ``docs/format.md``:
 invalid) or ``.png`` (uint16 millimetres, 0 invalid), ``CameraKinect.npy``,
 ``{split}_annotation.txt``, plus synthgaze's optional ``extras/{split}/scene{N}/{FFFF}.json``
 (key points, per-frame intrinsics). One sample per annotation row (one row per person per
-frame). All labels follow :mod:`synthgaze.camera` (OpenCV camera frame, metres; integer
+frame). All labels follow :mod:`gfie.camera` (OpenCV camera frame, metres; integer
 pixel coordinates at pixel centres); normalised 2D coordinates are GFIE's ``u / W, v / H``.
 
 One sample's way: annotation row -> labels in full-resolution pixels
@@ -41,27 +41,15 @@ import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from tqdm import tqdm
 
+from gfie.annotations import annotation_rows, read_annotations
+from gfie.camera import read_intrinsics
+from gfie.depth import read_depth
+from gfie.errors import DatasetError
+from gfie.extras import KEYPOINT_KEYS, extras_numbers, person_keypoints, read_extras
+from gfie.layout import CAMERA_FILE, frame_file
+from gfie.readers import image_problem, image_size, jpeg_tail_problem
 from gtd import transforms as T
 from gtd.geometry import KEYPOINT_MIN_CONF, POSE_JOINTS, keypoints_3d, normalize_pose
-from synthgaze.gfie import (  # noqa: F401  (re-exported: gtd's readers are the format module's)
-    CAMERA_FILE,
-    GFIE_COLUMNS,
-    INTEGER_COLUMNS,
-    KEYPOINT_KEYS,
-    SPLITS,
-    DatasetError,
-    annotation_rows,
-    extras_numbers,
-    frame_file,
-    image_problem,
-    image_size,
-    jpeg_tail_problem,
-    person_keypoints,
-    read_annotations,
-    read_depth,
-    read_extras,
-    read_intrinsics,
-)
 
 log = logging.getLogger(__name__)
 
@@ -177,7 +165,7 @@ _REDUCED_FLAGS = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMR
 
 def decode_rgb(path: Path, scale: int) -> np.ndarray:
     """(h, w, 3) uint8 BGR, decoded at 1/scale; the file is checked first
-    (:func:`synthgaze.gfie.image_problem`: within the pixel limit, a JPEG not cut short).
+    (:func:`gfie.readers.image_problem`: within the pixel limit, a JPEG not cut short).
 
     Raises:
         DatasetError: naming the file and the reason.
@@ -314,7 +302,7 @@ class GFIEDataset(Dataset):
         Reads headers only (image and depth sizes; an ``.npy`` depth map is memory-mapped, not
         loaded), each JPEG's last bytes (a JPEG cut short lacks its end-of-image marker) and,
         when the model reads key points, every extras JSON: each row's rgb and depth exist, are
-        readable, within :data:`synthgaze.gfie.MAX_IMAGE_PIXELS` and have the same size, and
+        readable, within :data:`gfie.readers.MAX_IMAGE_PIXELS` and have the same size, and
         its key points are there. A split of 1920x1080 GFIE frames takes a few milliseconds
         per frame.
 

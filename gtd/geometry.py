@@ -1,7 +1,7 @@
 """Geometry of the gaze-target pipeline: depth unprojection, field-of-view maps, pose normalisation.
 
 Conventions: OpenCV camera frame (x right, y down, z forward), metres, planar depth
-(see :mod:`synthgaze.camera`). Tensor functions are batch-first and check their input
+(see :mod:`gfie.camera`). Tensor functions are batch-first and check their input
 shapes on entry.
 
 - :func:`unproject_depth` and :func:`fov_maps` reproduce GFIE's field-of-view maps
@@ -61,7 +61,7 @@ def unproject_depth(depth: Tensor, intrinsics: Tensor, full_size: Tensor) -> Ten
     The ``h x w`` depth grid covers a full-resolution ``W x H`` image; grid cell ``(y, x)``
     is unprojected at the full-resolution pixel ``u = x * W / w``, ``v = y * H / h`` (no +0.5,
     as GFIE), so at ``h, w = H, W`` pixel ``[r, c]`` is sampled at ``(c, r)``, the convention
-    of :func:`synthgaze.camera.depth_to_points`.
+    of :func:`gfie.camera.depth_to_points`.
 
     Args:
         depth: (B, 1, h, w) float, planar depth in metres (0 = invalid; kept as is).

@@ -21,7 +21,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from synthgaze.gfie import creatable_problem
+from gfie.atomic import creatable_problem
 
 SIGNATURE_KEY = "written_by"
 MAX_MARKER_BYTES = 64 << 20  # a marker larger than this is not one of ours

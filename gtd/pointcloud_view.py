@@ -6,7 +6,7 @@ frame of GFIE's labels. The two rays run from the (ground-truth) eye to the true
 :data:`PRED_RGB`), as in the paper's qualitative figure.
 
 - :func:`depth_points`: valid depth pixels unprojected at their integer pixel coordinates
-  (:func:`synthgaze.camera.depth_to_points`, GFIE's convention), with their colours.
+  (:func:`gfie.camera.depth_to_points`, GFIE's convention), with their colours.
 - :func:`write_ply`: two PLY files. The points (``*_points.ply``, binary, RGBA per vertex,
   written with trimesh) and the rays (``*_rays.ply``, ASCII, written here: trimesh's PLY
   edges carry no colours): four vertices ``eye, true target, eye, predicted target``, each
@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from synthgaze.camera import Intrinsics, depth_to_points, look_at, opencv_to_opengl_pose
+from gfie.camera import Intrinsics, depth_to_points, look_at, opencv_to_opengl_pose
 
 log = logging.getLogger(__name__)
 

@@ -46,17 +46,11 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from synthgaze.gfie import (
-    KEYPOINT_KEYS,
-    SPLITS,
-    DatasetError,
-    annotation_file,
-    frame_file,
-    read_annotations,
-    read_extras,
-    read_image,
-    write_extras,
-)
+from gfie.annotations import read_annotations
+from gfie.errors import DatasetError
+from gfie.extras import KEYPOINT_KEYS, read_extras, write_extras
+from gfie.layout import SPLITS, annotation_file, frame_file
+from gfie.readers import read_image
 
 log = logging.getLogger(__name__)
 

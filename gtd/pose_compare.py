@@ -17,6 +17,10 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from gfie.errors import DatasetError
+from gfie.extras import KEYPOINT_KEYS, person_keypoints, read_extras
+from gfie.layout import frame_file
+from gfie.readers import read_mask
 from gtd.geometry import keypoint_valid
 from gtd.pose import (
     COCO17_NAMES,
@@ -28,7 +32,6 @@ from gtd.pose import (
     frame_keypoints,
     resolve_splits,
 )
-from synthgaze.gfie import KEYPOINT_KEYS, DatasetError, frame_file, person_keypoints, read_extras, read_mask
 
 # --compare: PCK threshold as a fraction of the person's bounding-box size (the longer side
 # of the box around the person's mask), the usual PCK@0.05 normalisation of MMPose.

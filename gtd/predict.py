@@ -39,33 +39,19 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from gfie.atomic import atomic_open, atomic_write, creatable_problem
+from gfie.camera import parse_intrinsics as synth_parse_intrinsics
+from gfie.camera import read_intrinsics
+from gfie.depth import read_depth
+from gfie.errors import ConfigError, DatasetError
+from gfie.extras import KEYPOINT_KEYS, extras_numbers, person_keypoints, read_extras
+from gfie.layout import CAMERA_FILE, SPLITS, frame_file
+from gfie.readers import image_size, npy_header, read_image, read_json, read_npy
 from gtd import transforms as T
 from gtd.data import DataConfig, decode_rgb, decode_scale, frame_inputs, scene_image
 from gtd.geometry import keypoint_valid
 from gtd.person import PersonEstimate, estimate_person
 from gtd.retrieval import argmax_cell, retrieve_target
-from synthgaze.gfie import (
-    CAMERA_FILE,
-    KEYPOINT_KEYS,
-    SPLITS,
-    DatasetError,
-    atomic_open,
-    atomic_write,
-    creatable_problem,
-    extras_numbers,
-    frame_file,
-    image_size,
-    npy_header,
-    person_keypoints,
-    read_depth,
-    read_extras,
-    read_image,
-    read_intrinsics,
-    read_json,
-    read_npy,
-)
-from synthgaze.options import ConfigError
-from synthgaze.options import parse_intrinsics as synth_parse_intrinsics
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +92,7 @@ class FrameSpec:
 
 def parse_intrinsics(value: str) -> np.ndarray:
     """``"fx,fy,cx,cy"`` or a ``CameraKinect.npy``-style file -> (4,) float64 pixels (the
-    generator's own parser, :func:`synthgaze.options.parse_intrinsics`).
+    generator's own parser, :func:`gfie.camera.parse_intrinsics`).
 
     Raises:
         PredictError: neither 4 numbers with fx, fy > 0 nor a readable intrinsics file.

@@ -58,6 +58,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
+from gfie.atomic import atomic_open, write_csv
 from gtd import distributed
 from gtd.checkpoint import CheckpointError, data_config_of, read_checkpoint, save_checkpoint
 from gtd.data import DataConfig, GFIEDataset, make_loader
@@ -75,7 +76,6 @@ from gtd.presets import (
     VARIANTS,
     Preset,
 )
-from synthgaze.gfie import atomic_open, write_csv
 
 log = logging.getLogger(__name__)
 
@@ -136,7 +136,7 @@ KEEP_POLICIES = ("best", "last", "all")  # what the run folder keeps (TrainConfi
 LOG_MODES = ("csv", "tensorboard")
 TENSORBOARD_DIR = "tensorboard"
 TENSORBOARD_INSTALL = "pip install 'synthgaze[tensorboard]' (or: pip install tensorboard)"
-# The temporaries of a run's atomic writes (synthgaze.gfie.temporary_path): ".{name}.{pid}.tmp".
+# The temporaries of a run's atomic writes (gfie.atomic.temporary_path): ".{name}.{pid}.tmp".
 _RUN_TMP = re.compile(r"\.(last\.pt|model\.pt|metrics\.csv|curves\.png|epoch\d{3}\.pt)\.(\d+)\.tmp")
 
 

@@ -1,6 +1,6 @@
 """Label geometry and image operations of the gtd data pipeline (pure functions, no I/O).
 
-Coordinates follow :mod:`synthgaze.camera`: pixels ``(u, v) = (column, row)`` with integer
+Coordinates follow :mod:`gfie.camera`: pixels ``(u, v) = (column, row)`` with integer
 coordinates at pixel centres, camera frame x right, y down, z forward, metres. All crop
 and flip arithmetic happens here in full-resolution pixel units, on a :class:`Geometry`;
 the images are cut and resized to match, so labels stay exact whatever resolution the

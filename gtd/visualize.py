@@ -232,7 +232,7 @@ LEGEND_LINE = 14  # pixels per legend entry
 def legend(img: np.ndarray, entries: list[tuple[str, tuple[int, int, int], str]]) -> np.ndarray:
     """Draw ``entries`` (see :data:`PANEL_LEGENDS`) as a legend at the bottom-left of ``img``, in
     place, on a dark box: each symbol in its colour, then its text."""
-    from synthgaze.preview import colorize_depth
+    from gfie.preview import colorize_depth
 
     font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.38
     width = max(cv2.getTextSize(t, font, scale, 1)[0][0] for _, _, t in entries) + 30
@@ -262,7 +262,7 @@ def legend(img: np.ndarray, entries: list[tuple[str, tuple[int, int, int], str]]
 def depth_panel(depth_input: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """depth_input: (S, S) metres, 0 = invalid -> (height, width, 3) uint8 BGR, ``size`` = (width,
     height); TURBO colours (near = red), invalid black, nearest-neighbour upscaling."""
-    from synthgaze.preview import colorize_depth
+    from gfie.preview import colorize_depth
 
     d = np.asarray(depth_input, dtype=np.float32)
     if d.ndim != 2:
@@ -303,7 +303,7 @@ def skeleton_panel(keypoints: np.ndarray | None, valid: np.ndarray | None, side:
     joint as a filled disc of :data:`JOINT_RADIUS` in :func:`joint_color` centred on
     :func:`skeleton_pixels`; missing joints are not drawn.
     """
-    from synthgaze.frame import COCO17_BONES
+    from gfie.skeleton import COCO17_BONES
 
     img = np.zeros((side, side, 3), dtype=np.uint8)
     if keypoints is None or valid is None or not np.any(valid):
@@ -370,7 +370,7 @@ def project_uv(points: np.ndarray, intrinsics: np.ndarray, image_size: tuple[int
 
     image_size: ``(H, W)`` of the full-resolution frame.
     """
-    from synthgaze.camera import Intrinsics, project
+    from gfie.camera import Intrinsics, project
 
     big_h, big_w = image_size
     uv = project(np.asarray(points, dtype=np.float64), Intrinsics.from_gfie(intrinsics, big_w, big_h))
@@ -463,8 +463,8 @@ def write_png(path: Path, img: np.ndarray) -> None:
 def contact_sheet(figures: list[np.ndarray], scale: float = CONTACT_SCALE,
                   columns: int = CONTACT_COLUMNS) -> np.ndarray:
     """All figures, shrunk by ``scale``, on one grid (uint8 BGR), by
-    :func:`synthgaze.preview.contact_sheet`."""
-    from synthgaze.preview import contact_sheet as grid
+    :func:`gfie.preview.contact_sheet`."""
+    from gfie.preview import contact_sheet as grid
 
     width = max(f.shape[1] for f in figures)
     tiles = []

@@ -21,17 +21,18 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from gfie.camera import parse_intrinsics
+from gfie.errors import ConfigError
 from synthgaze.options import (
     BACKENDS,
     DEFAULT_OUT,
     DEPTH_FORMATS,
     GL_CHOICES,
+    LOG_PACKAGES,
     MAX_WORKERS,
-    ConfigError,
     GeneratorConfig,
     available_cores,
     intrinsics_for_hfov,
-    parse_intrinsics,
     parse_persons,
     parse_resolution,
 )
@@ -169,7 +170,7 @@ def build_check_parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 def _image_path(text: str) -> Path:
     """``preview --out``: a path whose suffix names an image format."""
-    from synthgaze.preview import image_format_problem
+    from gfie.preview import image_format_problem
 
     why = image_format_problem(Path(text))
     if why:
@@ -194,17 +195,19 @@ _handler: logging.Handler | None = None
 
 
 def setup_logging(level: int) -> None:
-    """Send the package's log records to stderr at ``level`` (idempotent)."""
+    """Send the generator's and the format package's log records to stderr at ``level`` (idempotent)."""
     global _handler
-    pkg = logging.getLogger("synthgaze")
+    loggers = [logging.getLogger(name) for name in LOG_PACKAGES]
     if _handler is not None:
-        pkg.removeHandler(_handler)
+        for pkg in loggers:
+            pkg.removeHandler(_handler)
     _handler = logging.StreamHandler(sys.stderr)
     fmt = "%(levelname)s %(name)s: %(message)s" if level <= logging.DEBUG else "%(message)s"
     _handler.setFormatter(logging.Formatter(fmt))
-    pkg.addHandler(_handler)
-    pkg.setLevel(level)
-    pkg.propagate = False
+    for pkg in loggers:
+        pkg.addHandler(_handler)
+        pkg.setLevel(level)
+        pkg.propagate = False
 
 
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
@@ -317,12 +320,12 @@ def _run_and_report(config: GeneratorConfig, specs: dict[str, Any], plan: Any, a
     try:
         from tqdm.contrib.logging import logging_redirect_tqdm
 
-        with logging_redirect_tqdm(loggers=[logging.getLogger("synthgaze")]):
+        with logging_redirect_tqdm(loggers=[logging.getLogger(name) for name in LOG_PACKAGES]):
             summary = run(config, specs, plan, progress=not args.quiet)
     except KeyboardInterrupt as e:
-        from synthgaze import writer
+        from gfie import layout
 
-        done = len(writer.scan_frames(config.out)) if Path(config.out).is_dir() else 0
+        done = len(layout.scan_frames(config.out)) if Path(config.out).is_dir() else 0
         what = "terminated" if isinstance(e, _Terminated) else "interrupted"
         sys.stderr.write(f"{_prog(prog)}: {what}; {done} complete frames kept in {config.out}; "
                          "run the same command again to resume\n")
@@ -343,30 +346,30 @@ def _run_and_report(config: GeneratorConfig, specs: dict[str, Any], plan: Any, a
 
 
 def _check(argv: Sequence[str], prog: str | None) -> int:
-    from synthgaze import writer
+    from gfie import checker
 
     args = build_check_parser(prog).parse_args(argv)
     setup_logging(logging.WARNING if args.quiet else logging.INFO)
-    report = writer.check_dataset(args.dir, progress=not args.quiet)
+    report = checker.check_dataset(args.dir, progress=not args.quiet)
     sys.stdout.write(report.text() + "\n")
     return EXIT_FAILED if report.n_failures else EXIT_OK
 
 
 def _preview(argv: Sequence[str], prog: str | None) -> int:
-    from synthgaze import writer
-    from synthgaze.preview import write_preview
+    from gfie import checker, errors
+    from gfie.preview import write_preview
 
     args = build_preview_parser(prog).parse_args(argv)
     setup_logging(logging.INFO)
-    why = writer.gfie_layout_problem(args.dir)
+    why = checker.gfie_layout_problem(args.dir)
     if why:
-        raise writer.OutputError(why)
+        raise errors.OutputError(why)
     try:
         path = write_preview(args.dir, args.out, n=args.n)
     except (OSError, ValueError) as e:
-        raise writer.OutputError(str(e)) from None
+        raise errors.OutputError(str(e)) from None
     if path is None:
-        raise writer.OutputError(f"{args.dir} has no annotated frames to draw")
+        raise errors.OutputError(f"{args.dir} has no annotated frames to draw")
     sys.stdout.write(f"{path}\n")
     return EXIT_OK
 

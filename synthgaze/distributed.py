@@ -30,7 +30,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from synthgaze.options import ConfigError, GeneratorConfig, available_cores
+from gfie.errors import ConfigError
+from synthgaze.options import GeneratorConfig, available_cores
 from synthgaze.seeding import Slot
 
 log = logging.getLogger(__name__)
@@ -227,7 +228,7 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
     """
     import ray
 
-    from synthgaze import writer
+    from gfie import frame_files
     from synthgaze.runner import DeferredSignals, GenerationError, layout_chunks
 
     if not slots:
@@ -258,7 +259,7 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
             if pending:
                 _cancel(ray, list(pending))
     if finished:
-        stale = writer.remove_stale_temporaries(config.out)  # left by worker processes that died
+        stale = frame_files.remove_stale_temporaries(config.out)  # left by worker processes that died
         if stale:
             log.info("removed %d temporary files left by Ray tasks that were retried", stale)
 

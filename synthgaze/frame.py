@@ -3,7 +3,7 @@
 Nothing here imports a renderer (:class:`RenderResult` is the renderer's output container,
 kept here so that the labels and the writer can use it without loading OpenGL). World
 frame: metres, z up, floor at z = 0 (internal only: every label that leaves the generator
-is in the OpenCV camera frame, see :mod:`synthgaze.camera`).
+is in the OpenCV camera frame, see :mod:`gfie.camera`).
 """
 
 from __future__ import annotations
@@ -13,25 +13,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from synthgaze.camera import Intrinsics
+from gfie.camera import Intrinsics
 
 if TYPE_CHECKING:  # (a type only: processes that never build a mesh skip trimesh's 1 s import)
     import trimesh
 
-# COCO-17 keypoint order, as every label file uses it.
-COCO17 = (
-    "nose", "left_eye", "right_eye", "left_ear", "right_ear",
-    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist", "left_hip", "right_hip",
-    "left_knee", "right_knee", "left_ankle", "right_ankle",
-)
-# The 13 upper-body joints of the paper (hips upward): the first 13 of COCO-17.
-UPPER_BODY = COCO17[:13]
-# Bones for drawing (pairs of COCO-17 indices).
-COCO17_BONES = (
-    (0, 1), (0, 2), (1, 3), (2, 4), (5, 6), (5, 7), (7, 9), (6, 8), (8, 10),
-    (5, 11), (6, 12), (11, 12), (11, 13), (13, 15), (12, 14), (14, 16),
-)
 
 CATEGORIES = ("structure", "furniture", "object", "person")
 
@@ -91,7 +77,7 @@ class Person:
     """One mannequin's state, all positions in world coordinates (metres).
 
     person_id: identity, stable across frames and never shared between splits.
-    joints: (17, 3) float64, COCO-17 order (:data:`COCO17`).
+    joints: (17, 3) float64, COCO-17 order (:data:`gfie.skeleton.COCO17`).
     eye: (3,) midpoint between the two eyes, on the face surface (as GFIE annotates it).
     gaze: (3,) unit vector from ``eye`` towards ``target``.
     target: (3,) the looked-at point, on the surface of ``target_object``.

@@ -1,11 +1,12 @@
 """Frame + render -> the labels written to disk (GFIE rows, extras, person mask), and the
-consistency checks run on every frame before it is written and on any written dataset.
+consistency checks run on every frame against its exact render before it is written (the
+checks of a written row, :func:`gfie.rows.check_row`, belong to the format package).
 
 Every label is in the frame's OpenCV camera frame (x right, y down, z forward, metres;
-pixels with integer coordinates at pixel centres), see :mod:`synthgaze.camera` and
+pixels with integer coordinates at pixel centres), see :mod:`gfie.camera` and
 docs/format.md. A 3D point projects to pixel ``(floor(u + 0.5), floor(v + 0.5))``.
 
-Problems are human-readable strings; those starting with :data:`WARNING_PREFIX` are
+Problems are human-readable strings; those starting with :data:`gfie.rows.WARNING_PREFIX` are
 warnings (e.g. a sensor hole at the target, which real Kinect data has too) and do not
 reject a frame; every other string is a failure.
 """
@@ -13,21 +14,25 @@ reject a frame; every other string is a failure.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import PurePath
-from typing import Any
 
 import numpy as np
 
-from synthgaze.camera import Intrinsics, project, world_to_camera
-from synthgaze.frame import COCO17, Frame, RenderResult
-from synthgaze.gfie import GFIE_COLUMNS
-from synthgaze.options import FORMAT_VERSION
+from gfie.camera import project, world_to_camera
+from gfie.extras import to_jsonable
+from gfie.layout import FORMAT_VERSION
+from gfie.rows import (
+    box_problems,
+    finite_problems,
+    inside_image,
+    neighbourhood,
+    pixel_of,
+    projection_problems,
+)
+from gfie.skeleton import COCO17
+from synthgaze.frame import Frame, RenderResult
 from synthgaze.sensor import detect_keypoints
 
-EXTRA_COLUMNS = ("person_index", "person_id", "frame_index")
-WARNING_PREFIX = "warning: "
 HEAD_PARTS = ("head",)  # SceneObject.part values that make up a person's head
 
 # A joint counts as visible when the pixel it projects to shows its own person and the
@@ -43,18 +48,6 @@ FRAME_TARGET_TOL_M = 0.03  # |rendered depth - gaze_Z| near the target pixel, pl
 FRAME_EYE_TOL_M = 0.03  # rendered head surface vs eye_Z, face towards the camera
 HEAD_DEPTH_M = 0.30  # the most the head's surface can lie in front of the eye (back of the head)
 FACING_COS = 0.5  # gaze within 60 degrees of the camera direction: the face must be seen
-
-# The generator's rule for a target's sensed depth (check_row's target_window): some valid
-# sensed depth in the 3x3 neighbourhood of the target pixel lies within check_row's tol_m of
-# gaze_Z. A target on an object's rim, where the sensor sees the background there (or only
-# flying pixels), breaks it and is resampled; a hole (no valid depth in the 3x3) is kept, as
-# real Kinect data has them, and recorded (target_depth_sensed null) and warned about.
-GENERATED_TARGET_WINDOW = 1
-
-
-def is_warning(problem: str) -> bool:
-    """True for problems that are warnings (prefixed :data:`WARNING_PREFIX`)."""
-    return str(problem).startswith(WARNING_PREFIX)
 
 
 @dataclass(frozen=True)
@@ -75,39 +68,6 @@ class FrameLabels:
 # --------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------
-def to_jsonable(value: Any) -> Any:
-    """NumPy scalars/arrays, tuples and paths -> plain JSON types; non-finite floats -> None."""
-    if type(value) is float:  # the common case first
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return to_jsonable(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    if value is None or isinstance(value, str):
-        return value
-    if isinstance(value, PurePath):
-        return value.as_posix()
-    raise TypeError(f"cannot write {type(value).__name__} to JSON: {value!r}")
-
-
-def _pixel(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(..., 2) (u, v) -> integer (col, row) of the pixel that sees it (NaN -> a huge index)."""
-    uv = np.nan_to_num(np.asarray(uv, dtype=np.float64), nan=-1e9, posinf=-1e9, neginf=-1e9)
-    uv = np.clip(uv, -1e9, 1e9)
-    return np.floor(uv[..., 0] + 0.5).astype(np.int64), np.floor(uv[..., 1] + 0.5).astype(np.int64)
-
-
-def _inside(col: np.ndarray, row: np.ndarray, width: int, height: int) -> np.ndarray:
-    return (col >= 0) & (col < width) & (row >= 0) & (row < height)
 
 
 def _box(uv: np.ndarray, width: int, height: int) -> list[float]:
@@ -121,12 +81,6 @@ def _box(uv: np.ndarray, width: int, height: int) -> list[float]:
     x0, x1 = np.clip([lo[0], hi[0]], 0.0, width - 1.0)
     y0, y1 = np.clip([lo[1], hi[1]], 0.0, height - 1.0)
     return [float(x0), float(y0), float(x1), float(y1)]
-
-
-def _window(a: np.ndarray, col: int, row: int, r: int) -> np.ndarray:
-    """The (<= 2r+1, <= 2r+1) neighbourhood of pixel (col, row), cut at the image border."""
-    h, w = a.shape[:2]
-    return a[max(row - r, 0):min(row + r + 1, h), max(col - r, 0):min(col + r + 1, w)]
 
 
 def _depth_step(depth: np.ndarray, keep: np.ndarray) -> float:
@@ -200,8 +154,8 @@ def joint_visibility(kp3d: np.ndarray, kp2d: np.ndarray, own: np.ndarray, instan
     if kp3d.shape != (17, 3) or np.shape(kp2d) != (17, 2):
         raise ValueError(f"need (17, 3) and (17, 2) keypoints, got {kp3d.shape} and {np.shape(kp2d)}")
     h, w = instance.shape
-    col, row = _pixel(kp2d)
-    inside = _inside(col, row, w, h) & (kp3d[:, 2] > 0)
+    col, row = pixel_of(kp2d)
+    inside = inside_image(col, row, w, h) & (kp3d[:, 2] > 0)
     c, r = np.where(inside, col, 0), np.where(inside, row, 0)
     ids = instance[r, c]
     mine = own[np.clip(ids, 0, len(own) - 1)] & (ids < len(own))
@@ -262,8 +216,8 @@ def make_labels(frame: Frame, result: RenderResult, sensed_depth: np.ndarray,
         kp2d = project(kp3d, k)
         vis = joint_visibility(kp3d, kp2d, person_of == p, result.instance, result.depth)
         detected = detect_keypoints(kp2d, vis, _person_scale(kp2d, head_box), (w, h), sensor_rng)
-        tc, tr = _pixel(target_uv)
-        sensed_at_target = float(sensed[tr, tc]) if _inside(tc, tr, w, h) else math.nan
+        tc, tr = pixel_of(target_uv)
+        sensed_at_target = float(sensed[tr, tc]) if inside_image(tc, tr, w, h) else math.nan
 
         eye_uv_l = [float(x) for x in eye_uv]
         eye_xyz = [float(x) for x in eye]
@@ -309,48 +263,6 @@ def make_labels(frame: Frame, result: RenderResult, sensed_depth: np.ndarray,
 # --------------------------------------------------------------------------------------
 # checks
 # --------------------------------------------------------------------------------------
-def _finite_problems(row: Mapping[str, Any], where: str) -> list[str]:
-    missing = [c for c in GFIE_COLUMNS if c not in row]
-    if missing:
-        return [f"{where}: missing column(s) {', '.join(missing)}"]
-    bad = []
-    for c in GFIE_COLUMNS:
-        try:
-            ok = math.isfinite(float(row[c]))
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            bad.append(c)
-    return [f"{where}: non-finite value(s) in {', '.join(bad)}"] if bad else []
-
-
-def _projection_problems(row: Mapping[str, Any], k: Intrinsics, tol_px: float, where: str) -> list[str]:
-    out = []
-    for name, u, v, xyz in (("eye", "eye_u", "eye_v", ("eye_X", "eye_Y", "eye_Z")),
-                            ("target", "gaze_u", "gaze_v", ("gaze_X", "gaze_Y", "gaze_Z"))):
-        p = np.array([float(row[c]) for c in xyz])
-        if p[2] <= 0:
-            out.append(f"{where}: {name} is behind the camera ({xyz[2]} = {p[2]:.3f} m)")
-            continue
-        err = float(np.hypot(*(project(p, k) - [float(row[u]), float(row[v])])))
-        if err > tol_px:
-            out.append(f"{where}: {name} ({', '.join(xyz)}) projects {err:.2f} px from ({u}, {v})")
-    return out
-
-
-def _box_problems(row: Mapping[str, Any], width: int, height: int, slack: float, where: str) -> list[str]:
-    x0, y0, x1, y1 = (float(row[c]) for c in ("h_x_min", "h_y_min", "h_x_max", "h_y_max"))
-    out = []
-    if x0 > x1 or y0 > y1:
-        out.append(f"{where}: head box min > max ({x0:.1f}, {y0:.1f}, {x1:.1f}, {y1:.1f})")
-    if x0 < -slack or y0 < -slack or x1 > width - 1 + slack or y1 > height - 1 + slack:
-        out.append(f"{where}: head box ({x0:.1f}, {y0:.1f}, {x1:.1f}, {y1:.1f}) leaves the "
-                   f"{width}x{height} image")
-    eu, ev = float(row["eye_u"]), float(row["eye_v"])
-    if not (x0 - slack <= eu <= x1 + slack and y0 - slack <= ev <= y1 + slack):
-        out.append(f"{where}: head box ({x0:.1f}, {y0:.1f}, {x1:.1f}, {y1:.1f}) does not contain the "
-                   f"eye ({eu:.1f}, {ev:.1f})")
-    return out
 
 
 def check_frame(frame: Frame, result: RenderResult, labels: FrameLabels) -> list[str]:
@@ -380,12 +292,12 @@ def check_frame(frame: Frame, result: RenderResult, labels: FrameLabels) -> list
     names = {o.name: o for o in frame.objects}
     for p, (row, ex) in enumerate(zip(labels.rows, labels.extras["persons"])):
         where = f"frame {frame.index} person {p}"
-        bad = _finite_problems(row, where)
+        bad = finite_problems(row, where)
         if bad:
             problems += bad
             continue
-        problems += _projection_problems(row, k, FRAME_TOL_PX, where)
-        problems += _box_problems(row, w, h, 0.5, where)
+        problems += projection_problems(row, k, FRAME_TOL_PX, where)
+        problems += box_problems(row, w, h, 0.5, where)
         if (ex["eye_uv"] != [row["eye_u"], row["eye_v"]] or ex["target_xyz"] != [row["gaze_X"], row["gaze_Y"],
                                                                                  row["gaze_Z"]]
                 or ex["head_box"] != [row["h_x_min"], row["h_y_min"], row["h_x_max"], row["h_y_max"]]):
@@ -393,15 +305,15 @@ def check_frame(frame: Frame, result: RenderResult, labels: FrameLabels) -> list
         person = frame.persons[p]
 
         # target on its object
-        tc, tr = (int(x) for x in _pixel(np.array([row["gaze_u"], row["gaze_v"]])))
+        tc, tr = (int(x) for x in pixel_of(np.array([row["gaze_u"], row["gaze_v"]])))
         target_obj = names.get(person.target_object)
-        if not _inside(tc, tr, w, h):
+        if not inside_image(tc, tr, w, h):
             problems.append(f"{where}: target pixel ({tc}, {tr}) is outside the image")
         elif target_obj is None:
             problems.append(f"{where}: target object {person.target_object!r} is not in the frame")
         else:
-            ids = _window(result.instance, tc, tr, 1)
-            win = _window(result.depth, tc, tr, 1)
+            ids = neighbourhood(result.instance, tc, tr, 1)
+            win = neighbourhood(result.depth, tc, tr, 1)
             on_target = ids == target_obj.instance_id
             depths = win[on_target]
             if depths.size == 0:
@@ -417,17 +329,17 @@ def check_frame(frame: Frame, result: RenderResult, labels: FrameLabels) -> list
                                     f"{row['gaze_Z']:.3f} m (tolerance {tol:.3f} m)")
 
         # eye on the head
-        ec, er = (int(x) for x in _pixel(np.array([row["eye_u"], row["eye_v"]])))
-        if not _inside(ec, er, w, h):
+        ec, er = (int(x) for x in pixel_of(np.array([row["eye_u"], row["eye_v"]])))
+        if not inside_image(ec, er, w, h):
             problems.append(f"{where}: eye pixel ({ec}, {er}) is outside the image")
             continue
         head_ids = [o.instance_id for o in frame.objects if o.person_index == p and o.part in HEAD_PARTS]
-        ids = _window(result.instance, ec, er, 1)
+        ids = neighbourhood(result.instance, ec, er, 1)
         on_head = np.isin(ids, head_ids)
         if not on_head.any():
             problems.append(f"{where}: eye pixel ({ec}, {er}) does not show the person's head (occluded?)")
             continue
-        d = _window(result.depth, ec, er, 1)[on_head]
+        d = neighbourhood(result.depth, ec, er, 1)[on_head]
         eye = np.array([row["eye_X"], row["eye_Y"], row["eye_Z"]])
         gaze = np.array([row["gaze_X"], row["gaze_Y"], row["gaze_Z"]]) - eye
         cos_to_camera = float(-gaze @ eye) / max(float(np.linalg.norm(gaze) * np.linalg.norm(eye)), 1e-12)
@@ -441,65 +353,3 @@ def check_frame(frame: Frame, result: RenderResult, labels: FrameLabels) -> list
     return problems
 
 
-def check_row(row: Mapping[str, Any], depth: np.ndarray, intrinsics: Intrinsics, tol_px: float = 3.0,
-              tol_m: float = 0.15, tol_eye_m: float = 0.35, window: int = 2,
-              target_window: int | None = None) -> list[str]:
-    """Consistency checks of one WRITTEN annotation row with its depth map (synthgaze or GFIE).
-
-    row: GFIE columns by name (values are numbers); depth: (H, W) metres, NaN/0 = invalid;
-    intrinsics: the dataset's camera at the depth map's size.
-    Checks: all 16 values finite; eye_XYZ and gaze_XYZ in front of the camera and
-    projecting to eye_uv / gaze_uv within ``tol_px``; head box ordered, inside the image and
-    containing the eye (``tol_px`` slack); the target pixel inside the image and some valid
-    depth in the ``(2 target_window + 1)^2`` window around it (``target_window`` defaults to
-    ``window``) within ``tol_m`` of gaze_Z; some valid depth in the ``(2 window + 1)^2`` window
-    around the eye pixel between ``eye_Z - tol_eye_m`` (the back of the head, or hair, when
-    facing away) and ``eye_Z + tol_m``.
-
-    A window without any valid depth (a sensor hole) gives a warning, not a failure.
-    Defaults are loose enough for real GFIE's 1920x1080 annotations and Kinect noise
-    (3 px is 0.16 % of the width; 0.15 m covers a target clicked a few pixels off a
-    depth edge); synthgaze's own output is exact to rounding, and the generator demands
-    ``target_window = GENERATED_TARGET_WINDOW`` (3x3) of its targets.
-    Raises ValueError when depth is not 2D or does not match the intrinsics' size.
-    """
-    depth = np.asarray(depth)
-    if depth.ndim != 2:
-        raise ValueError(f"depth must be (H, W), got shape {depth.shape}")
-    h, w = depth.shape
-    if (intrinsics.width, intrinsics.height) != (w, h):
-        raise ValueError(f"intrinsics are for {intrinsics.width}x{intrinsics.height} but the depth map "
-                         f"is {w}x{h}")
-    where = f"scene{_int_or(row.get('scene_id'))}/{_int_or(row.get('frame_id'))}"
-    bad = _finite_problems(row, where)
-    if bad:
-        return bad
-    problems = _projection_problems(row, intrinsics, tol_px, where)
-    problems += _box_problems(row, w, h, tol_px, where)
-    d = depth.astype(np.float64, copy=False)
-    windows = {"target": window if target_window is None else target_window, "eye": window}
-    for name, u, v, z in (("target", "gaze_u", "gaze_v", "gaze_Z"), ("eye", "eye_u", "eye_v", "eye_Z")):
-        c, r = (int(x) for x in _pixel(np.array([float(row[u]), float(row[v])])))
-        if not _inside(c, r, w, h):
-            problems.append(f"{where}: {name} pixel ({c}, {r}) is outside the {w}x{h} image")
-            continue
-        vals = _window(d, c, r, windows[name])
-        vals = vals[np.isfinite(vals) & (vals > 0)]
-        zz = float(row[z])
-        if vals.size == 0:
-            problems.append(f"{WARNING_PREFIX}{where}: no valid depth near the {name} pixel ({c}, {r})")
-            continue
-        lo = zz - (tol_m if name == "target" else tol_eye_m)
-        hi = zz + tol_m
-        if not np.any((vals >= lo) & (vals <= hi)):
-            near = float(vals[np.argmin(np.abs(vals - zz))])
-            problems.append(f"{where}: depth near the {name} pixel ({c}, {r}) is {near:.3f} m, "
-                            f"{name}'s {z} is {zz:.3f} m")
-    return problems
-
-
-def _int_or(value: Any) -> str:
-    try:
-        return str(int(float(value)))
-    except (TypeError, ValueError):
-        return "?"

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from synthgaze.camera import Intrinsics, look_at, project, world_to_camera
+from gfie.camera import Intrinsics, look_at, project, world_to_camera
 from synthgaze.colors import bright_color, draw_color
 from synthgaze.config import ItemSpec, SceneSpec
 from synthgaze.frame import Camera, SceneObject

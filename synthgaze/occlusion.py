@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from synthgaze.camera import Intrinsics, camera_to_world, project, world_to_camera
+from gfie.camera import Intrinsics, camera_to_world, project, world_to_camera
 
 EPS_SEGMENT = 0.004  # metres trimmed from both ends of a visibility segment
 PIXEL_RAY_EPS = 0.03  # the ray through a label's pixel centre must be clear up to this short of it

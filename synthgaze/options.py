@@ -22,14 +22,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from synthgaze.camera import Intrinsics
+from gfie.camera import Intrinsics
+from gfie.errors import ConfigError
+from gfie.layout import FORMAT_VERSION
 from synthgaze.seeding import DEFAULT_SHARES
 from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
-# The format written (docs/format.md, "Format versions"): 3 = the quantile-table sensor noise and
-# unfiltered mask PNGs, with extras JSON that record their frame's files (sizes, SHA-256) and are sealed.
-FORMAT_VERSION = 3
-SEALED_FORMAT = 3  # the first format whose extras record and seal their frame's files (2 was never released)
+# The loggers whose records a run shows: the generator's and the format package's (which writes
+# the aggregate files), not OpenGL's INFO chatter.
+LOG_PACKAGES = ("synthgaze", "gfie")
 DEPTH_FORMATS = ("npy", "png16")
 GL_CHOICES = ("auto", "egl", "osmesa")
 BACKENDS = ("local", "ray")
@@ -43,10 +44,6 @@ MAX_WIDTH, MAX_HEIGHT = 3840, 2160
 MAX_FRAMES_PER_SCENE = 9999  # frame numbers are written with 4 digits (GFIE's layout)
 MAX_WORKERS = 256
 FOV_RANGE_DEG = (30.0, 140.0)  # fields of view --intrinsics / --hfov may give, each axis
-
-
-class ConfigError(ValueError):
-    """A setting of the generator is invalid; the message says which and how to fix it."""
 
 
 def available_cores() -> int:
@@ -73,32 +70,6 @@ def parse_persons(text: str) -> tuple[int, int]:
     lo = int(m.group(1))
     hi = int(m.group(2)) if m.group(2) is not None else lo
     return lo, hi
-
-
-def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
-    """``"fx,fy,cx,cy"`` (pixels, at the output resolution) or the path of a
-    ``CameraKinect.npy``-style file (4 numbers, or a 3x3 K) -> ``(fx, fy, cx, cy)``.
-    Raises :class:`ConfigError`; the numbers are checked against the image size by
-    :meth:`GeneratorConfig.validate`."""
-    parts = [p.strip() for p in str(text).split(",")]
-    if len(parts) == 4:
-        try:
-            k = tuple(float(p) for p in parts)
-        except ValueError:
-            raise ConfigError(f"intrinsics must be fx,fy,cx,cy in pixels or a CameraKinect.npy file, "
-                              f"got {text!r}") from None
-        if not (all(math.isfinite(v) for v in k) and k[0] > 0 and k[1] > 0):
-            raise ConfigError(f"intrinsics {text!r}: fx and fy must be > 0 and all four finite")
-        return k[0], k[1], k[2], k[3]
-    if not Path(text).is_file():
-        raise ConfigError(f"intrinsics {text!r} are neither fx,fy,cx,cy (pixels) nor an existing .npy file")
-    from synthgaze.gfie import DatasetError, read_intrinsics
-
-    try:
-        v = read_intrinsics(text)
-    except DatasetError as e:
-        raise ConfigError(f"intrinsics: {e}") from None
-    return float(v[0]), float(v[1]), float(v[2]), float(v[3])
 
 
 def intrinsics_for_hfov(hfov_deg: float, width: int, height: int) -> tuple[float, float, float, float]:

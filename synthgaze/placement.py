@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from synthgaze.camera import Intrinsics
+from gfie.camera import Intrinsics
 from synthgaze.frame import SceneObject
 from synthgaze.meshes import rot_z, to_trimesh
 

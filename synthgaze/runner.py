@@ -12,7 +12,7 @@ One frame's way (:meth:`FrameMaker.make`)::
 
 A frame's files depend only on (configuration, seed, index): the number of workers, the
 order frames are made in and interruptions change nothing. Every process writes its own
-frames, durably (:func:`synthgaze.writer.write_frame`: each file flushed to disk before its
+frames, durably (:func:`gfie.frame_files.write_frame`: each file flushed to disk before its
 rename into place and its folder after it, the extras JSON, which records and seals the
 others, last), on threads of its own while it makes the next frames
 (:meth:`FrameMaker.produce_many`); pool workers send back a few numbers; the aggregate
@@ -52,8 +52,11 @@ from typing import Any
 
 import numpy as np
 
+from gfie import annotations as gfie_annotations
+from gfie import depth as gfie_depth
+from gfie import extras, frame_files, layout, manifest
 from synthgaze import writer
-from synthgaze.options import GeneratorConfig, available_cores
+from synthgaze.options import LOG_PACKAGES, GeneratorConfig, available_cores
 from synthgaze.seeding import SPLITS, Slot, sensor_rng, split_schedule
 
 log = logging.getLogger(__name__)
@@ -214,24 +217,24 @@ class FrameMaker:
         (``labels.GENERATED_TARGET_WINDOW``: a target whose sensed neighbourhood shows another
         surface is resampled), so that ``python -m synthgaze check`` passes on every generated
         dataset. depth: (H, W) float32 metres, NaN invalid (the sensed depth)."""
-        from synthgaze.labels import GENERATED_TARGET_WINDOW, check_row
+        from gfie.rows import GENERATED_TARGET_WINDOW, check_row
 
         if self.config.depth_format == "png16":
-            depth = writer.png16_to_depth(writer.depth_to_png16(depth))
+            depth = gfie_depth.png16_to_depth(gfie_depth.depth_to_png16(depth))
         problems: list[str] = []
         for row in labels.rows:
             found = check_row(row, depth, self.intrinsics, target_window=GENERATED_TARGET_WINDOW)
             problems += [f"as written: {p}" for p in _failures(found)]
         return problems
 
-    def encode(self, made: MadeFrame) -> writer.EncodedFrame:
+    def encode(self, made: MadeFrame) -> frame_files.EncodedFrame:
         """The frame's file bytes. Checks that the annotation rows the writer will rebuild from
         the extras JSON are exactly the rows the labels produced."""
         labels = made.labels
-        encoded = writer.encode_frame(made.rgb, made.depth, labels.mask, labels.extras,
+        encoded = frame_files.encode_frame(made.rgb, made.depth, labels.mask, labels.extras,
                                       self.config.depth_format)
-        rebuilt = writer.rows_from_extras(json.loads(encoded.extras))
-        expected = [writer.to_jsonable({c: r[c] for c in writer.ANNOTATION_COLUMNS}) for r in labels.rows]
+        rebuilt = gfie_annotations.rows_from_extras(json.loads(encoded.extras))
+        expected = [extras.to_jsonable({c: r[c] for c in layout.ANNOTATION_COLUMNS}) for r in labels.rows]
         if rebuilt != expected:
             raise GenerationError(f"frame {made.frame.index}: the annotation rows rebuilt from the extras "
                                   "JSON differ from the labels' rows (a labelling bug)")
@@ -251,7 +254,7 @@ class FrameMaker:
             raise GenerationError(f"frame {slot.index}: labels place it at {encoded.split}/scene"
                                   f"{encoded.scene_id}/{encoded.frame_id}, the schedule at {slot.split}/scene"
                                   f"{slot.scene_id}/{slot.frame_id}")
-        writer.write_frame(self.config.out, encoded)
+        frame_files.write_frame(self.config.out, encoded)
         return FrameOutcome(slot.index, slot.split, encoded.n_rows, made.attempt,
                             seconds + time.perf_counter() - t0, os.getpid(), _peak_rss_kib())
 
@@ -296,12 +299,13 @@ _worker: dict[str, Any] = {}  # this worker process's FrameMaker (or the error t
 def _init_worker(config: GeneratorConfig, specs: dict[str, Any], log_level: int,
                  lp_threads: int | None, stop: Any = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
-    pkg = logging.getLogger("synthgaze")  # the package's records only (not OpenGL's INFO chatter)
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter("%(levelname)s %(name)s [%(process)d]: %(message)s"))
-    pkg.addHandler(handler)
-    pkg.setLevel(log_level)
-    pkg.propagate = False
+    for name in LOG_PACKAGES:  # the packages' records only (not OpenGL's INFO chatter)
+        pkg = logging.getLogger(name)
+        pkg.addHandler(handler)
+        pkg.setLevel(log_level)
+        pkg.propagate = False
     if lp_threads is not None:
         os.environ["LP_NUM_THREADS"] = str(lp_threads)
     _worker["stop"] = stop
@@ -646,8 +650,8 @@ class ResumePlan:
     seconds: float
 
 
-def verify_frames(frames: Sequence[writer.FramePaths], progress: bool = False,
-                  verify: Callable[[writer.FramePaths], Any] = writer.verify_frame) -> list[Any]:
+def verify_frames(frames: Sequence[layout.FramePaths], progress: bool = False,
+                  verify: Callable[[layout.FramePaths], Any] = frame_files.verify_frame) -> list[Any]:
     """``verify(frame)`` of every frame, :data:`VERIFY_THREADS` at a time, in order (a tqdm bar
     with ``progress``). Reads only: nothing is deleted."""
     from tqdm import tqdm
@@ -665,7 +669,7 @@ def plan_resume(config: GeneratorConfig, progress: bool = False) -> ResumePlan:
     t0 = time.perf_counter()
     slots = split_schedule(config.n, config.shares, config.frames_per_scene)
 
-    paths = {s.index: writer.frame_paths(config.out, s.split, s.scene_id, s.frame_id, config.depth_format)
+    paths = {s.index: layout.frame_paths(config.out, s.split, s.scene_id, s.frame_id, config.depth_format)
              for s in slots}
     found = [s for s in slots if os.path.lexists(paths[s.index].extras)]  # an empty file counts too
     checked = verify_frames([paths[s.index] for s in found], progress)
@@ -678,7 +682,7 @@ def plan_resume(config: GeneratorConfig, progress: bool = False) -> ResumePlan:
         elif not problems:
             kept += 1
         else:
-            writer.remove_frame(paths[s.index])
+            frame_files.remove_frame(paths[s.index])
             broken.append((s, problems))
             todo.append(s)
     return ResumePlan(todo, kept, broken, time.perf_counter() - t0)
@@ -686,7 +690,7 @@ def plan_resume(config: GeneratorConfig, progress: bool = False) -> ResumePlan:
 
 def _log_broken(out: Path, broken: list[tuple[Slot, list[tuple[Path, str]]]]) -> None:
     for slot, problems in broken[:MAX_LOGGED_BROKEN]:
-        what = "; ".join(f"{writer.relative_path(p, out)}: {why}" for p, why in problems)
+        what = "; ".join(f"{layout.relative_path(p, out)}: {why}" for p, why in problems)
         log.warning("frame %d (%s/scene%d/%04d) is broken (%s): making it again", slot.index, slot.split,
                     slot.scene_id, slot.frame_id, what)
     if len(broken) > MAX_LOGGED_BROKEN:
@@ -707,7 +711,7 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
     """
     from tqdm import tqdm
 
-    from synthgaze.preview import write_preview
+    from gfie.preview import write_preview
 
     t_start = time.perf_counter()
     out = Path(config.out)
@@ -723,11 +727,11 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
         if plan.mode == "overwrite":
             log.info("--overwrite: deleting the dataset in %s", out)
             writer.clear_dataset(out)
-        stale = writer.remove_stale_temporaries(out)
+        stale = frame_files.remove_stale_temporaries(out)
         if stale:
             log.info("removed %d temporary files left by an interrupted run", stale)
-        if writer.read_manifest(out) is None:
-            writer.write_manifest(out, identity, intrinsics, versions, counts=None)
+        if manifest.read_manifest(out) is None:
+            manifest.write_manifest(out, identity, intrinsics, versions, counts=None)
         resume = plan_resume(config, progress=progress and plan.mode == "resume")
         todo, kept, redone = resume.todo, resume.kept, len(resume.broken)
         _log_broken(out, resume.broken)
@@ -758,12 +762,12 @@ def run(config: GeneratorConfig, specs: dict[str, Any], plan: writer.OutputPlan,
             outcomes.close()  # stops the pool at once if the loop ended early
             bar.close()
         gen_seconds = time.perf_counter() - t_gen
-        counts = writer.write_aggregates(out, identity, intrinsics, versions)
-        preview = write_preview(out, out / writer.PREVIEW_FILE)
+        counts = manifest.write_aggregates(out, identity, intrinsics, versions)
+        preview = write_preview(out, out / layout.PREVIEW_FILE)
     return RunSummary(
         out=out, requested=config.n, made=made, kept=kept, redone=redone, counts=counts,
         seconds=time.perf_counter() - t_start, gen_seconds=gen_seconds, rejected=rejected,
         disk_bytes=writer.disk_usage(out), preview=preview,
-        annotations=[out / writer.annotation_file(s) for s in SPLITS], workers=workers,
+        annotations=[out / layout.annotation_file(s) for s in SPLITS], workers=workers,
         peak_rss_mib=peak_kib / 1024.0, verify_seconds=resume.seconds,
     )

@@ -40,8 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from gfie.camera import Intrinsics, project, world_to_camera
 from synthgaze import behaviour
-from synthgaze.camera import Intrinsics, project, world_to_camera
 from synthgaze.colors import draw_color
 from synthgaze.config import SceneSpec
 from synthgaze.frame import Frame, Person, SceneObject

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from synthgaze.gfie import SPLITS
+from gfie.layout import SPLITS
 
 DEFAULT_SHARES = (0.825, 0.0875, 0.0875)  # GFIE: 59,217 / 6,281 / 6,281
 

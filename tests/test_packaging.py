@@ -18,8 +18,8 @@ import pytest
 from tests.conftest import hash_tree
 
 REPO = Path(__file__).resolve().parents[1]
-# what the build reads: the project's metadata and its two packages
-SOURCES = ("pyproject.toml", "README.md", "LICENSE", "CITATION.cff", "synthgaze", "gtd")
+# what the build reads: the project's metadata and its three packages
+SOURCES = ("pyproject.toml", "README.md", "LICENSE", "CITATION.cff", "gfie", "synthgaze", "gtd")
 GEN_ARGS = ("--n", "3", "--frames-per-scene", "1", "--resolution", "160x90", "--workers", "1", "-q")
 
 
@@ -118,6 +118,7 @@ def test_the_wheel_generates_from_a_fresh_venv_outside_the_checkout(tmp_path):
         entry_points = z.read(info).decode()
     assert {"synthgaze/scenes/office.yaml", "synthgaze/scenes/living_room.yaml",
             "synthgaze/scenes/lab.yaml"} <= names
+    assert {"gfie/layout.py", "gfie/checker.py", "synthgaze/cli.py", "gtd/cli.py"} <= names  # the three packages
     assert "synthgaze = synthgaze.cli:main" in entry_points and "gtd = gtd.cli:main" in entry_points
     assert not any(n.startswith(("tests/", "bench/", "scenes/")) for n in names)
     assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)

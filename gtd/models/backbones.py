@@ -29,7 +29,7 @@ import torch
 import torchvision
 from torch import nn
 
-from synthgaze.gfie import file_digest
+from gfie.integrity import file_digest
 
 __all__ = [
     "BACKBONE_CHANNELS",

@@ -33,11 +33,11 @@ on the people's faces, adapting partly), mapped by a filmic tone curve
 (:func:`tone_map`: highlights roll off over about 3 stops rather than clip) and sRGB
 encoded by the framebuffer.
 
-Conventions (see :mod:`synthgaze.camera`): the camera is a pinhole with the frame's
+Conventions (see :mod:`gfie.camera`): the camera is a pinhole with the frame's
 intrinsics; the projection's principal point is shifted by +0.5 px so that integer pixel
 coordinates are pixel centres (OpenCV); vertices are taken to the OpenCV camera frame
-as :func:`synthgaze.camera.world_to_camera` does and to OpenGL's by negating y and z (the
-axis change of :func:`synthgaze.camera.opencv_to_opengl_pose`). Depth is planar z in
+as :func:`gfie.camera.world_to_camera` does and to OpenGL's by negating y and z (the
+axis change of :func:`gfie.camera.opencv_to_opengl_pose`). Depth is planar z in
 metres, NaN where nothing was hit (or outside ``[Camera.znear, Camera.zfar]``).
 
 Meshes are drawn as given, in world coordinates. Back faces are culled, so every mesh

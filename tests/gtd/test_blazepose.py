@@ -20,10 +20,11 @@ import numpy as np
 import pytest
 
 import gtd.models  # noqa: F401  (loads torchvision before the tiny dataset renders; see conftest)
+from gfie.extras import KEYPOINT_KEYS, read_extras
+from gfie.integrity import SEAL_KEY
 from gtd import blazepose as bp
 from gtd import cli
 from gtd.pose import PoseError
-from synthgaze.gfie import KEYPOINT_KEYS, SEAL_KEY, read_extras
 
 HAVE_MODELS = bp.models_available()
 needs_models = pytest.mark.skipif(not HAVE_MODELS, reason="BlazePose's files or LiteRT absent "

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 import torch
 
+from gfie.annotations import read_annotations
+from gfie.errors import DatasetError
 from gtd import transforms as T
-from gtd.data import DataConfig, DatasetError, GFIEDataset, make_loader, read_annotations
+from gtd.data import DataConfig, GFIEDataset, make_loader
 from gtd.geometry import normalize_pose
 
 torch.set_num_threads(1)

@@ -97,13 +97,14 @@ def test_evaluate_cli_bad_input_one_line(tiny_dataset, args, msg):
 def test_evaluate_cli_names_a_truncated_jpeg_before_computing(damage, msg, tiny_dataset, tmp_path):
     import shutil
 
-    from synthgaze import gfie
+    from gfie import annotations as gfie_annotations
+    from gfie import layout
     from tests.synthgaze.test_gfie import claim_size
 
     root = tmp_path / "data"
     shutil.copytree(tiny_dataset, root)
-    rows = gfie.read_annotations(root / gfie.annotation_file("test"))
-    jpg = gfie.frame_file(root, "rgb", "test", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ".jpg")
+    rows = gfie_annotations.read_annotations(root / layout.annotation_file("test"))
+    jpg = layout.frame_file(root, "rgb", "test", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ".jpg")
     data = jpg.read_bytes()
     jpg.write_bytes(data[:-200] if damage == "cut" else claim_size(data, 30000, 30000))
     out = tmp_path / "m.json"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
+from gfie.camera import Intrinsics, project
 from gtd.geometry import fov_maps, normalize_pose, unproject_depth
-from synthgaze.camera import Intrinsics, project
 
 torch.set_num_threads(1)
 

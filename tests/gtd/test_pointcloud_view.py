@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from gfie.camera import Intrinsics, project, world_to_camera
 from gtd.pointcloud_view import (
     PRED_RGB,
     TRUE_RGB,
@@ -16,7 +17,6 @@ from gtd.pointcloud_view import (
     view_stride,
     write_ply,
 )
-from synthgaze.camera import Intrinsics, project, world_to_camera
 
 K = np.array([100.0, 100.0, 3.0, 2.0])  # fx, fy, cx, cy of a 6 x 4 depth map
 

@@ -21,6 +21,10 @@ pytest.importorskip("onnxruntime")
 pytest.importorskip("onnx")
 
 import gtd.models  # noqa: F401  (loads torchvision before the tiny dataset renders; see conftest)
+from gfie.annotations import read_annotations
+from gfie.checker import check_dataset
+from gfie.extras import read_extras
+from gfie.integrity import SEAL_KEY
 from gtd import cli
 from gtd.data import DataConfig, GFIEDataset
 from gtd.pose import (
@@ -35,8 +39,6 @@ from gtd.pose import (
     person_boxes,
 )
 from gtd.pose_compare import _summary
-from synthgaze.gfie import SEAL_KEY, read_annotations, read_extras
-from synthgaze.writer import check_dataset
 
 sys.path.insert(0, str(Path(__file__).parent))
 from onnx_models import (
@@ -383,7 +385,7 @@ def test_bad_input_is_one_line_and_writes_nothing(case, synth, models, capsys, m
 
 
 def test_extras_round_trip_keeps_the_generator_bytes(tiny_dataset, tmp_path):
-    from synthgaze.gfie import write_extras
+    from gfie.extras import write_extras
 
     src = next((tiny_dataset / "extras").rglob("*.json"))
     write_extras(tmp_path / "x.json", read_extras(src))

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import torch
 
+from gfie.depth import read_depth
+from gfie.extras import KEYPOINT_KEYS, person_keypoints, read_extras
 from gtd import cli
 from gtd.data import DataConfig, GFIEDataset, decode_rgb, decode_scale
 from gtd.evaluate import evaluate_model
@@ -25,7 +27,6 @@ from gtd.person import (
 )
 from gtd.predict import load_pipeline, predict_frame
 from gtd.train import TrainConfig, train
-from synthgaze.gfie import KEYPOINT_KEYS, person_keypoints, read_depth, read_extras
 
 FAST = {"preset": "cpu", "epochs": 1, "batch_size": 4, "max_train": 8, "max_val": 4, "threads": 1}
 K = np.array([100.0, 100.0, 80.0, 45.0])  # intrinsics of the synthetic 160 x 90 frames

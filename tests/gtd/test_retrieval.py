@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gfie.camera import Intrinsics, depth_to_points, project
 from gtd.metrics import pil_nearest_index, sample_metrics
 from gtd.retrieval import retrieve_target, retrieve_targets
-from synthgaze.camera import Intrinsics, depth_to_points, project
 
 K = Intrinsics.kinect(1920, 1080)
 KG = K.as_gfie()

@@ -17,11 +17,12 @@ import pytest
 import torch
 import torchvision
 
+from gfie import annotations as gfie_annotations
+from gfie import camera, depth, extras, layout
 from gtd.checkpoint import model_from_checkpoint, read_checkpoint
 from gtd.data import DataConfig, GFIEDataset
 from gtd.evaluate import evaluate_model, summarize
 from gtd.train import PRESETS, TrainConfig, TrainError, losses, resolve, train
-from synthgaze import gfie
 
 FAST = {"preset": "cpu", "batch_size": 4, "max_train": 8, "max_val": 4, "threads": 1}
 
@@ -305,41 +306,41 @@ def gfie_like(src: Path, dst: Path, size: tuple[int, int] = (200, 120)) -> Path:
     """A copy of a synthgaze folder as the real GFIE looks after ``gtd pose``: another image
     size, no synthgaze extras but the pose stage's key points, no masks, no manifest."""
     w, h = size
-    k = gfie.read_intrinsics(src / gfie.CAMERA_FILE)
+    k = camera.read_intrinsics(src / layout.CAMERA_FILE)
     w0, h0 = cv2.imread(str(next((src / "rgb").rglob("*.jpg")))).shape[1::-1]
     sx, sy = w / w0, h / h0
-    np.save(dst / gfie.CAMERA_FILE, np.array([k[0] * sx, k[1] * sy, k[2] * sx, k[3] * sy]))
-    for split in gfie.SPLITS:
-        table = gfie.read_annotations(src / gfie.annotation_file(split))
-        rows = gfie.annotation_rows(table)
+    np.save(dst / layout.CAMERA_FILE, np.array([k[0] * sx, k[1] * sy, k[2] * sx, k[3] * sy]))
+    for split in layout.SPLITS:
+        table = gfie_annotations.read_annotations(src / layout.annotation_file(split))
+        rows = gfie_annotations.annotation_rows(table)
         for r in rows:
             for c in ("h_x_min", "h_x_max", "eye_u", "gaze_u"):
                 r[c] *= sx
             for c in ("h_y_min", "h_y_max", "eye_v", "gaze_v"):
                 r[c] *= sy
-        cols = list(gfie.GFIE_COLUMNS)
-        (dst / gfie.annotation_file(split)).write_text(
+        cols = list(layout.GFIE_COLUMNS)
+        (dst / layout.annotation_file(split)).write_text(
             ",".join(cols) + "\n" + "".join(",".join(repr(float(r[c])) if c not in ("scene_id", "frame_id")
                                                      else str(int(r[c])) for c in cols) + "\n" for r in rows))
         for r in rows:
             s, f = int(r["scene_id"]), int(r["frame_id"])
-            out_rgb = gfie.frame_file(dst, "rgb", split, s, f, ".jpg")
+            out_rgb = layout.frame_file(dst, "rgb", split, s, f, ".jpg")
             if out_rgb.exists():
                 continue
             out_rgb.parent.mkdir(parents=True, exist_ok=True)
-            img = cv2.imread(str(gfie.frame_file(src, "rgb", split, s, f, ".jpg")))
+            img = cv2.imread(str(layout.frame_file(src, "rgb", split, s, f, ".jpg")))
             cv2.imwrite(str(out_rgb), cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA))
-            d = gfie.read_depth(gfie.find_depth(src, split, s, f))
-            out_d = gfie.frame_file(dst, "depth", split, s, f, ".npy")
+            d = depth.read_depth(layout.find_depth(src, split, s, f))
+            out_d = layout.frame_file(dst, "depth", split, s, f, ".npy")
             out_d.parent.mkdir(parents=True, exist_ok=True)
             np.save(out_d, cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST))
-            ex = gfie.read_extras(gfie.frame_file(src, "extras", split, s, f, ".json"))
+            ex = extras.read_extras(layout.frame_file(src, "extras", split, s, f, ".json"))
             persons = []
             for p in ex["persons"]:
                 kp = [[None if v is None else v for v in j] for j in p["keypoints_2d_detected"]]
                 persons.append({"keypoints_2d_detected": [
                     [None if j[0] is None else j[0] * sx, None if j[1] is None else j[1] * sy, j[2]] for j in kp]})
-            out_ex = gfie.frame_file(dst, "extras", split, s, f, ".json")
+            out_ex = layout.frame_file(dst, "extras", split, s, f, ".json")
             out_ex.parent.mkdir(parents=True, exist_ok=True)
             out_ex.write_text(json.dumps({"persons": persons}))
     return dst
@@ -425,40 +426,40 @@ def test_init_from_full_needs_no_imagenet(full_checkpoint, tiny_dataset, tmp_pat
 
 def _header_only(src: Path, dst: Path, split: str) -> Path:
     shutil.copytree(src, dst)
-    p = dst / gfie.annotation_file(split)
+    p = dst / layout.annotation_file(split)
     p.write_text(p.read_text().splitlines()[0] + "\n")
     return dst
 
 
 def _without_file(src: Path, dst: Path, kind: str) -> Path:
     shutil.copytree(src, dst)
-    rows = gfie.read_annotations(dst / gfie.annotation_file("train"))
+    rows = gfie_annotations.read_annotations(dst / layout.annotation_file("train"))
     s, f = int(rows["scene_id"][-1]), int(rows["frame_id"][-1])  # the last row, not the first
     ext = {"rgb": ".jpg", "depth": ".npy", "extras": ".json"}[kind]
-    gfie.frame_file(dst, kind, "train", s, f, ext).unlink()
+    layout.frame_file(dst, kind, "train", s, f, ext).unlink()
     return dst
 
 
 def _empty_depth(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst)
-    rows = gfie.read_annotations(dst / gfie.annotation_file("train"))
-    gfie.frame_file(dst, "depth", "train", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ".npy"
+    rows = gfie_annotations.read_annotations(dst / layout.annotation_file("train"))
+    layout.frame_file(dst, "depth", "train", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ".npy"
                     ).write_bytes(b"")
     return dst
 
 
 def _truncated_jpeg(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst)
-    rows = gfie.read_annotations(dst / gfie.annotation_file("train"))
-    p = gfie.frame_file(dst, "rgb", "train", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ".jpg")
+    rows = gfie_annotations.read_annotations(dst / layout.annotation_file("train"))
+    p = layout.frame_file(dst, "rgb", "train", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ".jpg")
     p.write_bytes(p.read_bytes()[:-200])  # cut short: libjpeg only warns and decodes grey below the cut
     return dst
 
 
 def _last_file(src: Path, dst: Path, kind: str, ext: str) -> Path:
     shutil.copytree(src, dst)
-    rows = gfie.read_annotations(dst / gfie.annotation_file("train"))
-    return gfie.frame_file(dst, kind, "train", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ext)
+    rows = gfie_annotations.read_annotations(dst / layout.annotation_file("train"))
+    return layout.frame_file(dst, kind, "train", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ext)
 
 
 def _bomb_jpeg(src: Path, dst: Path) -> Path:
@@ -477,8 +478,8 @@ def _extras_edit(src: Path, dst: Path, text) -> Path:
 
 def _bom(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst)
-    for split in gfie.SPLITS:
-        p = dst / gfie.annotation_file(split)
+    for split in layout.SPLITS:
+        p = dst / layout.annotation_file(split)
         p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes())
     return dst
 

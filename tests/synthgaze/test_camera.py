@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synthgaze.camera import (
+from gfie.camera import (
     KINECT_1080P,
     Intrinsics,
     camera_to_world,

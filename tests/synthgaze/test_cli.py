@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gfie import atomic, frame_files, layout, manifest
 from synthgaze import cli, writer
 from tests.conftest import TINY_ARGS, hash_tree
 
@@ -146,8 +147,8 @@ def test_other_settings_are_refused_then_overwritten(tmp_path, tiny_dataset, tin
     code, stdout, _ = _run(["--n", "3", "--persons", "1-2", "--resolution", "160x90", "--seed", "7",
                             "--out", out, "--overwrite", "--workers", "1"], capsys)
     assert code == 0
-    assert len(writer.scan_frames(out)) == 3
-    assert writer.read_manifest(out)["config"]["seed"] == 7
+    assert len(layout.scan_frames(out)) == 3
+    assert manifest.read_manifest(out)["config"]["seed"] == 7
     assert "made 3 frames" in stdout
 
 
@@ -159,7 +160,7 @@ def test_another_camera_is_rendered_recorded_and_checked(tmp_path, capsys):
     f = 80.0 / np.tan(np.radians(30.0))  # the half width over tan(hfov / 2)
     k = np.load(out / "CameraKinect.npy")
     assert k == pytest.approx([f, f, 80.0, 45.0])
-    assert writer.read_manifest(out)["config"]["intrinsics"] == pytest.approx([f, f, 80.0, 45.0])
+    assert manifest.read_manifest(out)["config"]["intrinsics"] == pytest.approx([f, f, 80.0, 45.0])
     # the labels agree with the pixels under that camera (the check reads CameraKinect.npy)
     assert cli.main(["check", str(out), "-q"], prog="synthgaze") == 0, capsys.readouterr().out
     capsys.readouterr()
@@ -191,7 +192,7 @@ def test_ctrl_c_or_sigterm_keeps_frames(sig, code, word, tmp_path, tiny_hashes, 
                             cwd=REPO, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None and len(writer.scan_frames(out)) < 3:
+    while time.monotonic() < deadline and proc.poll() is None and len(layout.scan_frames(out)) < 3:
         time.sleep(0.01)
     assert proc.poll() is None, "generate.py ended before the interrupt"
     os.killpg(proc.pid, sig)  # the whole process group, as a terminal's Ctrl-C or a batch scheduler does
@@ -199,7 +200,7 @@ def test_ctrl_c_or_sigterm_keeps_frames(sig, code, word, tmp_path, tiny_hashes, 
     assert proc.returncode == code, err
     assert "Traceback" not in err
     assert word in err.strip().splitlines()[-1] and "resume" in err
-    kept = len(writer.scan_frames(out))
+    kept = len(layout.scan_frames(out))
     assert 3 <= kept < 40
     from tests.conftest import make_tiny
 
@@ -232,7 +233,7 @@ def test_check_on_png16_and_gfie_like_folder(tmp_path, tiny_dataset, capsys):
     gfie = tmp_path / "gfie"
     shutil.copytree(tiny_dataset, gfie, ignore=shutil.ignore_patterns("extras", "mask", "manifest.json"))
     for f in (gfie / "depth").rglob("*.npy"):  # png16 depth instead of npy
-        writer.atomic_write(f.with_suffix(".png"), writer.encode_depth(np.load(f), "png16"))
+        atomic.atomic_write(f.with_suffix(".png"), frame_files.encode_depth(np.load(f), "png16"))
         f.unlink()
     assert cli.main(["check", str(gfie), "-q"], prog="synthgaze") == 0, capsys.readouterr().out
     capsys.readouterr()
@@ -351,7 +352,7 @@ MAGIC = {".png": (b"\x89PNG\r\n\x1a\n",), ".jpg": (b"\xff\xd8\xff",), ".jpeg": (
 def test_preview_writes_the_format_its_suffix_names(tmp_path, tiny_dataset, capsys):
     import cv2
 
-    from synthgaze.preview import IMAGE_FORMATS
+    from gfie.preview import IMAGE_FORMATS
 
     assert set(MAGIC) == set(IMAGE_FORMATS)
     png = cv2.imread(str(tiny_dataset / "preview.png"))

@@ -82,7 +82,7 @@ def frame_record(frame: Any) -> dict[str, Any]:
 
 
 def sample_records() -> list[dict[str, Any]]:
-    from synthgaze.camera import Intrinsics
+    from gfie.camera import Intrinsics
     from synthgaze.config import load_scene_spec
     from synthgaze.sampler import sample_frame
     from synthgaze.seeding import Slot

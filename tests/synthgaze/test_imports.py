@@ -56,8 +56,7 @@ def import_watch(names: list[str], watch: tuple[str, ...]) -> dict:
 def test_the_data_side_never_loads_the_renderer() -> None:
     names = [m for m in all_modules() if not _is_render_side(m)]
     for required in ("synthgaze.labels", "synthgaze.writer", "synthgaze.sampler", "synthgaze.frame",
-                     "synthgaze.sensor", "synthgaze.preview", "synthgaze.props", "synthgaze.layout",
-                     "synthgaze.gfie"):
+                     "synthgaze.sensor", "synthgaze.props", "synthgaze.layout"):
         assert required in names
     got = import_watch(names, (*GL, "synthgaze.render"))
     assert got == {"before": [], "offender": None, "loaded": []}, got
@@ -71,7 +70,7 @@ def test_the_render_side_loads_opengl_only_when_a_renderer_is_made() -> None:
 
 
 def test_the_check_names_the_offender() -> None:
-    got = import_watch(["synthgaze.camera", "synthgaze.labels", "OpenGL"], (*GL, "synthgaze.render"))
+    got = import_watch(["gfie.camera", "synthgaze.labels", "OpenGL"], (*GL, "synthgaze.render"))
     assert got["offender"] == "OpenGL" and got["loaded"] == ["OpenGL"]
     names = ["synthgaze.labels", "synthgaze.runner", "synthgaze.render.shading"]
     got = import_watch(names, ("synthgaze.render",))

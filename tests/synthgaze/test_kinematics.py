@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from gfie.skeleton import COCO17
 from synthgaze import kinematics as K
-from synthgaze.frame import COCO17
 from synthgaze.mannequin import Mannequin, mannequin_for
 from synthgaze.meshes import rot_z
 

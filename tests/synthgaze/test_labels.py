@@ -11,11 +11,15 @@ import numpy as np
 import pytest
 import trimesh
 
+from gfie import layout
+from gfie import rows as gfie_rows
+from gfie.camera import Intrinsics, camera_to_world, look_at, project
+from gfie.layout import FORMAT_VERSION, GFIE_COLUMNS
+from gfie.rows import check_row
+from gfie.skeleton import COCO17
 from synthgaze import labels as L
-from synthgaze.camera import Intrinsics, camera_to_world, look_at, project
-from synthgaze.frame import COCO17, Camera, Frame, Person, SceneObject
-from synthgaze.labels import GFIE_COLUMNS, check_frame, check_row, make_labels
-from synthgaze.options import FORMAT_VERSION
+from synthgaze.frame import Camera, Frame, Person, SceneObject
+from synthgaze.labels import check_frame, make_labels
 from synthgaze.render import Renderer
 from synthgaze.sensor import simulate_depth
 
@@ -124,7 +128,7 @@ def test_gfie_columns_have_the_known_values(made) -> None:
     _frame, _result, labels = made
     assert len(labels.rows) == 1
     row = labels.rows[0]
-    assert tuple(row)[:16] == GFIE_COLUMNS and tuple(row)[16:] == L.EXTRA_COLUMNS
+    assert tuple(row)[:16] == GFIE_COLUMNS and tuple(row)[16:] == layout.EXTRA_COLUMNS
     fx, fy, cx, cy = K.fx, K.fy, K.cx, K.cy
     assert row["scene_id"] == 4 and row["frame_id"] == 2
     assert row["person_index"] == 0 and row["person_id"] == 7 and row["frame_index"] == 12
@@ -137,7 +141,7 @@ def test_gfie_columns_have_the_known_values(made) -> None:
     box = (row["h_x_min"], row["h_y_min"], row["h_x_max"], row["h_y_max"])
     assert box == pytest.approx(expected, abs=1e-9)
     for k, v in row.items():
-        assert type(v) is (int if k in ("scene_id", "frame_id") + L.EXTRA_COLUMNS else float), k
+        assert type(v) is (int if k in ("scene_id", "frame_id") + layout.EXTRA_COLUMNS else float), k
 
 
 def test_extras_match_the_format(made) -> None:
@@ -224,7 +228,7 @@ def test_check_frame_catches_wrong_labels(made) -> None:
     assert any("does not contain the eye" in p for p in probs)
     probs = check_frame(frame, result, edited(gaze_Z=math.nan))
     assert any("non-finite" in p and "gaze_Z" in p for p in probs)
-    assert all(not L.is_warning(p) for p in probs)
+    assert all(not gfie_rows.is_warning(p) for p in probs)
 
 
 def test_check_frame_catches_a_target_off_the_surface(renderer: Renderer) -> None:
@@ -288,13 +292,13 @@ def test_check_row_on_written_data(made) -> None:
     row = {k: labels.rows[0][k] for k in GFIE_COLUMNS}
     assert check_row(row, result.depth, K) == []
     noisy = simulate_depth(result.depth, result.rgb, "kinect", np.random.default_rng(1))
-    assert all(L.is_warning(p) for p in check_row(row, noisy, K))
+    assert all(gfie_rows.is_warning(p) for p in check_row(row, noisy, K))
     # A hole at the target is a warning, not a failure.
     holed = result.depth.copy()
     c, r = int(np.floor(row["gaze_u"] + 0.5)), int(np.floor(row["gaze_v"] + 0.5))
     holed[r - 3:r + 4, c - 3:c + 4] = np.nan
     probs = check_row(row, holed, K)
-    assert len(probs) == 1 and L.is_warning(probs[0]) and "target" in probs[0]
+    assert len(probs) == 1 and gfie_rows.is_warning(probs[0]) and "target" in probs[0]
     # Zero depth (the baseline's NaN replacement) counts as invalid too.
     assert check_row(row, np.nan_to_num(holed), K) == probs
 
@@ -305,7 +309,7 @@ def test_check_row_catches_wrong_rows(made) -> None:
 
     def fails(**changes) -> list[str]:
         probs = check_row(dict(row, **changes), result.depth, K)
-        assert probs and not all(L.is_warning(p) for p in probs), changes
+        assert probs and not all(gfie_rows.is_warning(p) for p in probs), changes
         return probs
 
     assert any("projects" in p for p in fails(eye_u=row["eye_u"] + 10.0))
@@ -337,7 +341,7 @@ def test_check_row_tolerates_gfie_like_annotation_noise() -> None:
     values = [1, 5, 850.0, 420.0, 950.0, 560.0, 902.0, 498.5, *eye, 298.0, 701.5, *target]
     row = dict(zip(GFIE_COLUMNS, values, strict=True))
     noisy = simulate_depth(depth, np.full((1080, 1920, 3), 128, np.uint8), "kinect", np.random.default_rng(0))
-    assert [p for p in check_row(row, noisy, k) if not L.is_warning(p)] == []
+    assert [p for p in check_row(row, noisy, k) if not gfie_rows.is_warning(p)] == []
 
 
 def test_generated_target_rule_on_a_depth_edge() -> None:
@@ -356,14 +360,14 @@ def test_generated_target_rule_on_a_depth_edge() -> None:
     depth[r - 1:r + 2, c - 1:c + 2] = [[np.nan, 4.55, np.nan], [4.55, np.nan, 4.55], [np.nan, np.nan, 4.56]]
     depth[r, c + 2] = 3.10  # the object, two pixels right of the target
     assert check_row(row, depth, k) == []
-    probs = check_row(row, depth, k, target_window=L.GENERATED_TARGET_WINDOW)
-    assert len(probs) == 1 and not L.is_warning(probs[0])
+    probs = check_row(row, depth, k, target_window=gfie_rows.GENERATED_TARGET_WINDOW)
+    assert len(probs) == 1 and not gfie_rows.is_warning(probs[0])
     assert "target pixel (400, 200) is 4.550 m" in probs[0] and "3.090 m" in probs[0]
     depth[r, c - 1] = 3.2  # within 0.15 m of the target: the sensor sees the object there
-    assert check_row(row, depth, k, target_window=L.GENERATED_TARGET_WINDOW) == []
+    assert check_row(row, depth, k, target_window=gfie_rows.GENERATED_TARGET_WINDOW) == []
     depth[r - 1:r + 2, c - 1:c + 2] = np.nan  # a hole: kept, with a warning
-    probs = check_row(row, depth, k, target_window=L.GENERATED_TARGET_WINDOW)
-    assert len(probs) == 1 and L.is_warning(probs[0]) and "target pixel" in probs[0]
+    probs = check_row(row, depth, k, target_window=gfie_rows.GENERATED_TARGET_WINDOW)
+    assert len(probs) == 1 and gfie_rows.is_warning(probs[0]) and "target pixel" in probs[0]
 
 
 # --------------------------------------------------------------------------- integration
@@ -386,7 +390,7 @@ def test_sampled_frames_pass_their_checks(renderer: Renderer) -> None:
                 frame = sampler.sample_frame(spec, slot, 0, attempt, (1, 2), intr)
                 result = r.render(frame)
                 labels = make_labels(frame, result, result.depth, sensor_rng(0, slot.index, attempt))
-                probs = [p for p in check_frame(frame, result, labels) if not L.is_warning(p)]
+                probs = [p for p in check_frame(frame, result, labels) if not gfie_rows.is_warning(p)]
                 assert all(isinstance(p, str) and p for p in probs)
                 if not probs:
                     passed += 1

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from gfie.camera import Intrinsics, project, world_to_camera
 from synthgaze import sampler as S
-from synthgaze.camera import Intrinsics, project, world_to_camera
 from synthgaze.config import load_scene_spec
 from synthgaze.layout import IMAGE_MARGIN_PX, MAX_TARGET_CAMERA_DEPTH, scene_layout
 from synthgaze.occlusion import Occluder, OccluderSet

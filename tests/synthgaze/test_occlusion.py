@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from synthgaze.camera import Intrinsics, camera_to_world, look_at, project, world_to_camera
+from gfie.camera import Intrinsics, camera_to_world, look_at, project, world_to_camera
 from synthgaze.occlusion import (
     Occluder,
     OccluderSet,

@@ -10,16 +10,15 @@ from pathlib import Path
 
 import pytest
 
-from synthgaze.camera import Intrinsics
+from gfie.camera import Intrinsics, parse_intrinsics
+from gfie.errors import ConfigError
+from gfie.layout import FORMAT_VERSION
 from synthgaze.config import load_scene_spec
 from synthgaze.options import (
-    FORMAT_VERSION,
-    ConfigError,
     GeneratorConfig,
     available_cores,
     describe_difference,
     intrinsics_for_hfov,
-    parse_intrinsics,
     parse_persons,
     parse_resolution,
     spec_digest,
@@ -94,7 +93,7 @@ def test_intrinsics_parsers(tmp_path: Path) -> None:
 
 
 def test_the_camera_is_the_kinect_by_default_else_the_given_pinhole() -> None:
-    from synthgaze.camera import Intrinsics
+    from gfie.camera import Intrinsics
 
     assert GeneratorConfig(n=1, width=320, height=180).camera() == Intrinsics.kinect(320, 180)
     k = GeneratorConfig(n=1, width=320, height=180, intrinsics=(200.0, 210.0, 150.0, 95.0))

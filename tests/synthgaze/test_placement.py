@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synthgaze.camera import Intrinsics
+from gfie.camera import Intrinsics
 from synthgaze.placement import (
     circle_rect_distance,
     draw_weighted,

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from synthgaze import distributed, writer
+from gfie import layout
+from synthgaze import distributed
 from synthgaze.runner import GenerationError
 from tests.conftest import TINY_ARGS, hash_tree, make_tiny, unused_port
 
@@ -78,7 +79,7 @@ def test_a_run_whose_worker_died_past_its_retries_resumes_byte_identical(ray_ins
     with pytest.raises(GenerationError, match="run the same command again to resume"):
         make_tiny(out, backend="ray", workers=2)
     assert marker.exists()
-    kept = len(writer.scan_frames(out))
+    kept = len(layout.scan_frames(out))
     assert 3 <= kept < 40  # the dead task's first frames at least, not the whole run
     monkeypatch.setattr(distributed, "DIE_AFTER", None)
     make_tiny(out, backend="ray", workers=2)

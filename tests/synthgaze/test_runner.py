@@ -13,7 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from synthgaze import runner, writer
+from gfie import annotations as gfie_annotations
+from gfie import extras, frame_files, layout
+from synthgaze import runner
 from synthgaze.options import GeneratorConfig
 from synthgaze.seeding import SPLITS, split_schedule
 from tests.conftest import TINY_ARGS, hash_tree, make_tiny
@@ -22,7 +24,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _frame_files(hashes: dict[str, str]) -> dict[str, str]:
-    return {k: v for k, v in hashes.items() if k.split("/")[0] in writer.FRAME_DIRS}
+    return {k: v for k, v in hashes.items() if k.split("/")[0] in layout.FRAME_DIRS}
 
 
 def test_every_split_sees_every_family():
@@ -42,7 +44,7 @@ def test_every_split_sees_every_family():
 def test_splits_present_and_disjoint(tiny_dataset):
     scenes, persons = {}, {}
     for split in SPLITS:
-        _, rows = writer.read_annotation(tiny_dataset / writer.annotation_file(split))
+        _, rows = gfie_annotations.read_annotation(tiny_dataset / layout.annotation_file(split))
         assert rows, f"split {split} is empty"
         scenes[split] = {int(r["scene_id"]) for r in rows}
         persons[split] = {int(r["person_id"]) for r in rows}
@@ -55,7 +57,7 @@ def test_splits_present_and_disjoint(tiny_dataset):
     counts = {s: len(list((tiny_dataset / "extras" / s).rglob("*.json"))) for s in SPLITS}
     expected = {s: sum(1 for x in split_schedule(40) if x.split == s) for s in SPLITS}
     assert counts == expected
-    families = {writer.read_extras(r.extras)["scene_family"] for r in writer.scan_frames(tiny_dataset)}
+    families = {extras.read_extras(r.extras)["scene_family"] for r in layout.scan_frames(tiny_dataset)}
     assert len(families) >= 2
 
 
@@ -95,11 +97,11 @@ def test_resume_after_sigkill_is_byte_identical(tmp_path, tiny_dataset, tiny_has
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     proc.stderr.close()
-    done = writer.scan_frames(out)
+    done = layout.scan_frames(out)
     assert 4 <= len(done) < 40
     # Damage it further: a frame whose depth vanished, and a stale temporary file.
     victim = done[0]
-    writer.frame_paths(out, victim.split, victim.scene_id, victim.frame_id).depth.unlink()
+    layout.frame_paths(out, victim.split, victim.scene_id, victim.frame_id).depth.unlink()
     stale = out / "rgb" / "train" / "scene0" / ".0099.jpg.12345.tmp"
     stale.parent.mkdir(parents=True, exist_ok=True)
     stale.write_bytes(b"partial")
@@ -250,13 +252,13 @@ def test_produce_many_stops_between_frames_with_every_made_frame_written(stop_af
                 list(maker.produce_many(slots, between=between))
         else:
             assert [o.index for o in maker.produce_many(slots, between=between)] == [0, 1]
-    written = writer.scan_frames(out)
+    written = layout.scan_frames(out)
     assert len(calls) == stop_after and len(written) == stop_after
     hashes = hash_tree(out)
     assert hashes == {k: tiny_hashes[k] for k in hashes}  # whole, and as an uninterrupted run wrote them
     assert len(hashes) == 4 * stop_after  # rgb, depth, mask, extras: no temporaries left
     for rec in written:
-        assert writer.verify_frame(writer.frame_paths(out, rec.split, rec.scene_id, rec.frame_id)) == []
+        assert frame_files.verify_frame(layout.frame_paths(out, rec.split, rec.scene_id, rec.frame_id)) == []
 
 
 def test_a_worker_stops_its_chunk_when_asked(tmp_path, monkeypatch):
@@ -279,4 +281,4 @@ def test_a_worker_stops_its_chunk_when_asked(tmp_path, monkeypatch):
         maker.make = make
         assert [o.index for o in runner._work(split_schedule(40)[:6])] == [0, 1]
         assert made == [0, 1] and runner._work(split_schedule(40)[6:8]) == []
-    assert len(writer.scan_frames(tmp_path / "d")) == 2
+    assert len(layout.scan_frames(tmp_path / "d")) == 2

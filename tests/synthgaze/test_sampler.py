@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 import trimesh
 
+from gfie.camera import Intrinsics, project, world_to_camera
+from gfie.skeleton import COCO17
 from synthgaze import sampler as S
-from synthgaze.camera import Intrinsics, project, world_to_camera
 from synthgaze.config import load_scene_spec, parse_scene_spec, scene_names
-from synthgaze.frame import COCO17, Frame
+from synthgaze.frame import Frame
 from synthgaze.kinematics import PARTS
 from synthgaze.layout import IMAGE_MARGIN_PX, MIN_EYE_DEPTH, scene_layout
 from synthgaze.occlusion import Occluder, OccluderSet

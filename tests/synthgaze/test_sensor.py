@@ -71,8 +71,9 @@ def test_unknown_model_lists_the_valid_ones() -> None:
 def test_the_model_table_drives_the_cli_and_the_config(monkeypatch: pytest.MonkeyPatch) -> None:
     # A model added to the table is accepted by --depth-noise, the configuration and
     # simulate_depth, and --help describes it; names not in the table are refused by all three.
+    from gfie.errors import ConfigError
     from synthgaze import cli
-    from synthgaze.options import ConfigError, GeneratorConfig
+    from synthgaze.options import GeneratorConfig
 
     def flat_metre(depth: np.ndarray, rgb: np.ndarray, r: np.random.Generator) -> np.ndarray:
         return np.ones(depth.shape, dtype=np.float32)
@@ -143,7 +144,7 @@ def test_slanted_planes_are_not_edges() -> None:
     # A wall seen 67 to 79 degrees from its normal (z from 1 to 2 m) at 640 x 360 through
     # Kinect intrinsics: its depth changes by up to 3 cm per pixel, yet it is one smooth
     # surface, so nothing is lost.
-    from synthgaze.camera import Intrinsics
+    from gfie.camera import Intrinsics
 
     k = Intrinsics.kinect(640, 360)
     u = np.arange(640, dtype=np.float64)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from synthgaze.camera import Intrinsics
+from gfie.camera import Intrinsics
 from synthgaze.frame import Camera, Frame, Light, Person, SceneObject
 from synthgaze.render import linear_to_srgb, srgb_to_linear, tone_map
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
+from gfie.camera import Intrinsics, look_at, project, world_to_camera
 from synthgaze import render
-from synthgaze.camera import Intrinsics, look_at, project, world_to_camera
 from synthgaze.frame import Light
 from synthgaze.render import Renderer, RenderResult
 from tests.synthgaze.render.scenes import H, K, W, camera_plane, make_frame, obj, quad, ray_dirs

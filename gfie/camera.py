@@ -1,4 +1,5 @@
-"""Pinhole intrinsics, projection and the one OpenCV <-> OpenGL pose conversion.
+"""The camera model: pinhole intrinsics (``CameraKinect.npy`` read, ``fx,fy,cx,cy`` parsed),
+projection and the one OpenCV <-> OpenGL pose conversion.
 
 Convention used everywhere in labels and files (the GFIE convention): OpenCV camera
 coordinates, x right, y down, z forward, metres; depth is planar z (not ray length).
@@ -15,9 +16,15 @@ only place that converts between the two; it is its own inverse.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+
+from gfie.errors import ConfigError, DatasetError
+from gfie.layout import CAMERA_FILE
+from gfie.readers import read_npy
 
 # Azure Kinect colour camera at 1920x1080 (typical factory calibration, rounded).
 KINECT_1080P = (913.0, 913.0, 960.0, 540.0, 1920, 1080)
@@ -179,3 +186,47 @@ def camera_to_world(points: np.ndarray, world_from_cam: np.ndarray) -> np.ndarra
     p = np.asarray(points, dtype=np.float64)
     R, t = world_from_cam[:3, :3], world_from_cam[:3, 3]
     return p @ R.T + t
+
+
+def read_intrinsics(path: str | os.PathLike) -> np.ndarray:
+    """``CameraKinect.npy`` -> (4,) float64 ``[fx, fy, cx, cy]`` pixels (a 3x3 K is accepted too).
+
+    Raises:
+        DatasetError: missing or unreadable file, or not 4 finite numbers with fx, fy > 0.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path} does not exist: a GFIE folder holds the camera intrinsics "
+                           f"[fx, fy, cx, cy] in {CAMERA_FILE}")
+    v = np.asarray(read_npy(path), dtype=np.float64)
+    if v.shape == (3, 3):
+        v = np.array([v[0, 0], v[1, 1], v[0, 2], v[1, 2]])
+    v = v.reshape(-1)
+    if v.size != 4 or not np.all(np.isfinite(v)) or v[0] <= 0 or v[1] <= 0:
+        raise DatasetError(f"{path} must hold 4 finite numbers [fx, fy, cx, cy] with fx, fy > 0, "
+                           f"got {v.tolist()}")
+    return v
+
+
+def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
+    """``"fx,fy,cx,cy"`` (pixels, at the output resolution) or the path of a
+    ``CameraKinect.npy``-style file (4 numbers, or a 3x3 K) -> ``(fx, fy, cx, cy)``.
+    Raises :class:`ConfigError`; the numbers are checked against the image size by
+    :meth:`synthgaze.options.GeneratorConfig.validate`."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) == 4:
+        try:
+            k = tuple(float(p) for p in parts)
+        except ValueError:
+            raise ConfigError(f"intrinsics must be fx,fy,cx,cy in pixels or a CameraKinect.npy file, "
+                              f"got {text!r}") from None
+        if not (all(math.isfinite(v) for v in k) and k[0] > 0 and k[1] > 0):
+            raise ConfigError(f"intrinsics {text!r}: fx and fy must be > 0 and all four finite")
+        return k[0], k[1], k[2], k[3]
+    if not Path(text).is_file():
+        raise ConfigError(f"intrinsics {text!r} are neither fx,fy,cx,cy (pixels) nor an existing .npy file")
+    try:
+        v = read_intrinsics(text)
+    except DatasetError as e:
+        raise ConfigError(f"intrinsics: {e}") from None
+    return float(v[0]), float(v[1]), float(v[2]), float(v[3])

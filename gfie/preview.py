@@ -22,10 +22,14 @@ from typing import Any
 import cv2
 import numpy as np
 
-from synthgaze import writer
-from synthgaze.frame import COCO17_BONES
-from synthgaze.gfie import DatasetError
-from synthgaze.seeding import SPLITS
+from gfie.annotations import read_annotation
+from gfie.atomic import atomic_write, creatable_problem
+from gfie.depth import read_depth
+from gfie.errors import DatasetError
+from gfie.extras import read_extras
+from gfie.layout import PREVIEW_FILE, SPLITS, annotation_file, find_depth, frame_paths
+from gfie.readers import read_rgb
+from gfie.skeleton import COCO17_BONES
 
 log = logging.getLogger(__name__)
 
@@ -119,13 +123,13 @@ def render_tile(root: Path, split: str, scene_id: int, frame_id: int, rows: Sequ
     rows: the frame's annotation rows (column -> value); extras are used when they exist.
     """
     root = Path(root)
-    paths = writer.frame_paths(root, split, scene_id, frame_id)
-    rgb = writer.read_rgb(paths.rgb)
+    paths = frame_paths(root, split, scene_id, frame_id)
+    rgb = read_rgb(paths.rgb)
     h, w = rgb.shape[:2]
     s = width / w
     img = cv2.resize(np.ascontiguousarray(rgb[:, :, ::-1]), (width, max(1, round(h * s))),
                      interpolation=cv2.INTER_AREA)
-    extras = writer.read_extras(paths.extras) if paths.extras.exists() else None
+    extras = read_extras(paths.extras) if paths.extras.exists() else None
     if extras is not None:
         for p in extras.get("persons", []):
             _draw_person(img, s, p["head_box"], p["eye_uv"], p["target_uv"], p)
@@ -134,7 +138,7 @@ def render_tile(root: Path, split: str, scene_id: int, frame_id: int, rows: Sequ
             box = [r["h_x_min"], r["h_y_min"], r["h_x_max"], r["h_y_max"]]
             _draw_person(img, s, box, [r["eye_u"], r["eye_v"]], [r["gaze_u"], r["gaze_v"]], None)
     try:
-        depth = writer.read_depth(writer.find_depth(root, split, scene_id, frame_id))
+        depth = read_depth(find_depth(root, split, scene_id, frame_id))
     except DatasetError:  # no or unreadable depth: the tile has no depth inset
         depth = None
     if depth is not None:
@@ -199,7 +203,7 @@ def write_preview(root: Path, path: Path | None = None, n: int = 8) -> Path | No
     folder has no annotated frame. Deterministic: the same folder gives the same bytes.
     """
     root = Path(root)
-    path = Path(path) if path is not None else root / writer.PREVIEW_FILE
+    path = Path(path) if path is not None else root / PREVIEW_FILE
     why = image_format_problem(path)
     if why:
         raise ValueError(why)
@@ -210,10 +214,10 @@ def write_preview(root: Path, path: Path | None = None, n: int = 8) -> Path | No
         raise ValueError(f"cannot write the preview to {path}: {why}")
     rows_by_frame: dict[tuple[str, int, int], list[dict[str, float]]] = {}
     for split in SPLITS:
-        ann = root / writer.annotation_file(split)
+        ann = root / annotation_file(split)
         if not ann.exists():
             continue
-        _, rows = writer.read_annotation(ann)
+        _, rows = read_annotation(ann)
         for r in rows:
             rows_by_frame.setdefault((split, int(r["scene_id"]), int(r["frame_id"])), []).append(r)
     chosen = pick_frames(list(rows_by_frame), n)
@@ -226,7 +230,7 @@ def write_preview(root: Path, path: Path | None = None, n: int = 8) -> Path | No
     if not ok:
         raise RuntimeError(f"OpenCV failed to encode the preview as {suffix}")
     try:
-        writer.atomic_write(path, buf.tobytes(), durable=True)
+        atomic_write(path, buf.tobytes(), durable=True)
     except OSError as e:
         raise ValueError(f"cannot write the preview to {path}: {e.strerror or e}") from None
     return path
@@ -240,4 +244,4 @@ def output_problem(path: Path) -> str | None:
         return "it is a folder; give a file name such as sheet.png"
     if path.parent.is_dir():
         return None if os.access(path.parent, os.W_OK | os.X_OK) else f"{path.parent} is not writable"
-    return writer.creatable_problem(path)
+    return creatable_problem(path)
