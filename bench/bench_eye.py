@@ -2,7 +2,7 @@
 
 ``gtd predict`` estimates each person's 3D eye from the key points and the depth map alone
 (:func:`gtd.person.estimate_person`). The label is synthgaze's ``bridge`` landmark, the point
-between the eyes on the face's surface (``synthgaze.mannequin``). This bench scores the
+between the eyes on the face's surface (``synthgaze.people.mannequin``). This bench scores the
 estimate on a synthgaze split and swaps its parts, one at a time, for the exact ones:
 
 - **a. predict**: the estimate (key points from ``--keypoints-key``, the written depth);
@@ -66,7 +66,7 @@ class ExactDepth:
         from gfie import manifest
         from gfie.camera import Intrinsics
         from synthgaze.render import Renderer
-        from synthgaze.runner import resolve_specs
+        from synthgaze.scenes.spec import resolve_specs
 
         man = manifest.read_manifest(root)
         if man is None:
@@ -83,10 +83,10 @@ class ExactDepth:
         self.checked = self.mismatched = 0
 
     def __call__(self, ex: dict, written: np.ndarray) -> np.ndarray:
-        from synthgaze.runner import spec_name_for
-        from synthgaze.sampler import sample_frame
+        from synthgaze.make.sampler import sample_frame
+        from synthgaze.scenes.spec import spec_name_for
         from synthgaze.seeding import sensor_rng, split_schedule
-        from synthgaze.sensor import simulate_depth
+        from synthgaze.sensor.models import simulate_depth
 
         idx = int(ex["frame_index"])
         if idx >= len(self.slots):

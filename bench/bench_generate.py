@@ -10,7 +10,7 @@ Measures, at the given resolution and default settings:
    starts as many processes (``runner.processes_for``: start-up and finish, mostly), its
    steady state;
 3. the bare render loop of the same frames with the same number of processes, each taking
-   the frames the command's workers take (whole layouts, :func:`synthgaze.runner.layout_chunks`):
+   the frames the command's workers take (whole layouts, :func:`synthgaze.run.scheduling.layout_chunks`):
    frames are sampled first (not timed), then only ``Renderer.render_bare`` (scene update +
    the colour/id/depth pass and its read-back; no labels, noise, encoding or files) is
    timed, all processes starting together: frames/s;
@@ -21,7 +21,7 @@ Measures, at the given resolution and default settings:
    frame (npy as written; png16 estimated by re-encoding the depth files) and the size of a
    5000-frame dataset;
 6. (``--stages K``) CPU time per stage of one frame, in this process, over K frames, as
-   :class:`synthgaze.runner.FrameMaker` runs them in a long run (identities already built,
+   :class:`synthgaze.make.maker.FrameMaker` runs them in a long run (identities already built,
    each layout built once and its cost shared by the frames of the layout; the one-time
    costs of an identity and a layout reported beside), and the sampler's CPU time per frame
    of a 1-3 person office layout with warm caches (layouts and identities built); the write
@@ -62,16 +62,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from gfie import frame_files, layout
-from synthgaze import writer
-from synthgaze.options import GeneratorConfig, available_cores
-from synthgaze.runner import (
-    POOL_FRAMES_PER_WORKER,
-    layout_chunks,
-    llvmpipe_threads,
-    processes_for,
-    resolve_specs,
-    spec_name_for,
-)
+from synthgaze.run import output
+from synthgaze.run.local import POOL_FRAMES_PER_WORKER, llvmpipe_threads, processes_for
+from synthgaze.run.scheduling import layout_chunks
+from synthgaze.run.settings import GeneratorConfig, available_cores
+from synthgaze.scenes.spec import resolve_specs, spec_name_for
 from synthgaze.seeding import split_schedule
 
 log = logging.getLogger("bench_generate")
@@ -106,8 +101,8 @@ def _bare_worker(config: GeneratorConfig, specs: dict, indices: list[int], lp_th
                  barrier, results, reference: bool = False) -> None:
     if lp_threads is not None:
         os.environ["LP_NUM_THREADS"] = str(lp_threads)
+    from synthgaze.make.sampler import SamplingError, sample_frame
     from synthgaze.render import Renderer
-    from synthgaze.sampler import SamplingError, sample_frame
 
     k = config.camera()
     slots = split_schedule(config.n, config.shares, config.frames_per_scene)
@@ -157,7 +152,7 @@ def _cpu(who: int) -> float:
 
 def worker_shares(config: GeneratorConfig) -> list[list[int]]:
     """The frame indices of each of ``config.workers`` processes, in rendering order: the
-    command's chunks (:func:`~synthgaze.runner.layout_chunks`), each to the process with the
+    command's chunks (:func:`~synthgaze.run.scheduling.layout_chunks`), each to the process with the
     fewest frames so far (the command's pool hands them to whichever worker is free)."""
     slots = split_schedule(config.n, config.shares, config.frames_per_scene)
     shares: list[list[int]] = [[] for _ in range(config.workers)]
@@ -172,7 +167,7 @@ def _startup_worker(config: GeneratorConfig, lp_threads: int | None, results) ->
         os.environ["LP_NUM_THREADS"] = str(lp_threads)
     import cv2
 
-    from synthgaze.runner import FrameMaker
+    from synthgaze.make.maker import FrameMaker
 
     cv2.setNumThreads(1)
     with FrameMaker(config, resolve_specs(config.scene)) as maker:
@@ -249,11 +244,11 @@ def whole_command(config: GeneratorConfig, out: Path, fsync: bool = True) -> tup
 
 def disk_figures(out: Path, n: int) -> dict[str, float]:
     """Bytes per frame by kind, and the npy / png16 totals per frame."""
-    kinds = {d: writer.disk_usage(out / d) / n for d in layout.FRAME_DIRS}
+    kinds = {d: output.disk_usage(out / d) / n for d in layout.FRAME_DIRS}
     png = 0
     for f in sorted((out / "depth").rglob("*.npy")):
         png += len(frame_files.encode_depth(np.load(f), "png16"))
-    total = writer.disk_usage(out) / n
+    total = output.disk_usage(out) / n
     return {**kinds, "total_npy": total, "total_png16": total - kinds["depth"] + png / n,
             "depth_png16": png / n}
 
@@ -271,14 +266,14 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str,
     layout built at its first frame (the slots come layout by layout) and shared by the frames
     that follow: its cost is ``layout_each_cpu_ms``, and the stage ``layout`` is the layouts'
     cost shared over the frames (``--frames-per-scene`` of them in a long run)."""
-    from synthgaze.config import SPLIT_NAMES
-    from synthgaze.labels import check_frame, make_labels
-    from synthgaze.layout import scene_layout
-    from synthgaze.mannequin import mannequin_for
-    from synthgaze.runner import FrameMaker, MadeFrame
-    from synthgaze.sampler import sample_frame
+    from synthgaze.make.labels import check_frame, make_labels
+    from synthgaze.make.maker import FrameMaker, MadeFrame
+    from synthgaze.make.sampler import sample_frame
+    from synthgaze.people.mannequin import mannequin_for
+    from synthgaze.scenes.layout import scene_layout
+    from synthgaze.scenes.spec import SPLIT_NAMES
     from synthgaze.seeding import identity_pool, sensor_rng
-    from synthgaze.sensor import simulate_depth, simulate_rgb
+    from synthgaze.sensor.models import simulate_depth, simulate_rgb
 
     slots = [s for c in layout_chunks(split_schedule(k, config.shares, config.frames_per_scene), 1) for s in c]
     names = list(specs)
@@ -341,10 +336,10 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str,
 def warm_sampling(config: GeneratorConfig, specs: dict, frames: int = 12) -> float:
     """CPU ms per sampled frame once the layout and the identities are built (the cached
     part of sampling excluded): ``frames`` frames of one office layout, 1-3 persons."""
-    from synthgaze.config import load_scene_spec
-    from synthgaze.layout import scene_layout
-    from synthgaze.mannequin import mannequin_for
-    from synthgaze.sampler import sample_frame
+    from synthgaze.make.sampler import sample_frame
+    from synthgaze.people.mannequin import mannequin_for
+    from synthgaze.scenes.layout import scene_layout
+    from synthgaze.scenes.spec import load_scene_spec
     from synthgaze.seeding import Slot, identity_pool
 
     spec = load_scene_spec("office")

@@ -31,8 +31,8 @@ sys.path.insert(0, str(ROOT))
 def one_run(backend: str, workers: int, n: int, resolution: str, out: Path) -> dict:
     """Generate in this process (``--one``); the figures of its summary."""
     from synthgaze.cli import prepare
-    from synthgaze.options import GeneratorConfig, parse_resolution
-    from synthgaze.runner import run
+    from synthgaze.run.runner import run
+    from synthgaze.run.settings import GeneratorConfig, parse_resolution
 
     width, height = parse_resolution(resolution)
     config = GeneratorConfig(n=n, out=out, seed=0, workers=workers, width=width, height=height,

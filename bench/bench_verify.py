@@ -1,9 +1,9 @@
 """Time of a rerun's verification pass over a dataset folder, measured alone (nothing is written).
 
 A rerun of ``generate.py`` checks every frame it keeps before it makes anything
-(``synthgaze.runner.plan_resume``): each file of the frame is read once and its size and
+(``synthgaze.run.runner.plan_resume``): each file of the frame is read once and its size and
 SHA-256 compared with the record in the frame's extras JSON, which must carry its own seal.
-This script runs that pass (``synthgaze.runner.verify_frames``, the same threads) on the
+This script runs that pass (``synthgaze.run.runner.verify_frames``, the same threads) on the
 frames of a folder, read-only. For a folder of an older format (no records), it times
 the same work: every frame file read and hashed, the extras JSON parsed.
 
@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 from gfie import frame_files, integrity, layout
 from gfie import manifest as gfie_manifest
 from gfie.layout import SEALED_FORMAT
-from synthgaze import runner
+from synthgaze.run import runner
 
 log = logging.getLogger("bench_verify")
 

@@ -212,7 +212,7 @@ def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
     """``"fx,fy,cx,cy"`` (pixels, at the output resolution) or the path of a
     ``CameraKinect.npy``-style file (4 numbers, or a 3x3 K) -> ``(fx, fy, cx, cy)``.
     Raises :class:`ConfigError`; the numbers are checked against the image size by
-    :meth:`synthgaze.options.GeneratorConfig.validate`."""
+    :meth:`synthgaze.run.settings.GeneratorConfig.validate`."""
     parts = [p.strip() for p in str(text).split(",")]
     if len(parts) == 4:
         try:

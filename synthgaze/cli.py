@@ -23,7 +23,7 @@ from typing import Any, NoReturn
 
 from gfie.camera import parse_intrinsics
 from gfie.errors import ConfigError
-from synthgaze.options import (
+from synthgaze.run.settings import (
     BACKENDS,
     DEFAULT_OUT,
     DEPTH_FORMATS,
@@ -83,8 +83,8 @@ def _typed(fn):
 
 
 def _depth_model(text: str) -> str:
-    """``--depth-noise``: a key of :data:`synthgaze.sensor.DEPTH_MODELS`."""
-    from synthgaze.sensor import DEPTH_MODELS
+    """``--depth-noise``: a key of :data:`synthgaze.sensor.models.DEPTH_MODELS`."""
+    from synthgaze.sensor.models import DEPTH_MODELS
 
     if text not in DEPTH_MODELS:
         raise argparse.ArgumentTypeError(f"unknown depth noise model {text!r}; choose one of "
@@ -94,7 +94,7 @@ def _depth_model(text: str) -> str:
 
 def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The generator's argument parser (``--help`` explains every flag)."""
-    from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
+    from synthgaze.sensor.models import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
     models = "; ".join(f"{name}: {m.description}" for name, m in DEPTH_MODELS.items())
     p = _Parser(
@@ -237,14 +237,14 @@ def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, A
     Returns (specs, output plan, OpenGL platform). Raises ConfigError (incl. OutputError),
     ``config.SpecError`` or ``render.RenderBackendError``.
     """
-    from synthgaze import writer
     from synthgaze.render import select_platform
-    from synthgaze.runner import resolve_specs
+    from synthgaze.run import output
+    from synthgaze.scenes.spec import resolve_specs
     from synthgaze.seeding import SPLITS
 
     config.validate()
     if config.backend == "ray":
-        from synthgaze.distributed import import_ray
+        from synthgaze.run.ray_cluster import import_ray
 
         import_ray()  # a one-line error naming the extra to install
     specs = resolve_specs(config.scene)
@@ -254,7 +254,7 @@ def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, A
                 raise ConfigError(f"persons max {config.persons[1]} exceeds the {spec.pool_size(split)} "
                                   f"{split} identities of scene {name!r}; lower --persons or raise "
                                   f"persons.pool_size.{split} in the spec")
-    plan = writer.plan_output(Path(config.out), config.identity(specs), config.overwrite)
+    plan = output.plan_output(Path(config.out), config.identity(specs), config.overwrite)
     try:
         platform = select_platform(gl)
     except ValueError as e:
@@ -263,8 +263,8 @@ def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, A
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
-    from synthgaze.config import SpecError
     from synthgaze.render import RenderBackendError
+    from synthgaze.scenes.spec import SpecError
 
     return ConfigError, SpecError, RenderBackendError
 
@@ -303,19 +303,20 @@ def _generate_inner(argv: Sequence[str], prog: str | None, note: str = "") -> in
     log.debug("OpenGL platform %s; %d scene spec(s): %s", platform, len(specs), ", ".join(specs))
     connected = False
     if config.backend == "ray":
-        from synthgaze import distributed
+        from synthgaze.run import ray_cluster
 
-        connected = distributed.connect(config.address)
+        connected = ray_cluster.connect(config.address)
     try:
         return _run_and_report(config, specs, plan, args, prog)
     finally:
         if connected:
-            distributed.disconnect()
+            ray_cluster.disconnect()
 
 
 def _run_and_report(config: GeneratorConfig, specs: dict[str, Any], plan: Any, args: argparse.Namespace,
                     prog: str | None) -> int:
-    from synthgaze.runner import GenerationError, run
+    from synthgaze.make.maker import GenerationError
+    from synthgaze.run.runner import run
 
     try:
         from tqdm.contrib.logging import logging_redirect_tqdm

@@ -54,8 +54,8 @@ def ctrl_c_delivered():
 def make_tiny(out: Path, n: int = 40, workers: int = 1, **overrides) -> Path:
     """Generate a tiny dataset in-process into ``out`` (the settings of :data:`TINY_ARGS`)."""
     from synthgaze.cli import prepare
-    from synthgaze.options import GeneratorConfig
-    from synthgaze.runner import run
+    from synthgaze.run.runner import run
+    from synthgaze.run.settings import GeneratorConfig
 
     settings = {"n": n, "out": Path(out), "seed": 0, "workers": workers, "persons": (1, 2), "width": 160, "height": 90}
     settings.update(overrides)

@@ -127,7 +127,7 @@ def test_the_wheel_generates_from_a_fresh_venv_outside_the_checkout(tmp_path):
     work = tmp_path / "work"  # the current folder of every command: not the checkout
     work.mkdir()
     where = _run([venv / "bin" / "python", "-c",
-                  ("import json, synthgaze, synthgaze.config as c; "
+                  ("import json, synthgaze, synthgaze.scenes.spec as c; "
                    "print(json.dumps([synthgaze.__file__, str(c.scenes_dir()), c.scene_names()]))")], cwd=work)
     assert where.returncode == 0, where.stderr
     module, scenes, names = json.loads(where.stdout)

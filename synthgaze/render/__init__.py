@@ -81,13 +81,12 @@ The package's modules, in the order a frame passes through them:
 
 Importing this package does not import pyrender or OpenGL (that happens when a Renderer
 is made), nor trimesh (until :class:`Renderer` is first used);
-:class:`~synthgaze.frame.RenderResult`, the result container, lives in
-:mod:`synthgaze.frame` and is re-exported here.
+:class:`~synthgaze.scenes.frame.RenderResult`, the result container, lives in
+:mod:`synthgaze.scenes.frame` and is re-exported here.
 """
 
 from typing import Any
 
-from synthgaze.frame import RenderResult
 from synthgaze.render.platform import PLATFORM_ENV, PLATFORMS, RenderBackendError, select_platform
 from synthgaze.render.shaders import MAX_LIGHTS
 from synthgaze.render.shading import (
@@ -103,6 +102,7 @@ from synthgaze.render.shading import (
     srgb_to_linear,
     tone_map,
 )
+from synthgaze.scenes.frame import RenderResult
 
 # Loaded on first use (PEP 562), so that choosing a platform does not import trimesh (a second):
 _LAZY = {"Renderer": "renderer", "MAX_INSTANCE_ID": "renderer", "CREASE_ANGLE_DEG": "vertices",

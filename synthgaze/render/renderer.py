@@ -9,7 +9,6 @@ from collections import OrderedDict
 
 import numpy as np
 
-from synthgaze.frame import Frame, RenderResult, SceneObject
 from synthgaze.render.pipeline import Pipeline
 from synthgaze.render.platform import FIX_HINT, RenderBackendError, make_platform, select_platform
 from synthgaze.render.shading import SHADING_MODES, frame_exposure, light_uniforms, projection_matrix
@@ -22,6 +21,7 @@ from synthgaze.render.vertices import (
     object_key,
     prepare,
 )
+from synthgaze.scenes.frame import Frame, RenderResult, SceneObject
 
 logger = logging.getLogger(__name__)
 
@@ -32,7 +32,7 @@ _live_renderers: weakref.WeakSet = weakref.WeakSet()  # open Renderers of this p
 
 
 class Renderer:
-    """One offscreen OpenGL context rendering :class:`~synthgaze.frame.Frame` s of one size.
+    """One offscreen OpenGL context rendering :class:`~synthgaze.scenes.frame.Frame` s of one size.
 
     Use as a context manager (or call :meth:`close`). Not thread-safe. One per worker
     process is the intended use; several in one process work (each render makes its own

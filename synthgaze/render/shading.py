@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from synthgaze.frame import Frame
 from synthgaze.render.shaders import MAX_LIGHTS
+from synthgaze.scenes.frame import Frame
 
 SHADING_MODES = ("vertex", "fragment")
 # Highest Blinn-Phong exponent per shading mode: vertex lighting cannot carry highlights much
@@ -149,7 +149,7 @@ def light_uniforms(frame: Frame) -> tuple[int, np.ndarray, np.ndarray, np.ndarra
 
 
 def projection_matrix(camera: Any) -> np.ndarray:
-    """(4, 4) float64 OpenGL projection of a :class:`~synthgaze.frame.Camera` (pinhole with its
+    """(4, 4) float64 OpenGL projection of a :class:`~synthgaze.scenes.frame.Camera` (pinhole with its
     intrinsics, clip planes znear/zfar), with the principal point moved by +0.5 px so that
     OpenGL's pixel centres (at half-integers) land on OpenCV's integer pixel coordinates."""
     k = camera.intrinsics

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 from trimesh.visual import TextureVisuals
 
-from synthgaze.frame import SceneObject
 from synthgaze.render.shaders import STRIDE
 from synthgaze.render.shading import CV_TO_GL_AXES, srgb_to_linear
+from synthgaze.scenes.frame import SceneObject
 
 CREASE_ANGLE_DEG = 30.0
 # shading="vertex": triangles with an edge longer than this are split (in world metres) so that

@@ -96,14 +96,14 @@ def test_the_import_rule_finds_deferred_and_module_imports():
         "from gfie.layout import SPLITS\n"
         "def f():\n"
         "    from synthgaze.render import select_platform\n"
-        "    from synthgaze.labels import make_labels\n"
-        "    import synthgaze.runner\n"
+        "    from synthgaze.make.labels import make_labels\n"
+        "    import synthgaze.run.runner\n"
         "    from synthgaze import writer\n"
-        "    return importlib.import_module('synthgaze.sampler')\n"
+        "    return importlib.import_module('synthgaze.make.sampler')\n"
     )
     assert disallowed(synthgaze_imports(source)) == [
-        (5, "synthgaze.labels", "make_labels"), (6, "synthgaze.runner", "*"), (7, "synthgaze", "writer"),
-        (8, "synthgaze.sampler", "*")]
+        (5, "synthgaze.make.labels", "make_labels"), (6, "synthgaze.run.runner", "*"), (7, "synthgaze", "writer"),
+        (8, "synthgaze.make.sampler", "*")]
 
 
 def test_importing_gtd_loads_no_generator_module():

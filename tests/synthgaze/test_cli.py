@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from gfie import atomic, frame_files, layout, manifest
-from synthgaze import cli, writer
+from synthgaze import cli
+from synthgaze.run import output
 from tests.conftest import TINY_ARGS, hash_tree
 
 REPO = Path(__file__).resolve().parents[2]
@@ -97,7 +98,7 @@ def test_unwritable_out_is_refused(tmp_path, capsys, monkeypatch):
     parent.mkdir()
     real_access = os.access
     # Simulated, so that the test also runs as root (which may write anywhere).
-    monkeypatch.setattr(writer.os, "access", lambda p, mode: real_access(p, mode) and Path(p) != parent)
+    monkeypatch.setattr(output.os, "access", lambda p, mode: real_access(p, mode) and Path(p) != parent)
     code, _, err = _run(["--n", "3", "--out", parent / "out"], capsys)
     assert code == 2 and err.count("\n") == 1 and f"{parent} is not writable" in err
     code, _, err = _run(["--n", "3", "--out", parent], capsys)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synthgaze.colors import WOOD, bright_color, draw_color, kelvin_to_rgb, shade
+from synthgaze.scenes.colors import WOOD, bright_color, draw_color, kelvin_to_rgb, shade
 
 
 def test_palette_draws() -> None:

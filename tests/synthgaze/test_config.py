@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from synthgaze import config
-from synthgaze.config import SceneSpec, SpecError, load_scene_spec, parse_scene_spec, scene_names
+from synthgaze.scenes import spec as scenes_spec
+from synthgaze.scenes.spec import SceneSpec, SpecError, load_scene_spec, parse_scene_spec, scene_names
 
 MINIMAL = {
     "name": "tiny",
@@ -57,8 +57,8 @@ def test_builtin_specs_load_and_are_sorted() -> None:
 
 def test_scenes_dir_is_inside_the_package() -> None:
     # package data (pyproject's package-data), found the same way from a checkout and from a wheel
-    assert config.scenes_dir() == Path(config.__file__).resolve().parent / "scenes"
-    assert (config.scenes_dir() / "office.yaml").is_file()
+    assert scenes_spec.scenes_dir() == Path(scenes_spec.__file__).resolve().parent  # the specs sit beside their reader
+    assert (scenes_spec.scenes_dir() / "office.yaml").is_file()
 
 
 def test_the_benches_shifted_spec_differs_from_its_family_only_in_the_camera() -> None:
@@ -84,8 +84,8 @@ def test_load_by_path_and_defaults(tmp_path: Path) -> None:
     spec = load_scene_spec(str(_write(tmp_path, MINIMAL)))
     assert spec.name == "tiny"
     assert spec.room.height == (2.6, 3.0)  # default
-    assert spec.camera == config.CameraSpec()
-    assert spec.lighting == config.LightingSpec()
+    assert spec.camera == scenes_spec.CameraSpec()
+    assert spec.lighting == scenes_spec.LightingSpec()
     assert spec.persons.pool_size == (40, 10, 10)
     assert spec.objects[0].count == (1, 1)  # a single number is [n, n]
     assert spec.furniture[0].chair == 0.5
@@ -213,13 +213,13 @@ def test_an_alias_bomb_is_refused_in_one_short_line(tmp_path: Path) -> None:
     assert p.stat().st_size < 1000
     with pytest.raises(SpecError, match=r"spec.yaml: malformed YAML at line 2, column \d+: anchors .* aliases") as e:
         load_scene_spec(str(p))
-    assert "\n" not in str(e.value) and len(str(e.value)) <= config.MAX_ERROR_CHARS
+    assert "\n" not in str(e.value) and len(str(e.value)) <= scenes_spec.MAX_ERROR_CHARS
 
 
 def test_deep_nesting_and_huge_specs_are_refused(tmp_path: Path) -> None:
     with pytest.raises(SpecError, match=r"malformed YAML at line 1.*nested more than 32 levels"):
         load_scene_spec(str(_write(tmp_path, "room: " + "[" * 100_000 + "]" * 100_000 + "\n")))
-    big = _write(tmp_path, "name: big\n" + "#" * (config.MAX_SPEC_BYTES + 1) + "\n", "big.yaml")
+    big = _write(tmp_path, "name: big\n" + "#" * (scenes_spec.MAX_SPEC_BYTES + 1) + "\n", "big.yaml")
     with pytest.raises(SpecError, match=r"big.yaml is \d+ bytes, more than"):
         load_scene_spec(str(big))
 
@@ -227,4 +227,4 @@ def test_deep_nesting_and_huge_specs_are_refused(tmp_path: Path) -> None:
 def test_an_error_quoting_a_huge_value_is_cut() -> None:
     with pytest.raises(SpecError) as e:
         parse_scene_spec({**MINIMAL, "name": "x!" * 100_000}, "x.yaml")
-    assert str(e.value).startswith("x.yaml: field 'name'") and len(str(e.value)) <= config.MAX_ERROR_CHARS
+    assert str(e.value).startswith("x.yaml: field 'name'") and len(str(e.value)) <= scenes_spec.MAX_ERROR_CHARS

@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
-from synthgaze import cli, props, sensor
-from synthgaze.config import SpecError, parse_scene_spec
+from synthgaze import cli
+from synthgaze.scenes import prop_builders, props
+from synthgaze.scenes.spec import SpecError, parse_scene_spec
+from synthgaze.sensor import models as sensor
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "extending.md"
 SMALL = ("--n", "10", "--resolution", "160x90", "--workers", "1", "--persons", "1-2",
@@ -62,9 +64,10 @@ def test_the_new_scene_spec(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_the_new_prop_kind(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    namespace = dict(vars(props))
-    exec(doc_block("# synthgaze/props.py: the builder, beside the others"), namespace)  # noqa: S102 (the doc)
-    entry = table_entry("# synthgaze/props.py: the entry, in PROP_KINDS", namespace)
+    builders = dict(vars(prop_builders))
+    exec(doc_block("# synthgaze/scenes/prop_builders.py: the builder, beside the others"), builders)  # noqa: S102
+    namespace = {**vars(props), "build_globe": builders["build_globe"]}  # the table imports the builders
+    entry = table_entry("# synthgaze/scenes/props.py: the entry, in PROP_KINDS", namespace)
     assert list(entry) == ["globe"]
     record = entry["globe"]
     prop = record.build(np.random.default_rng(0), (0.2, 0.4, 0.7))
@@ -84,8 +87,8 @@ def test_the_new_prop_kind(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> N
 
 def test_the_new_depth_model(monkeypatch: pytest.MonkeyPatch) -> None:
     namespace = dict(vars(sensor))
-    exec(doc_block("# synthgaze/sensor.py: the model, beside the others"), namespace)  # noqa: S102 (the doc)
-    entry = table_entry("# synthgaze/sensor.py: the entry, in DEPTH_MODELS", namespace)
+    exec(doc_block("# synthgaze/sensor/models.py: the model, beside the others"), namespace)  # noqa: S102 (the doc)
+    entry = table_entry("# synthgaze/sensor/models.py: the entry, in DEPTH_MODELS", namespace)
     assert list(entry) == ["stereo_cm"]
     monkeypatch.setitem(sensor.DEPTH_MODELS, "stereo_cm", entry["stereo_cm"])
     depth = np.linspace(0.5, 6.0, 64 * 48).reshape(48, 64)

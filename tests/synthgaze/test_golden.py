@@ -83,8 +83,8 @@ def frame_record(frame: Any) -> dict[str, Any]:
 
 def sample_records() -> list[dict[str, Any]]:
     from gfie.camera import Intrinsics
-    from synthgaze.config import load_scene_spec
-    from synthgaze.sampler import sample_frame
+    from synthgaze.make.sampler import sample_frame
+    from synthgaze.scenes.spec import load_scene_spec
     from synthgaze.seeding import Slot
 
     out = []
@@ -97,7 +97,7 @@ def sample_records() -> list[dict[str, Any]]:
 
 def sensor_record() -> dict[str, Any]:
     """The sensor models on a fixed scene: a slanted floor, a box in front, a dark patch, a hole."""
-    from synthgaze.sensor import detect_keypoints, simulate_depth, simulate_rgb
+    from synthgaze.sensor.models import detect_keypoints, simulate_depth, simulate_rgb
 
     h, w = 90, 160
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)

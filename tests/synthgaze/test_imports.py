@@ -1,6 +1,6 @@
-"""Only making a Renderer loads OpenGL, and only the render package, the runner and the CLI
-reach the renderer's code: importing the data side of the generator (sampler, labels,
-writer, ...) loads neither ``synthgaze.render`` nor pyrender / PyOpenGL, so it, and every
+"""Only making a Renderer loads OpenGL, and only the render package, the frame maker and the CLI
+reach the renderer's code: importing the data side of the generator (sampler, labels, the
+output folder, the run and its backends, ...) loads neither ``synthgaze.render`` nor pyrender / PyOpenGL, so it, and every
 reader of synthgaze's files, works without an OpenGL stack. Importing the render package
 itself does not load pyrender or PyOpenGL either (that happens when a Renderer is made)."""
 
@@ -16,7 +16,7 @@ import synthgaze
 
 ROOT = Path(__file__).resolve().parents[2]
 GL = ("pyrender", "OpenGL")
-RENDER_SIDE = ("synthgaze.render", "synthgaze.runner", "synthgaze.cli")
+RENDER_SIDE = ("synthgaze.render", "synthgaze.make.maker", "synthgaze.cli")
 
 # Imports the modules named in argv[2:] one by one and stops at the first one after which a
 # watched module (argv[1], comma-separated; a watched package counts with its submodules) is loaded.
@@ -55,8 +55,9 @@ def import_watch(names: list[str], watch: tuple[str, ...]) -> dict:
 
 def test_the_data_side_never_loads_the_renderer() -> None:
     names = [m for m in all_modules() if not _is_render_side(m)]
-    for required in ("synthgaze.labels", "synthgaze.writer", "synthgaze.sampler", "synthgaze.frame",
-                     "synthgaze.sensor", "synthgaze.props", "synthgaze.layout"):
+    for required in ("synthgaze.make.labels", "synthgaze.run.output", "synthgaze.make.sampler", "synthgaze.scenes.frame",
+                     "synthgaze.sensor.models", "synthgaze.scenes.props", "synthgaze.scenes.layout",
+                     "synthgaze.run.runner", "synthgaze.run.local", "synthgaze.run.ray_cluster"):
         assert required in names
     got = import_watch(names, (*GL, "synthgaze.render"))
     assert got == {"before": [], "offender": None, "loaded": []}, got
@@ -65,14 +66,15 @@ def test_the_data_side_never_loads_the_renderer() -> None:
 def test_the_render_side_loads_opengl_only_when_a_renderer_is_made() -> None:
     names = [m for m in all_modules() if _is_render_side(m)]
     assert "synthgaze.render.renderer" in names and "synthgaze.render.platform" in names
+    assert "synthgaze.make.maker" in names and "synthgaze.cli" in names
     got = import_watch(names, GL)
     assert got == {"before": [], "offender": None, "loaded": []}, got
 
 
 def test_the_check_names_the_offender() -> None:
-    got = import_watch(["gfie.camera", "synthgaze.labels", "OpenGL"], (*GL, "synthgaze.render"))
+    got = import_watch(["gfie.camera", "synthgaze.make.labels", "OpenGL"], (*GL, "synthgaze.render"))
     assert got["offender"] == "OpenGL" and got["loaded"] == ["OpenGL"]
-    names = ["synthgaze.labels", "synthgaze.runner", "synthgaze.render.shading"]
+    names = ["synthgaze.make.labels", "synthgaze.run.runner", "synthgaze.render.shading"]
     got = import_watch(names, ("synthgaze.render",))
     assert got["offender"] == "synthgaze.render.shading" and got["loaded"] == ["synthgaze.render"]
 
@@ -80,7 +82,7 @@ def test_the_check_names_the_offender() -> None:
 def test_the_former_render_module_names_stay_importable() -> None:
     # Every public name other code imported from the single render.py module before it became
     # a package (the CLI, the runner, labels, bench/, the render tests).
-    import synthgaze.frame
+    import synthgaze.scenes.frame
     from synthgaze import render
 
     names = (
@@ -91,4 +93,4 @@ def test_the_former_render_module_names_stay_importable() -> None:
     )
     missing = [n for n in names if not hasattr(render, n)]
     assert not missing and sorted(render.__all__) == sorted(names)
-    assert render.RenderResult is synthgaze.frame.RenderResult
+    assert render.RenderResult is synthgaze.scenes.frame.RenderResult

@@ -7,11 +7,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from gfie.skeleton import COCO17
-from synthgaze import kinematics as K
-from synthgaze.mannequin import Mannequin, mannequin_for
-from synthgaze.meshes import rot_z
+from synthgaze.people import kinematics
+from synthgaze.people.mannequin import Mannequin, mannequin_for
+from synthgaze.scenes.meshes import rot_z
 
-J = K.JOINT_INDEX
+J = kinematics.JOINT_INDEX
 
 
 @pytest.fixture(scope="module")
@@ -19,9 +19,9 @@ def model() -> Mannequin:
     return mannequin_for(0, 3)
 
 
-def _random_pose(model: Mannequin, rng: np.random.Generator) -> K.Pose:
-    rots = Rotation.random(K.N_JOINTS, random_state=int(rng.integers(1 << 31))).as_matrix()
-    return K.Pose(
+def _random_pose(model: Mannequin, rng: np.random.Generator) -> kinematics.Pose:
+    rots = Rotation.random(kinematics.N_JOINTS, random_state=int(rng.integers(1 << 31))).as_matrix()
+    return kinematics.Pose(
         rng.uniform(-2, 2, 3),
         float(rng.uniform(-np.pi, np.pi)),
         rots,
@@ -31,8 +31,8 @@ def _random_pose(model: Mannequin, rng: np.random.Generator) -> K.Pose:
 
 def test_rest_pose_known_heights(model: Mannequin) -> None:
     L = model.lengths
-    pose = K.Pose.rest(np.array([0.0, 0.0, model.root_height]))
-    T = K.forward_kinematics(model, pose)
+    pose = kinematics.Pose.rest(np.array([0.0, 0.0, model.root_height]))
+    T = kinematics.forward_kinematics(model, pose)
     z = T[:, 2, 3]
     assert z[J["pelvis"]] == pytest.approx(model.root_height)
     assert z[J["ankle_left"]] == pytest.approx(L["ankle_height"])
@@ -47,14 +47,14 @@ def test_rest_pose_known_heights(model: Mannequin) -> None:
     # every rest rotation is the identity: frames are world-aligned
     assert np.allclose(T[:, :3, :3], np.eye(3))
     # the body's height is its nominal stature within a few cm (hair on top)
-    top = max(v[:, 2].max() for _, v, _, _ in K.posed_parts(model, T, pose.eye_rotations))
+    top = max(v[:, 2].max() for _, v, _, _ in kinematics.posed_parts(model, T, pose.eye_rotations))
     assert model.body.height - 0.02 < top < model.body.height + 0.06
 
 
 def test_left_is_the_persons_own_left(model: Mannequin) -> None:
     for yaw in (0.0, 0.7, np.pi / 2, -2.5):
-        pose = K.Pose.rest(np.array([1.0, 2.0, model.root_height]), yaw)
-        k = K.coco17(model, K.forward_kinematics(model, pose))
+        pose = kinematics.Pose.rest(np.array([1.0, 2.0, model.root_height]), yaw)
+        k = kinematics.coco17(model, kinematics.forward_kinematics(model, pose))
         facing = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
         for left, right in (
             ("left_shoulder", "right_shoulder"),
@@ -72,17 +72,17 @@ def test_left_is_the_persons_own_left(model: Mannequin) -> None:
 
 def test_bone_lengths_are_preserved_under_any_pose(model: Mannequin) -> None:
     rng = np.random.default_rng(0)
-    rest = K.forward_kinematics(model, K.Pose.rest(np.zeros(3)))
-    rest_k = K.coco17(model, rest)
-    pairs = [(c, p) for c, p in enumerate(K.PARENTS) if p >= 0]
+    rest = kinematics.forward_kinematics(model, kinematics.Pose.rest(np.zeros(3)))
+    rest_k = kinematics.coco17(model, rest)
+    pairs = [(c, p) for c, p in enumerate(kinematics.PARENTS) if p >= 0]
     for _ in range(20):
-        T = K.forward_kinematics(model, _random_pose(model, rng))
+        T = kinematics.forward_kinematics(model, _random_pose(model, rng))
         for c, p in pairs:
             assert np.linalg.norm(T[c, :3, 3] - T[p, :3, 3]) == pytest.approx(
                 np.linalg.norm(model.offsets[c])
             )
         assert np.allclose(np.einsum("jab,jcb->jac", T[:, :3, :3], T[:, :3, :3]), np.eye(3), atol=1e-12)
-        k = K.coco17(model, T)
+        k = kinematics.coco17(model, T)
         for a, b in ((1, 2), (0, 3), (3, 4)):  # face landmarks ride on the rigid head
             assert np.linalg.norm(k[a] - k[b]) == pytest.approx(np.linalg.norm(rest_k[a] - rest_k[b]))
 
@@ -90,8 +90,8 @@ def test_bone_lengths_are_preserved_under_any_pose(model: Mannequin) -> None:
 def test_yaw_rotates_the_whole_body_about_the_root(model: Mannequin) -> None:
     rng = np.random.default_rng(1)
     pose = _random_pose(model, rng)
-    T0 = K.forward_kinematics(model, K.Pose(pose.root, 0.0, pose.rotations, pose.eye_rotations))
-    T1 = K.forward_kinematics(model, K.Pose(pose.root, 0.9, pose.rotations, pose.eye_rotations))
+    T0 = kinematics.forward_kinematics(model, kinematics.Pose(pose.root, 0.0, pose.rotations, pose.eye_rotations))
+    T1 = kinematics.forward_kinematics(model, kinematics.Pose(pose.root, 0.9, pose.rotations, pose.eye_rotations))
     Rz = rot_z(0.9)
     assert np.allclose(T1[:, :3, 3] - pose.root, (T0[:, :3, 3] - pose.root) @ Rz.T)
     assert np.allclose(T1[:, :3, :3], Rz @ T0[:, :3, :3])
@@ -99,15 +99,15 @@ def test_yaw_rotates_the_whole_body_about_the_root(model: Mannequin) -> None:
 
 def test_chain_transform_matches_full_fk(model: Mannequin) -> None:
     pose = _random_pose(model, np.random.default_rng(2))
-    T = K.forward_kinematics(model, pose)
+    T = kinematics.forward_kinematics(model, pose)
     for name in ("pelvis", "head", "wrist_left", "ankle_right", "chest"):
-        assert np.allclose(K.chain_transform(model, pose, name), T[J[name]])
+        assert np.allclose(kinematics.chain_transform(model, pose, name), T[J[name]])
 
 
 def test_yaw_pitch_round_trip() -> None:
     for yaw, pitch in ((0.3, -0.2), (-2.0, 0.9), (3.0, -1.2)):
-        d = K.yaw_pitch_rotation(yaw, pitch) @ [0.0, 1.0, 0.0]
-        assert np.allclose(K.yaw_pitch_of(d), (yaw, pitch))
+        d = kinematics.yaw_pitch_rotation(yaw, pitch) @ [0.0, 1.0, 0.0]
+        assert np.allclose(kinematics.yaw_pitch_of(d), (yaw, pitch))
     # yaw turns forward (+y) to the left (-x); pitch tilts it up
-    assert np.allclose(K.yaw_pitch_rotation(np.pi / 2, 0.0) @ [0, 1, 0], [-1, 0, 0])
-    assert np.allclose(K.yaw_pitch_rotation(0.0, np.pi / 2) @ [0, 1, 0], [0, 0, 1])
+    assert np.allclose(kinematics.yaw_pitch_rotation(np.pi / 2, 0.0) @ [0, 1, 0], [-1, 0, 0])
+    assert np.allclose(kinematics.yaw_pitch_rotation(0.0, np.pi / 2) @ [0, 1, 0], [0, 0, 1])

@@ -17,11 +17,11 @@ from gfie.camera import Intrinsics, camera_to_world, look_at, project
 from gfie.layout import FORMAT_VERSION, GFIE_COLUMNS
 from gfie.rows import check_row
 from gfie.skeleton import COCO17
-from synthgaze import labels as L
-from synthgaze.frame import Camera, Frame, Person, SceneObject
-from synthgaze.labels import check_frame, make_labels
+from synthgaze.make import labels as L
+from synthgaze.make.labels import check_frame, make_labels
 from synthgaze.render import Renderer
-from synthgaze.sensor import simulate_depth
+from synthgaze.scenes.frame import Camera, Frame, Person, SceneObject
+from synthgaze.sensor.models import simulate_depth
 
 W, H = 160, 120
 K = Intrinsics(fx=120.0, fy=120.0, cx=79.6, cy=59.3, width=W, height=H)
@@ -374,8 +374,8 @@ def test_generated_target_rule_on_a_depth_edge() -> None:
 def test_sampled_frames_pass_their_checks(renderer: Renderer) -> None:
     """End to end with the real sampler (when it exists): a few sampled frames, rendered and
     labelled, pass check_frame, or are rejected with readable reasons."""
-    sampler = pytest.importorskip("synthgaze.sampler", reason="synthgaze.sampler is not written yet")
-    config = pytest.importorskip("synthgaze.config")
+    sampler = pytest.importorskip("synthgaze.make.sampler", reason="synthgaze.make.sampler is not written yet")
+    config = pytest.importorskip("synthgaze.scenes.spec")
     from synthgaze.seeding import sensor_rng, split_schedule
 
     names = config.scene_names()

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from gfie.camera import Intrinsics, project, world_to_camera
-from synthgaze import sampler as S
-from synthgaze.config import load_scene_spec
-from synthgaze.layout import IMAGE_MARGIN_PX, MAX_TARGET_CAMERA_DEPTH, scene_layout
-from synthgaze.occlusion import Occluder, OccluderSet
+from synthgaze.make import sampler
+from synthgaze.scenes.layout import IMAGE_MARGIN_PX, MAX_TARGET_CAMERA_DEPTH, scene_layout
+from synthgaze.scenes.occlusion import Occluder, OccluderSet
+from synthgaze.scenes.spec import load_scene_spec
 from synthgaze.seeding import Slot
 
 K = Intrinsics.kinect(640, 360)
@@ -21,9 +21,9 @@ def _slot(index: int, split: str = "train", scene_id: int = 0, frame_id: int = 0
 
 def test_layout_is_shared_within_a_scene_and_differs_across_scenes() -> None:
     spec = load_scene_spec("living_room")
-    f1 = S.sample_frame(spec, _slot(0, scene_id=6, frame_id=0), SEED, 0, (1, 2), K)
-    f2 = S.sample_frame(spec, _slot(40, scene_id=6, frame_id=7), SEED, 0, (1, 2), K)
-    other = S.sample_frame(spec, _slot(41, scene_id=9, frame_id=0), SEED, 0, (1, 2), K)
+    f1 = sampler.sample_frame(spec, _slot(0, scene_id=6, frame_id=0), SEED, 0, (1, 2), K)
+    f2 = sampler.sample_frame(spec, _slot(40, scene_id=6, frame_id=7), SEED, 0, (1, 2), K)
+    other = sampler.sample_frame(spec, _slot(41, scene_id=9, frame_id=0), SEED, 0, (1, 2), K)
     assert np.array_equal(f1.camera.world_from_cam, f2.camera.world_from_cam)
     static1 = [o for o in f1.objects if o.category != "person" and "_p" not in o.name]
     static2 = [o for o in f2.objects if o.category != "person" and "_p" not in o.name]

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from synthgaze.config import load_scene_spec
-from synthgaze.lighting import frame_lights, layout_lights
+from synthgaze.scenes.lighting import frame_lights, layout_lights
+from synthgaze.scenes.spec import load_scene_spec
 
 ROOM = (4.0, 5.0, 2.8)
 

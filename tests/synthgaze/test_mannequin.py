@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from synthgaze import kinematics as K
-from synthgaze.mannequin import Mannequin, mannequin_for, sample_body
+from synthgaze.people import kinematics
+from synthgaze.people.mannequin import Mannequin, mannequin_for, sample_body
 
 
 @pytest.fixture(scope="module")
@@ -34,9 +34,9 @@ def first_hit(triangles: np.ndarray, origin: np.ndarray, direction: np.ndarray) 
 
 
 def test_meshes_are_closed_outward_and_modest(model: Mannequin) -> None:
-    T = K.forward_kinematics(model, K.Pose.rest(np.zeros(3)))
-    parts = K.posed_parts(model, T, np.tile(np.eye(3), (2, 1, 1)))
-    assert [p[0] for p in parts] == [name for name, _ in K.PARTS]
+    T = kinematics.forward_kinematics(model, kinematics.Pose.rest(np.zeros(3)))
+    parts = kinematics.posed_parts(model, T, np.tile(np.eye(3), (2, 1, 1)))
+    assert [p[0] for p in parts] == [name for name, _ in kinematics.PARTS]
     for name, v, f, c in parts:
         assert v.shape[1] == 3 and f.shape[1] == 3 and c.shape == (len(f), 4) and c.dtype == np.uint8
         assert f.min() >= 0 and f.max() < len(v)
@@ -53,13 +53,13 @@ def test_the_face_shows_eyes_with_dark_pupils_that_turn(model: Mannequin) -> Non
     pupil_local = ev[ef[dark]].mean(axis=(0, 1))
     assert pupil_local[1] > 0.9 * np.linalg.norm(pupil_local)  # the pupil looks along +y at rest
     # turn the left eye 30 degrees to the person's left: its pupil moves there
-    R = K.yaw_pitch_rotation(np.deg2rad(30), 0.0)
-    T = K.forward_kinematics(model, K.Pose.rest(np.zeros(3)))
-    head = K.posed_parts(model, T, np.stack([R, np.eye(3)]))[0]
+    R = kinematics.yaw_pitch_rotation(np.deg2rad(30), 0.0)
+    T = kinematics.forward_kinematics(model, kinematics.Pose.rest(np.zeros(3)))
+    head = kinematics.posed_parts(model, T, np.stack([R, np.eye(3)]))[0]
     assert head[0] == "head"
     n_static = len(model.parts[0].vertices)
     left_eye = head[1][n_static : n_static + len(ev)]
-    pupil = left_eye[np.unique(ef[dark])].mean(axis=0) - K.head_point(T, model.eye_centers[0])
+    pupil = left_eye[np.unique(ef[dark])].mean(axis=0) - kinematics.head_point(T, model.eye_centers[0])
     assert np.degrees(np.arctan2(-pupil[0], pupil[1])) == pytest.approx(30.0, abs=2.0)
 
 

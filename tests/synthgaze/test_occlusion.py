@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 from gfie.camera import Intrinsics, camera_to_world, look_at, project, world_to_camera
-from synthgaze.occlusion import (
+from synthgaze.scenes.occlusion import (
     Occluder,
     OccluderSet,
     check_segments,

@@ -13,8 +13,7 @@ import pytest
 from gfie.camera import Intrinsics, parse_intrinsics
 from gfie.errors import ConfigError
 from gfie.layout import FORMAT_VERSION
-from synthgaze.config import load_scene_spec
-from synthgaze.options import (
+from synthgaze.run.settings import (
     GeneratorConfig,
     available_cores,
     describe_difference,
@@ -23,6 +22,7 @@ from synthgaze.options import (
     parse_resolution,
     spec_digest,
 )
+from synthgaze.scenes.spec import load_scene_spec
 
 
 def test_parsers() -> None:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gfie.camera import Intrinsics
-from synthgaze.placement import (
+from synthgaze.scenes.placement import (
     circle_rect_distance,
     draw_weighted,
     facing_yaw,

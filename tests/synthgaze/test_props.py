@@ -6,12 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synthgaze import props
-from synthgaze.config import SpecError, parse_scene_spec
-from synthgaze.props import FLOOR, PROP_KINDS, SURFACE, WALL, PropKind
+from synthgaze.scenes import props
+from synthgaze.scenes.prop_builders import Prop
+from synthgaze.scenes.props import FLOOR, PROP_KINDS, SURFACE, WALL, PropKind
+from synthgaze.scenes.spec import SpecError, parse_scene_spec
 
 
-def _built(kind: str, rng: np.random.Generator) -> props.Prop:
+def _built(kind: str, rng: np.random.Generator) -> Prop:
     return PROP_KINDS[kind].build(rng, (0.5, 0.5, 0.5))
 
 

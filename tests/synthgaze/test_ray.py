@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 from gfie import layout
-from synthgaze import distributed
-from synthgaze.runner import GenerationError
+from synthgaze.make.maker import GenerationError
+from synthgaze.run import ray_cluster
 from tests.conftest import TINY_ARGS, hash_tree, make_tiny, unused_port
 
 REPO = Path(__file__).resolve().parents[2]
@@ -30,6 +30,32 @@ except ImportError:
     ray = None
 
 needs_ray = pytest.mark.skipif(ray is None, reason="ray is not installed (pip install 'synthgaze[ray]')")
+
+
+def dying_task(k: int, marker: str):
+    """A Ray task in place of :func:`synthgaze.run.ray_cluster._chunk_task`: it makes and writes its
+    chunk's frames as that one does, but the first task that creates the file ``marker`` ends its
+    process (as a kill would) once ``k`` of its frames are written. (A closure: Ray ships it by
+    value to its worker processes.)"""
+
+    def task(config, specs, chunk):
+        import os
+
+        def claim() -> bool:
+            try:
+                os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            except FileExistsError:
+                return False
+            return True
+
+        outcomes = []
+        for outcome in ray_cluster._maker_for(config, specs).produce_many(chunk):
+            outcomes.append(outcome)
+            if len(outcomes) == k and claim():
+                os._exit(1)
+        return outcomes
+
+    return task
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +89,7 @@ def test_ray_backend_is_byte_identical_to_the_local_pool(ray_instance, tmp_path,
 def test_a_killed_worker_is_retried_by_ray_and_leaves_the_same_bytes(ray_instance, tmp_path, tiny_hashes,
                                                                      monkeypatch):
     marker = tmp_path / "died"
-    monkeypatch.setattr(distributed, "DIE_AFTER", (2, str(marker)))
+    monkeypatch.setattr(ray_cluster, "_chunk_task", dying_task(2, str(marker)))
     out = make_tiny(tmp_path / "retried", backend="ray", workers=2)
     assert marker.exists()  # a worker process did end in a task, after writing 2 of its frames
     assert hash_tree(out) == tiny_hashes
@@ -73,15 +99,16 @@ def test_a_killed_worker_is_retried_by_ray_and_leaves_the_same_bytes(ray_instanc
 def test_a_run_whose_worker_died_past_its_retries_resumes_byte_identical(ray_instance, tmp_path, tiny_hashes,
                                                                           monkeypatch):
     marker = tmp_path / "died"
-    monkeypatch.setattr(distributed, "DIE_AFTER", (3, str(marker)))
-    monkeypatch.setattr(distributed, "MAX_RETRIES", 0)
+    real_task = ray_cluster._chunk_task
+    monkeypatch.setattr(ray_cluster, "_chunk_task", dying_task(3, str(marker)))
+    monkeypatch.setattr(ray_cluster, "MAX_RETRIES", 0)
     out = tmp_path / "resumed"
     with pytest.raises(GenerationError, match="run the same command again to resume"):
         make_tiny(out, backend="ray", workers=2)
     assert marker.exists()
     kept = len(layout.scan_frames(out))
     assert 3 <= kept < 40  # the dead task's first frames at least, not the whole run
-    monkeypatch.setattr(distributed, "DIE_AFTER", None)
+    monkeypatch.setattr(ray_cluster, "_chunk_task", real_task)
     make_tiny(out, backend="ray", workers=2)
     assert hash_tree(out) == tiny_hashes
 
@@ -153,8 +180,8 @@ def test_address_without_the_ray_backend_is_a_usage_error(tmp_path, capsys):
 
 LISTENING = """
 import json, os, sys
-from synthgaze import distributed
-distributed.connect(None)
+from synthgaze.run import ray_cluster
+ray_cluster.connect(None)
 import ray, psutil  # psutil: Ray's own copy
 session = ray._private.worker._global_node.get_session_dir_path()
 found = []
@@ -168,7 +195,7 @@ for p in psutil.process_iter(["cmdline"]):
         pass
 print(json.dumps({"gcs": ray.get_runtime_context().gcs_address, "listening": found,
                   "env": os.environ.get("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")}))
-distributed.disconnect()
+ray_cluster.disconnect()
 """
 
 

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from synthgaze.config import load_scene_spec
-from synthgaze.room import FLOOR_PATTERNS, WALL_PATTERNS, build_room
+from synthgaze.scenes.room import FLOOR_PATTERNS, WALL_PATTERNS, build_room
+from synthgaze.scenes.spec import load_scene_spec
 
 W, D, H = 4.0, 5.0, 2.7
 

@@ -15,8 +15,10 @@ import pytest
 
 from gfie import annotations as gfie_annotations
 from gfie import extras, frame_files, layout
-from synthgaze import runner
-from synthgaze.options import GeneratorConfig
+from synthgaze.make import maker as make_maker
+from synthgaze.run import local, scheduling
+from synthgaze.run.settings import GeneratorConfig
+from synthgaze.scenes import spec
 from synthgaze.seeding import SPLITS, split_schedule
 from tests.conftest import TINY_ARGS, hash_tree, make_tiny
 
@@ -30,14 +32,14 @@ def _frame_files(hashes: dict[str, str]) -> dict[str, str]:
 def test_every_split_sees_every_family():
     names = ["a", "b", "c"]
     slots = split_schedule(5000)
-    seen = {s: {runner.spec_name_for(x, names) for x in slots if x.split == s} for s in SPLITS}
+    seen = {s: {spec.spec_name_for(x, names) for x in slots if x.split == s} for s in SPLITS}
     assert seen == {s: set(names) for s in SPLITS}
-    first = {s: runner.spec_name_for(next(x for x in slots if x.split == s), names) for s in SPLITS}
+    first = {s: spec.spec_name_for(next(x for x in slots if x.split == s), names) for s in SPLITS}
     assert first == {"train": "a", "valid": "b", "test": "c"}
     # Frames of one layout always share its family.
     by_scene = {}
     for x in slots:
-        by_scene.setdefault(x.scene_id, set()).add(runner.spec_name_for(x, names))
+        by_scene.setdefault(x.scene_id, set()).add(spec.spec_name_for(x, names))
     assert all(len(v) == 1 for v in by_scene.values())
 
 
@@ -110,7 +112,9 @@ def test_resume_after_sigkill_is_byte_identical(tmp_path, tiny_dataset, tiny_has
 
 
 def test_resampling_on_failed_checks_is_deterministic(tmp_path, monkeypatch):
-    from synthgaze import labels
+    from synthgaze.make import labels
+    from synthgaze.make import maker as make_maker
+    from synthgaze.scenes import spec
 
     calls = []
 
@@ -122,9 +126,9 @@ def test_resampling_on_failed_checks_is_deterministic(tmp_path, monkeypatch):
 
     monkeypatch.setattr(labels, "check_frame", fail_first_attempt_of_frame_2)
     config = GeneratorConfig(n=4, out=tmp_path / "d", workers=1, persons=(1, 2), width=160, height=90)
-    specs = runner.resolve_specs("all")
+    specs = spec.resolve_specs("all")
     slots = split_schedule(4)
-    with runner.FrameMaker(config, specs) as maker:
+    with make_maker.FrameMaker(config, specs) as maker:
         made = maker.make(slots[2])
         assert made.attempt == 1 and made.rejections == [["synthetic failure"]]
         assert made.labels.extras["attempt"] == 1
@@ -133,14 +137,14 @@ def test_resampling_on_failed_checks_is_deterministic(tmp_path, monkeypatch):
 
     monkeypatch.setattr(labels, "check_frame", lambda frame, result, lab: ["head box empty"])
     config = GeneratorConfig(n=4, out=tmp_path / "e", workers=1, width=160, height=90, max_attempts=3)
-    with runner.FrameMaker(config, specs) as maker, pytest.raises(runner.GenerationError) as e:
+    with make_maker.FrameMaker(config, specs) as maker, pytest.raises(make_maker.GenerationError) as e:
         maker.make(slots[0])
     assert "3 attempts" in str(e.value) and "head box empty" in str(e.value)
 
 
 def test_layout_chunks_keep_layouts_together_and_shrink():
     slots = split_schedule(200)  # frames_per_scene 25: 8 layouts of 25 or fewer frames
-    chunks = list(runner.layout_chunks(slots, 2))
+    chunks = list(scheduling.layout_chunks(slots, 2))
     assert sorted(s.index for c in chunks for s in c) == list(range(200))  # every slot once
     assert all(len({(s.split, s.scene_id) for s in c}) == 1 for c in chunks)  # one layout each
     # A chunk is at most a quarter (2 workers) of what was left: 200 -> 25 (a whole layout), ...
@@ -149,21 +153,21 @@ def test_layout_chunks_keep_layouts_together_and_shrink():
         assert len(c) <= -(-left // 4)
         left -= len(c)
     assert len(chunks[0]) == 25 and len(chunks[-1]) == 1
-    assert [len(c) for c in runner.layout_chunks(slots[:3], 1)] == [2, 1]  # one layout (train 0): 3 -> 2, 1
+    assert [len(c) for c in scheduling.layout_chunks(slots[:3], 1)] == [2, 1]  # one layout (train 0): 3 -> 2, 1
 
 
 def test_short_runs_spawn_fewer_workers():
-    assert runner.POOL_FRAMES_PER_WORKER == 16
-    assert [runner.processes_for(n, 2) for n in (1, 2, 15, 16, 40, 5000)] == [1, 1, 1, 2, 2, 2]
-    assert [runner.processes_for(n, 8) for n in (15, 16, 47, 48, 5000)] == [1, 2, 3, 4, 8]
-    assert runner.processes_for(100, 1) == 1
+    assert local.POOL_FRAMES_PER_WORKER == 16
+    assert [local.processes_for(n, 2) for n in (1, 2, 15, 16, 40, 5000)] == [1, 1, 1, 2, 2, 2]
+    assert [local.processes_for(n, 8) for n in (15, 16, 47, 48, 5000)] == [1, 2, 3, 4, 8]
+    assert local.processes_for(100, 1) == 1
 
 
 def test_llvmpipe_threads_never_oversubscribe():
-    assert runner.llvmpipe_threads(1, cores=2) == 2
-    assert runner.llvmpipe_threads(2, cores=2) == 1
-    assert runner.llvmpipe_threads(3, cores=2) == 1
-    assert runner.llvmpipe_threads(4, cores=16) == 4
+    assert local.llvmpipe_threads(1, cores=2) == 2
+    assert local.llvmpipe_threads(2, cores=2) == 1
+    assert local.llvmpipe_threads(3, cores=2) == 1
+    assert local.llvmpipe_threads(4, cores=16) == 4
 
 
 def test_same_frame_same_pixels_every_time(tmp_path):
@@ -172,9 +176,9 @@ def test_same_frame_same_pixels_every_time(tmp_path):
     import hashlib
 
     config = GeneratorConfig(n=1, out=tmp_path, workers=1, persons=(1, 3))  # 640x360: enough pixels to tell
-    specs = runner.resolve_specs("all")
+    specs = spec.resolve_specs("all")
     slots = split_schedule(7)
-    with runner.FrameMaker(config, specs) as maker:
+    with make_maker.FrameMaker(config, specs) as maker:
         frame = maker.make(slots[0]).frame
         maker.make(slots[6])  # another frame in between
         digests = {hashlib.sha256(maker.renderer.render(frame).rgb.tobytes()).hexdigest() for _ in range(8)}
@@ -200,7 +204,7 @@ def test_workers_ignore_ctrl_c_from_their_first_moment(ctrl_c_delivered):
         queue = ctx.Queue()
         proc = ctx.Process(target=_sigint_handler, args=(queue,))
         if ignored:
-            with runner._sigint_ignored():
+            with local._sigint_ignored():
                 proc.start()
         else:
             proc.start()
@@ -212,7 +216,7 @@ def test_workers_ignore_ctrl_c_from_their_first_moment(ctrl_c_delivered):
 
 def test_deferred_signals_wait_for_a_safe_point(ctrl_c_delivered):
     """Ctrl-C inside the frame loop is only recorded, and raised where check() is called."""
-    with runner.DeferredSignals() as signals:
+    with scheduling.DeferredSignals() as signals:
         signal.raise_signal(signal.SIGINT)
         reached = True  # no KeyboardInterrupt here
         with pytest.raises(KeyboardInterrupt):
@@ -220,7 +224,7 @@ def test_deferred_signals_wait_for_a_safe_point(ctrl_c_delivered):
         signals.check()  # handled once
     assert reached
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    with pytest.raises(KeyboardInterrupt), runner.DeferredSignals():
+    with pytest.raises(KeyboardInterrupt), scheduling.DeferredSignals():
         signal.raise_signal(signal.SIGINT)  # not checked before the end: raised on leaving
 
 
@@ -246,7 +250,7 @@ def test_produce_many_stops_between_frames_with_every_made_frame_written(stop_af
             return True
         return None
 
-    with runner.FrameMaker(_tiny_config(out), runner.resolve_specs("all")) as maker:
+    with make_maker.FrameMaker(_tiny_config(out), spec.resolve_specs("all")) as maker:
         if how == "raise":
             with pytest.raises(KeyboardInterrupt):
                 list(maker.produce_many(slots, between=between))
@@ -267,8 +271,8 @@ def test_a_worker_stops_its_chunk_when_asked(tmp_path, monkeypatch):
     import multiprocessing as mp
 
     stop = mp.get_context("spawn").Event()
-    with runner.FrameMaker(_tiny_config(tmp_path / "d"), runner.resolve_specs("all")) as maker:
-        monkeypatch.setattr(runner, "_worker", {"maker": maker, "stop": stop})  # as _init_worker leaves it
+    with make_maker.FrameMaker(_tiny_config(tmp_path / "d"), spec.resolve_specs("all")) as maker:
+        monkeypatch.setattr(local, "_worker", {"maker": maker, "stop": stop})  # as _init_worker leaves it
         made = []
         real = maker.make
 
@@ -279,6 +283,6 @@ def test_a_worker_stops_its_chunk_when_asked(tmp_path, monkeypatch):
             return real(slot)
 
         maker.make = make
-        assert [o.index for o in runner._work(split_schedule(40)[:6])] == [0, 1]
-        assert made == [0, 1] and runner._work(split_schedule(40)[6:8]) == []
+        assert [o.index for o in local._work(split_schedule(40)[:6])] == [0, 1]
+        assert made == [0, 1] and local._work(split_schedule(40)[6:8]) == []
     assert len(layout.scan_frames(tmp_path / "d")) == 2

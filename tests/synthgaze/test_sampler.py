@@ -12,12 +12,12 @@ import trimesh
 
 from gfie.camera import Intrinsics, project, world_to_camera
 from gfie.skeleton import COCO17
-from synthgaze import sampler as S
-from synthgaze.config import load_scene_spec, parse_scene_spec, scene_names
-from synthgaze.frame import Frame
-from synthgaze.kinematics import PARTS
-from synthgaze.layout import IMAGE_MARGIN_PX, MIN_EYE_DEPTH, scene_layout
-from synthgaze.occlusion import Occluder, OccluderSet
+from synthgaze.make import sampler
+from synthgaze.people.kinematics import PARTS
+from synthgaze.scenes.frame import Frame
+from synthgaze.scenes.layout import IMAGE_MARGIN_PX, MIN_EYE_DEPTH, scene_layout
+from synthgaze.scenes.occlusion import Occluder, OccluderSet
+from synthgaze.scenes.spec import load_scene_spec, parse_scene_spec, scene_names
 from synthgaze.seeding import SPLITS, Slot, split_schedule
 
 K = Intrinsics.kinect(640, 360)
@@ -35,7 +35,7 @@ def frames() -> list[tuple[str, Frame]]:
     for fam_i, name in enumerate(scene_names()):
         spec = load_scene_spec(name)
         for j, slot in enumerate(split_schedule(60, frames_per_scene=5)[fam_i::5][:12]):
-            out.append((name, S.sample_frame(spec, slot, SEED, j % 2, (1, 3), K)))
+            out.append((name, sampler.sample_frame(spec, slot, SEED, j % 2, (1, 3), K)))
     return out
 
 
@@ -55,15 +55,15 @@ def _frame_arrays(f: Frame) -> list[np.ndarray]:
 
 def test_same_arguments_give_an_identical_frame() -> None:
     spec = load_scene_spec("office")
-    a = S.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 0, (1, 3), K)
+    a = sampler.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 0, (1, 3), K)
     scene_layout.cache_clear()  # rebuilt from scratch: still identical
-    b = S.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 0, (1, 3), K)
+    b = sampler.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 0, (1, 3), K)
     assert json.dumps(a.factors, sort_keys=True) == json.dumps(b.factors, sort_keys=True)
     assert [o.name for o in a.objects] == [o.name for o in b.objects]
     assert [p.factors for p in a.persons] == [p.factors for p in b.persons]
     for x, y in zip(_frame_arrays(a), _frame_arrays(b), strict=True):
         assert np.array_equal(x, y)
-    c = S.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 1, (1, 3), K)  # another attempt
+    c = sampler.sample_frame(spec, _slot(5, scene_id=3, frame_id=5), SEED, 1, (1, 3), K)  # another attempt
     assert c.factors["attempt"] == 1 and a.factors["attempt"] == 0
     assert not np.array_equal(a.persons[0].joints, c.persons[0].joints)
 
@@ -131,7 +131,7 @@ def test_every_target_is_valid(frames: list[tuple[str, Frame]]) -> None:
             dist = np.linalg.norm(person.target - person.eye)
             assert np.allclose(person.gaze, (person.target - person.eye) / dist, atol=1e-12), where
             near = person.factors["target_kind"] == "held" or person.activity == "touching"
-            assert dist >= (S.MIN_HELD_DISTANCE if near else S.MIN_TARGET_DISTANCE), where
+            assert dist >= (sampler.MIN_HELD_DISTANCE if near else sampler.MIN_TARGET_DISTANCE), where
 
 
 def test_every_person_is_valid(frames: list[tuple[str, Frame]]) -> None:
@@ -157,7 +157,7 @@ def test_every_person_is_valid(frames: list[tuple[str, Frame]]) -> None:
             assert np.allclose(np.min(person.head_points, 0), lo, atol=0.02)
         for i in range(len(roots)):
             for j in range(i):
-                assert np.linalg.norm(roots[i] - roots[j]) >= 2 * S.PERSON_RADIUS, f"{name} frame {f.index}"
+                assert np.linalg.norm(roots[i] - roots[j]) >= 2 * sampler.PERSON_RADIUS, f"{name} frame {f.index}"
 
 
 def test_frame_contents(frames: list[tuple[str, Frame]]) -> None:
@@ -202,7 +202,7 @@ def test_every_builtin_spec_samples_at_a_small_size(name: str) -> None:
     small = Intrinsics.kinect(160, 90)
     spec = load_scene_spec(name)
     for i, slot in enumerate(split_schedule(12, frames_per_scene=4)[:6]):
-        f = S.sample_frame(spec, slot, SEED, 0, (1, 2), small)
+        f = sampler.sample_frame(spec, slot, SEED, 0, (1, 2), small)
         assert 1 <= len(f.persons) <= 2 and f.camera.intrinsics == small
 
 
@@ -212,9 +212,9 @@ def test_every_builtin_spec_samples_at_a_small_size(name: str) -> None:
 def test_bad_arguments() -> None:
     spec = load_scene_spec("office")
     with pytest.raises(ValueError, match="persons must be"):
-        S.sample_frame(spec, _slot(0), SEED, 0, (0, 2), K)
+        sampler.sample_frame(spec, _slot(0), SEED, 0, (0, 2), K)
     with pytest.raises(ValueError, match="pool"):
-        S.sample_frame(
+        sampler.sample_frame(
             dataclasses.replace(spec, persons=dataclasses.replace(spec.persons, pool_size=(2, 1, 1))),
             _slot(0),
             SEED,
@@ -223,7 +223,7 @@ def test_bad_arguments() -> None:
             K,
         )
     with pytest.raises(ValueError, match="attempt"):
-        S.sample_frame(spec, _slot(0), SEED, -1, (1, 1), K)
+        sampler.sample_frame(spec, _slot(0), SEED, -1, (1, 1), K)
 
 
 def test_impossible_scene_raises_sampling_error() -> None:
@@ -242,5 +242,5 @@ def test_impossible_scene_raises_sampling_error() -> None:
         "furniture": [{"kind": "cabinet", "count": 1, "where": ["back"]}],
     }
     spec = parse_scene_spec(doc, "impossible.yaml")
-    with pytest.raises(S.SamplingError, match=r"no valid placement.*most frequent rejections"):
-        S.sample_frame(spec, _slot(0), SEED, 0, (1, 1), K)
+    with pytest.raises(sampler.SamplingError, match=r"no valid placement.*most frequent rejections"):
+        sampler.sample_frame(spec, _slot(0), SEED, 0, (1, 1), K)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synthgaze import sensor
-from synthgaze.sensor import (
+from synthgaze.sensor import models
+from synthgaze.sensor.models import (
     DEPTH_NOISE_MODELS,
     KINECT_RANGE_M,
     detect_keypoints,
@@ -29,15 +29,15 @@ def flat(z: float, shape: tuple[int, int] = (120, 160)) -> np.ndarray:
 # ------------------------------------------------------------------------------- depth
 def test_standard_normal_has_the_normal_statistics() -> None:
     g = rng(11)
-    x = sensor.standard_normal(g, (400, 1000)).astype(np.float64)
+    x = models.standard_normal(g, (400, 1000)).astype(np.float64)
     assert x.shape == (400, 1000)
     se = 1 / np.sqrt(x.size)
     assert abs(x.mean()) < 4 * se and abs(x.std() - 1) < 4 * se * np.sqrt(0.5)
     assert abs(np.mean(x**4) - 3.0) < 0.05  # kurtosis of a normal
     assert np.mean(np.abs(x) < 1) == pytest.approx(0.6827, abs=0.003)
     assert np.mean(np.abs(x) < 2) == pytest.approx(0.9545, abs=0.002)
-    table = sensor._normal_table()
-    assert table.shape == (sensor.NORMAL_LEVELS,) and np.all(np.diff(table) > 0)
+    table = models._normal_table()
+    assert table.shape == (models.NORMAL_LEVELS,) and np.all(np.diff(table) > 0)
     np.testing.assert_array_equal(table, -table[::-1])  # symmetric
     assert float(np.mean(table.astype(np.float64) ** 2)) == pytest.approx(1.0, abs=1e-6)
     assert 4.3 < table.max() < 4.35  # the tails are cut at the last bin's centre (p = 1 - 2**-17)
@@ -45,10 +45,10 @@ def test_standard_normal_has_the_normal_statistics() -> None:
 
 def test_standard_normal_draws_a_quarter_word_per_value() -> None:
     a, b = rng(12), rng(12)
-    x = sensor.standard_normal(a, (7, 3))  # 21 values: 6 raw 64-bit words
+    x = models.standard_normal(a, (7, 3))  # 21 values: 6 raw 64-bit words
     b.bit_generator.random_raw(6)
     assert a.bit_generator.state == b.bit_generator.state
-    np.testing.assert_array_equal(x, sensor.standard_normal(rng(12), (7, 3)))
+    np.testing.assert_array_equal(x, models.standard_normal(rng(12), (7, 3)))
     assert x.dtype == np.float32
 
 
@@ -73,7 +73,7 @@ def test_the_model_table_drives_the_cli_and_the_config(monkeypatch: pytest.Monke
     # simulate_depth, and --help describes it; names not in the table are refused by all three.
     from gfie.errors import ConfigError
     from synthgaze import cli
-    from synthgaze.options import GeneratorConfig
+    from synthgaze.run.settings import GeneratorConfig
 
     def flat_metre(depth: np.ndarray, rgb: np.ndarray, r: np.random.Generator) -> np.ndarray:
         return np.ones(depth.shape, dtype=np.float32)
@@ -82,7 +82,7 @@ def test_the_model_table_drives_the_cli_and_the_config(monkeypatch: pytest.Monke
         cli.build_generate_parser().parse_args(["--n", "1", "--depth-noise", "flat"])
     with pytest.raises(ConfigError, match="unknown depth noise model 'flat'"):
         GeneratorConfig(n=1, depth_noise="flat").validate()
-    monkeypatch.setitem(sensor.DEPTH_MODELS, "flat", sensor.DepthModel("every pixel 1 m away", flat_metre))
+    monkeypatch.setitem(models.DEPTH_MODELS, "flat", models.DepthModel("every pixel 1 m away", flat_metre))
     parser = cli.build_generate_parser("generate.py")
     assert parser.parse_args(["--n", "1", "--depth-noise", "flat"]).depth_noise == "flat"
     assert "flat: every pixel 1 m away" in " ".join(parser.format_help().split())
@@ -132,7 +132,7 @@ def test_depth_edges_become_holes_or_flying_pixels() -> None:
     # The two columns beside the step are edge pixels (3x3 spread above 5 cm), give or take
     # the pixel shift: 80 % become holes, the rest a mix of the two depths.
     band = out[5:-5, 79:81]
-    assert np.isnan(band).mean() == pytest.approx(sensor.KINECT_EDGE_DROP_PROB, abs=0.1)
+    assert np.isnan(band).mean() == pytest.approx(models.KINECT_EDGE_DROP_PROB, abs=0.1)
     flying = out[5:-5, 77:83][np.isfinite(out[5:-5, 77:83])]
     assert flying.min() > 1.5 - 0.01 and flying.max() < 3.0 + 0.02
     assert np.any((flying > 1.6) & (flying < 2.9))  # some in between: flying pixels
@@ -177,14 +177,14 @@ def test_dark_surfaces_drop_out() -> None:
     out = simulate_depth(flat(2.0), rgb, "kinect", rng(5))
     assert np.isnan(out[2:-2, 2:38]).all()
     frac = np.isnan(out[2:-2, 42:78]).mean()
-    expected = (sensor.KINECT_DARK_LUMA - 14) / (sensor.KINECT_DARK_LUMA - sensor.KINECT_BLACK_LUMA)
+    expected = (models.KINECT_DARK_LUMA - 14) / (models.KINECT_DARK_LUMA - models.KINECT_BLACK_LUMA)
     assert frac == pytest.approx(expected, abs=0.05)
     assert np.isfinite(out[2:-2, 82:158]).all()
 
 
 def test_pixel_shift_moves_few_pixels_by_one() -> None:
     d = np.arange(200 * 300, dtype=np.float64).reshape(200, 300)
-    out = sensor._pixel_shift(d, rng(6))
+    out = models._pixel_shift(d, rng(6))
     moved = out != d
     p = 2 * 0.02275  # P(|N(0, 0.25)| > 0.5) per axis
     assert moved.mean() == pytest.approx(1 - (1 - p) ** 2, abs=0.01)
@@ -280,11 +280,11 @@ def test_keypoint_statistics() -> None:
     # sigma * scale * sqrt(2 ln 2) (gross errors and swaps are rare).
     for j in (0, 5, 11):
         e = errs[~miss[:, j], j]
-        expected = sensor.COCO_SIGMAS[j] * scale * np.sqrt(2 * np.log(2))
+        expected = models.COCO_SIGMAS[j] * scale * np.sqrt(2 * np.log(2))
         assert np.median(e) == pytest.approx(expected, rel=0.2)
     vis_e = np.nanmedian(errs[:, vis == 2])
-    occ_e = np.nanmedian(errs[:, vis == 1] / sensor.COCO_SIGMAS[vis == 1])
-    assert occ_e > 2.0 * np.nanmedian(errs[:, vis == 2] / sensor.COCO_SIGMAS[vis == 2])
+    occ_e = np.nanmedian(errs[:, vis == 1] / models.COCO_SIGMAS[vis == 1])
+    assert occ_e > 2.0 * np.nanmedian(errs[:, vis == 2] / models.COCO_SIGMAS[vis == 2])
     assert vis_e > 0
     # Misses: rare when visible, common when occluded, the rule outside (tolerances ~4 sigma).
     assert miss[:, vis == 2].mean() == pytest.approx(0.02, abs=0.01)
@@ -293,7 +293,7 @@ def test_keypoint_statistics() -> None:
     # Confidence: falls with visibility and with the error.
     c_vis, c_occ = confs[:, vis == 2][~miss[:, vis == 2]], confs[:, vis == 1][~miss[:, vis == 1]]
     assert c_vis.mean() > c_occ.mean() + 0.2
-    e_v = errs[:, vis == 2][~miss[:, vis == 2]] / np.tile(sensor.COCO_SIGMAS[vis == 2], (600, 1))[
+    e_v = errs[:, vis == 2][~miss[:, vis == 2]] / np.tile(models.COCO_SIGMAS[vis == 2], (600, 1))[
         ~miss[:, vis == 2]]
     assert np.corrcoef(e_v, c_vis)[0, 1] < -0.3
 

@@ -14,8 +14,8 @@ from gfie import atomic, errors, frame_files, layout, manifest, readers
 from gfie import depth as gfie_depth
 from gfie import extras as gfie_extras
 from gfie.layout import FORMAT_VERSION
-from synthgaze import writer
-from synthgaze.options import GeneratorConfig
+from synthgaze.run import output
+from synthgaze.run.settings import GeneratorConfig
 from synthgaze.seeding import SPLITS
 
 
@@ -104,7 +104,7 @@ def test_atomic_write_leaves_no_partial_file(tmp_path, monkeypatch):
     def boom(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(writer.os, "replace", boom)
+    monkeypatch.setattr(output.os, "replace", boom)
     with pytest.raises(OSError, match="disk full"):
         atomic.atomic_write(target, b"new")
     assert target.read_bytes() == b"old"
@@ -201,16 +201,16 @@ def _identity(**kw) -> dict:
 
 def test_plan_output_modes_and_refusals(tmp_path):
     ident = _identity()
-    assert writer.plan_output(tmp_path / "new" / "sub", ident, False).mode == "new"
-    assert writer.plan_output(tmp_path, ident, False).mode == "new"  # empty folder
+    assert output.plan_output(tmp_path / "new" / "sub", ident, False).mode == "new"
+    assert output.plan_output(tmp_path, ident, False).mode == "new"  # empty folder
     manifest.write_manifest(tmp_path, ident, np.ones(4), {"numpy": "1"}, None)
-    plan = writer.plan_output(tmp_path, ident, False)
+    plan = output.plan_output(tmp_path, ident, False)
     assert plan.mode == "resume" and plan.stored_versions == {"numpy": "1"}
     other = _identity(seed=7, width=320, height=180)
     with pytest.raises(errors.OutputError) as e:
-        writer.plan_output(tmp_path, other, False)
+        output.plan_output(tmp_path, other, False)
     assert "seed 0 (this run: 7)" in str(e.value) and "resolution 640x360 (this run: 320x180)" in str(e.value)
-    assert writer.plan_output(tmp_path, other, True).mode == "overwrite"
+    assert output.plan_output(tmp_path, other, True).mode == "overwrite"
     # n and workers are not part of the identity.
     small, big = GeneratorConfig(n=5, workers=1), GeneratorConfig(n=50, workers=2, gl="egl")
     assert small.identity({"a": 1}) == big.identity({"a": 1})
@@ -218,14 +218,14 @@ def test_plan_output_modes_and_refusals(tmp_path):
     f = tmp_path / "file.txt"
     f.write_text("x")
     with pytest.raises(errors.OutputError, match="is a file"):
-        writer.plan_output(f, ident, True)
+        output.plan_output(f, ident, True)
     with pytest.raises(errors.OutputError, match="is a file"):
-        writer.plan_output(f / "sub", ident, False)
+        output.plan_output(f / "sub", ident, False)
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "rgb").mkdir()
     with pytest.raises(errors.OutputError, match="no synthgaze dataset"):
-        writer.plan_output(foreign, ident, True)  # never deleted, even with overwrite
+        output.plan_output(foreign, ident, True)  # never deleted, even with overwrite
 
 
 def test_overwrite_replaces_a_dataset_whose_manifest_is_corrupt(tmp_path):
@@ -239,21 +239,21 @@ def test_overwrite_replaces_a_dataset_whose_manifest_is_corrupt(tmp_path):
     (out / ".manifest.json.77.tmp").write_bytes(b"")
     (out / "manifest.json").write_bytes(b'{"generator": "synth')  # a truncated manifest
     with pytest.raises(errors.OutputError, match="not a readable synthgaze manifest .*pass --overwrite"):
-        writer.plan_output(out, ident, False)
-    assert writer.plan_output(out, ident, True).mode == "overwrite"
+        output.plan_output(out, ident, False)
+    assert output.plan_output(out, ident, True).mode == "overwrite"
     (out / "thesis.tex").write_text("mine")
     for overwrite in (False, True):
         with pytest.raises(errors.OutputError, match="holds 'thesis.tex', which synthgaze does not write; "
                                                       "choose another --out") as e:
-            writer.plan_output(out, ident, overwrite)
+            output.plan_output(out, ident, overwrite)
         assert "--overwrite" not in str(e.value)
 
 
 def test_lock_refuses_a_second_writer(tmp_path):
-    with writer.locked(tmp_path):
+    with output.locked(tmp_path):
         assert (tmp_path / layout.LOCK_FILE).exists()
         if os.name == "posix":
-            with pytest.raises(errors.OutputError, match="another synthgaze run"), writer.locked(tmp_path):
+            with pytest.raises(errors.OutputError, match="another synthgaze run"), output.locked(tmp_path):
                 pass
     assert not (tmp_path / layout.LOCK_FILE).exists()
 

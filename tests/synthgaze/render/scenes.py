@@ -7,8 +7,8 @@ import numpy as np
 import trimesh
 
 from gfie.camera import Intrinsics
-from synthgaze.frame import Camera, Frame, Light, Person, SceneObject
 from synthgaze.render import linear_to_srgb, srgb_to_linear, tone_map
+from synthgaze.scenes.frame import Camera, Frame, Light, Person, SceneObject
 
 W, H = 64, 48
 # Non-integer principal point: a half-pixel convention error shows up at once.

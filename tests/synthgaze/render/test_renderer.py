@@ -11,8 +11,8 @@ import trimesh
 
 from gfie.camera import Intrinsics, look_at, project, world_to_camera
 from synthgaze import render
-from synthgaze.frame import Light
 from synthgaze.render import Renderer, RenderResult
+from synthgaze.scenes.frame import Light
 from tests.synthgaze.render.scenes import H, K, W, camera_plane, make_frame, obj, quad, ray_dirs
 
 

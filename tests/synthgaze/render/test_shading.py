@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from synthgaze import render
-from synthgaze.frame import Light
 from synthgaze.render import Renderer, frame_exposure, linear_to_srgb, srgb_to_linear, tone_map
+from synthgaze.scenes.frame import Light
 from tests.synthgaze.render.scenes import (
     H,
     K,

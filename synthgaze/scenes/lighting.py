@@ -4,7 +4,7 @@ A layout draws its lights once from the scene generator (:func:`layout_lights`);
 frame of the scene jitters their intensities, colour temperatures and the point lights'
 positions a little (:func:`frame_lights`). Light intensities mean what they mean to
 pyrender (the renderer keeps that meaning, see :mod:`synthgaze.render`); colours are
-linear RGB from a colour temperature (:func:`synthgaze.colors.kelvin_to_rgb`).
+linear RGB from a colour temperature (:func:`synthgaze.scenes.colors.kelvin_to_rgb`).
 World frame: metres, z up; the room spans ``[0, W] x [0, D] x [0, Hc]``.
 """
 
@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from synthgaze.colors import kelvin_to_rgb
-from synthgaze.frame import Light
-from synthgaze.placement import uniform_in
+from synthgaze.scenes.colors import kelvin_to_rgb
+from synthgaze.scenes.frame import Light
+from synthgaze.scenes.placement import uniform_in
 
 if TYPE_CHECKING:
-    from synthgaze.config import LightingSpec
+    from synthgaze.scenes.spec import LightingSpec
 
 
 @dataclass(frozen=True)

@@ -41,11 +41,8 @@ from typing import Any
 import numpy as np
 
 from gfie.camera import Intrinsics, project, world_to_camera
-from synthgaze import behaviour
-from synthgaze.colors import draw_color
-from synthgaze.config import SceneSpec
-from synthgaze.frame import Frame, Person, SceneObject
-from synthgaze.kinematics import (
+from synthgaze.people import behaviour
+from synthgaze.people.kinematics import (
     JOINT_INDEX,
     Pose,
     chain_transform,
@@ -54,7 +51,10 @@ from synthgaze.kinematics import (
     head_point,
     posed_parts,
 )
-from synthgaze.layout import (
+from synthgaze.people.mannequin import Mannequin, mannequin_for
+from synthgaze.scenes.colors import draw_color
+from synthgaze.scenes.frame import Frame, Person, SceneObject
+from synthgaze.scenes.layout import (
     IMAGE_MARGIN_PX,
     MAX_TARGET_CAMERA_DEPTH,
     MIN_EYE_DEPTH,
@@ -62,10 +62,9 @@ from synthgaze.layout import (
     Seat,
     scene_layout,
 )
-from synthgaze.lighting import frame_lights
-from synthgaze.mannequin import Mannequin, mannequin_for
-from synthgaze.meshes import to_trimesh
-from synthgaze.occlusion import (
+from synthgaze.scenes.lighting import frame_lights
+from synthgaze.scenes.meshes import to_trimesh
+from synthgaze.scenes.occlusion import (
     EPS_SEGMENT,
     PIXEL_RAY_EPS,
     Occluder,
@@ -76,7 +75,7 @@ from synthgaze.occlusion import (
     pixel_center_points,
     segment_distance,
 )
-from synthgaze.placement import (
+from synthgaze.scenes.placement import (
     LayoutItem,
     circle_rect_distance,
     draw_weighted,
@@ -85,7 +84,9 @@ from synthgaze.placement import (
     plan_dir,
     yaw_transform,
 )
-from synthgaze.props import PROP_KINDS, build_chair, held_kinds
+from synthgaze.scenes.prop_builders import build_chair
+from synthgaze.scenes.props import PROP_KINDS, held_kinds
+from synthgaze.scenes.spec import SceneSpec
 from synthgaze.seeding import Slot, frame_rng, identity_pool
 
 __all__ = [

@@ -1,11 +1,11 @@
 """Frames made on a Ray cluster (``generate.py --backend ray``): the same chunks, frame makers
 and durable writes as the local pool, scheduled as Ray tasks.
 
-The parent (:func:`synthgaze.runner.run`) keeps everything but the making of frames: the
+The parent (:func:`synthgaze.run.runner.run`) keeps everything but the making of frames: the
 lock, the verification of the frames it keeps, the aggregates and the summary. This module
-hands the chunks of :func:`synthgaze.runner.layout_chunks` to Ray tasks
+hands the chunks of :func:`synthgaze.run.scheduling.layout_chunks` to Ray tasks
 (:func:`produce_frames`); each task runs in a Ray worker process that keeps one
-:class:`~synthgaze.runner.FrameMaker` (one OpenGL context, ``LP_NUM_THREADS`` set so that
+:class:`~synthgaze.make.maker.FrameMaker` (one OpenGL context, ``LP_NUM_THREADS`` set so that
 the node's tasks x llvmpipe threads do not exceed its cores) from task to task, makes and
 writes its chunk's frames into ``--out`` (a path every node sees: a shared filesystem on a
 cluster) exactly as a local worker does, and returns their outcomes. A frame's files depend
@@ -15,7 +15,7 @@ whatever the cluster's size.
 A task whose worker process or node dies is retried by Ray (:data:`MAX_RETRIES`); the files
 of its frames are renamed into place whole, so the retry rewrites the frames it finds with
 the same bytes, and the temporaries a killed process left are removed once every task has
-finished. A frame that cannot be made (:class:`~synthgaze.runner.GenerationError`) is not
+finished. A frame that cannot be made (:class:`~synthgaze.make.maker.GenerationError`) is not
 retried. Ray is an optional extra: ``pip install 'synthgaze[ray]'``.
 """
 
@@ -31,7 +31,10 @@ from pathlib import Path
 from typing import Any
 
 from gfie.errors import ConfigError
-from synthgaze.options import GeneratorConfig, available_cores
+from gfie.frame_files import remove_stale_temporaries
+from synthgaze.make.maker import FrameMaker, GenerationError
+from synthgaze.run.scheduling import DeferredSignals, layout_chunks
+from synthgaze.run.settings import GeneratorConfig, available_cores
 from synthgaze.seeding import Slot
 
 log = logging.getLogger(__name__)
@@ -41,7 +44,6 @@ MAX_RETRIES = 3  # retries of a task whose worker process or node died (Ray's ma
 HEAD_PROBE_SECONDS = 10.0  # how long a HOST:PORT head may take to accept a connection
 TASKS_PER_WORKER = 2  # chunks in flight per concurrent task slot, so that no slot waits for work
 POLL_SECONDS = 0.2  # the longest a Ctrl-C waits to be handled
-DIE_AFTER: tuple[int, str] | None = None  # tests only: produce_frames' default die_after
 
 
 def import_ray() -> Any:
@@ -170,8 +172,6 @@ def _node_lp_threads() -> int:
 
 def _maker_for(config: GeneratorConfig, specs: dict[str, Any]) -> Any:
     """This process's FrameMaker for ``config`` (made on its first task, kept for the next)."""
-    from synthgaze.runner import FrameMaker
-
     key = json.dumps([config.identity(specs), str(config.out), config.gl], sort_keys=True)
     if _maker.get("key") != key:
         if "maker" in _maker:
@@ -186,55 +186,34 @@ def _maker_for(config: GeneratorConfig, specs: dict[str, Any]) -> Any:
     return _maker["maker"]
 
 
-def _claim(marker: str) -> bool:
-    """Create ``marker``; False if it exists already (so a test's fault strikes once)."""
-    try:
-        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-    except FileExistsError:
-        return False
-    return True
-
-
-def _chunk_task(config: GeneratorConfig, specs: dict[str, Any], chunk: list[Slot],
-                die_after: tuple[int, str] | None = None) -> list[Any]:
+def _chunk_task(config: GeneratorConfig, specs: dict[str, Any], chunk: list[Slot]) -> list[Any]:
     """A Ray task: make and write (durably) the frames of ``chunk``; their FrameOutcomes, in order.
-
-    die_after: ``(k, marker)``, for tests: the first task that creates the file ``marker``
-    ends its process (as a kill would) once ``k`` of its frames are written."""
-    outcomes = []
-    for outcome in _maker_for(config, specs).produce_many(chunk):
-        outcomes.append(outcome)
-        if die_after is not None and len(outcomes) == die_after[0] and _claim(die_after[1]):
-            os._exit(1)
-    return outcomes
+    (:func:`produce_frames` looks this name up when it starts: the module-level seam where a
+    test puts a task of its own.)"""
+    return list(_maker_for(config, specs).produce_many(chunk))
 
 
 # --------------------------------------------------------------------------- the parent
 
 
 def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequence[Slot], *,
-                   max_retries: int | None = None,
-                   die_after: tuple[int, str] | None = None) -> Iterator[Any]:
-    """:func:`synthgaze.runner.produce_frames` on the Ray cluster this process is connected to
+                   max_retries: int | None = None) -> Iterator[Any]:
+    """:func:`synthgaze.run.backends.produce_frames` on the Ray cluster this process is connected to
     (:func:`connect`): yields each FrameOutcome (any order) once its chunk's task has returned.
 
-    Chunks (:func:`~synthgaze.runner.layout_chunks` for :func:`task_slots` tasks) are submitted
+    Chunks (:func:`~synthgaze.run.scheduling.layout_chunks` for :func:`task_slots` tasks) are submitted
     :data:`TASKS_PER_WORKER` per slot ahead. Ctrl-C and SIGTERM are handled between polls
-    (:class:`~synthgaze.runner.DeferredSignals`): the tasks not finished are cancelled (a task
+    (:class:`~synthgaze.run.scheduling.DeferredSignals`): the tasks not finished are cancelled (a task
     stops in the frame it is making, its writer threads finishing the frames made before), and
     the finished frames stay on disk. A task that raises re-raises its exception here; one whose
     worker died more than ``max_retries`` (default :data:`MAX_RETRIES`) times raises
-    GenerationError. die_after: see :func:`_chunk_task` (tests only; default :data:`DIE_AFTER`).
+    GenerationError.
     """
     import ray
-
-    from gfie import frame_files
-    from synthgaze.runner import DeferredSignals, GenerationError, layout_chunks
 
     if not slots:
         return
     max_retries = MAX_RETRIES if max_retries is None else max_retries
-    die_after = DIE_AFTER if die_after is None else die_after
     config = dataclasses.replace(config, out=Path(os.path.abspath(config.out)))  # the same on every node
     slots_at_once = task_slots(config, len(slots))
     queue = layout_chunks(slots, slots_at_once)
@@ -247,7 +226,7 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
             chunk = next(queue, None)
             while chunk is not None or pending:
                 while chunk is not None and len(pending) < TASKS_PER_WORKER * slots_at_once:
-                    pending[task.remote(config_ref, specs_ref, chunk, die_after)] = chunk
+                    pending[task.remote(config_ref, specs_ref, chunk)] = chunk
                     chunk = next(queue, None)
                 done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)
                 signals.check()
@@ -259,7 +238,7 @@ def produce_frames(config: GeneratorConfig, specs: dict[str, Any], slots: Sequen
             if pending:
                 _cancel(ray, list(pending))
     if finished:
-        stale = frame_files.remove_stale_temporaries(config.out)  # left by worker processes that died
+        stale = remove_stale_temporaries(config.out)  # left by worker processes that died
         if stale:
             log.info("removed %d temporary files left by Ray tasks that were retried", stale)
 

@@ -2,11 +2,11 @@
 
 A layout is drawn from ``scene_rng(seed, scene_id)`` only, in this order: the room's size,
 the camera's placement (a Kinect on a tripod near the front wall, tilted so that heads in
-the persons' area are in view), the room shell (:mod:`synthgaze.room`), the furniture and
-objects of the spec (:mod:`synthgaze.props`: each kind's record says how it is placed),
+the persons' area are in view), the room shell (:mod:`synthgaze.scenes.room`), the furniture and
+objects of the spec (:mod:`synthgaze.scenes.props`: each kind's record says how it is placed),
 the candidate gaze targets (points on target-candidate surfaces that the camera sees,
 inside the image and the depth sensor's range), and the base lights
-(:mod:`synthgaze.lighting`). :func:`scene_layout` caches layouts per process.
+(:mod:`synthgaze.scenes.lighting`). :func:`scene_layout` caches layouts per process.
 
 World frame: metres, z up, floor at z = 0; the room spans ``[0, width] x [0, depth]``;
 the camera stands near the front wall (y = 0) looking towards the back wall.
@@ -21,24 +21,25 @@ from typing import Any
 
 import numpy as np
 
-from gfie.camera import Intrinsics, look_at, project, world_to_camera
-from synthgaze.colors import bright_color, draw_color
-from synthgaze.config import ItemSpec, SceneSpec
-from synthgaze.frame import Camera, SceneObject
-from synthgaze.lighting import LayoutLights, layout_lights
-from synthgaze.occlusion import PIXEL_RAY_EPS, Occluder, OccluderSet, pixel_center_points
-from synthgaze.placement import (
+from gfie.camera import Intrinsics, project, world_to_camera
+from synthgaze.scenes.colors import bright_color, draw_color
+from synthgaze.scenes.frame import Camera, SceneObject
+from synthgaze.scenes.lighting import LayoutLights, layout_lights
+from synthgaze.scenes.occlusion import PIXEL_RAY_EPS, Occluder, OccluderSet, pixel_center_points
+from synthgaze.scenes.placement import (
     LayoutItem,
     circle_rect_distance,
     in_image,
     plan_dir,
     rect_of,
     rects_overlap,
-    uniform_in,
     yaw_transform,
 )
-from synthgaze.props import PROP_KINDS, Prop, build_chair
-from synthgaze.room import build_room
+from synthgaze.scenes.prop_builders import Prop, build_chair
+from synthgaze.scenes.props import PROP_KINDS
+from synthgaze.scenes.room import build_room
+from synthgaze.scenes.spec import ItemSpec, SceneSpec
+from synthgaze.scenes.viewpoint import Placement, place_camera
 from synthgaze.seeding import scene_rng
 
 log = logging.getLogger(__name__)
@@ -46,7 +47,7 @@ log = logging.getLogger(__name__)
 IMAGE_MARGIN_PX = 3.0  # eye, head box and target stay this far inside the image
 MIN_EYE_DEPTH = 0.5  # metres in front of the camera
 # Gaze targets lie within the depth sensor's range (Azure Kinect NFOV binned: 0.5-5.46 m,
-# synthgaze.sensor.KINECT_RANGE_M), with a margin for noise, so their depth is measurable.
+# synthgaze.sensor.models.KINECT_RANGE_M), with a margin for noise, so their depth is measurable.
 MAX_TARGET_CAMERA_DEPTH = 5.2
 MIN_FACING_COS = 0.25  # target surfaces face the camera at most ~75 degrees off (not grazing)
 
@@ -120,13 +121,6 @@ class Layout:
     def cam_pos(self) -> np.ndarray:
         """(3,) the camera's centre, world metres."""
         return self.camera.world_from_cam[:3, 3]
-
-
-def _camera_pose(pos: np.ndarray, yaw: float, tilt: float) -> np.ndarray:
-    """(4, 4) OpenCV camera-to-world pose at ``pos``, heading ``yaw``, pitched down by ``tilt`` (radians)."""
-    f = np.array([np.sin(yaw), np.cos(yaw), 0.0])
-    d = np.cos(tilt) * f + np.array([0.0, 0.0, -np.sin(tilt)])
-    return look_at(pos, pos + d)
 
 
 @dataclass
@@ -542,74 +536,7 @@ def _sample_candidates(
     )
 
 
-@dataclass(frozen=True)
-class _Placement:
-    """A layout's room size (W, D, Hc metres) and camera placement, as drawn: height (m), tilt
-    (deg, down), distance to the persons' area (m), yaw (rad), gap to the front wall (m), the
-    persons' area size (aw, ad metres) and centre (2,), forward plan direction fwd (2,), the
-    camera's centre cam (3,), pose (4, 4) and Camera, and the view tries it took."""
-
-    W: float
-    D: float
-    Hc: float
-    height: float
-    tilt: float
-    dist: float
-    yaw: float
-    gap: float
-    aw: float
-    ad: float
-    area_center: np.ndarray
-    fwd: np.ndarray
-    cam: np.ndarray
-    pose: np.ndarray
-    camera: Camera
-    view_tries: int
-
-
-def _place_camera(spec: SceneSpec, rng: np.random.Generator, K: Intrinsics) -> _Placement:
-    """Draw the room's size and the camera's placement; the tilt and height are redrawn (up to
-    30 times, then the tilt is computed) until standing and seated heads in the persons' area
-    are in view."""
-    room, cs, ps = spec.room, spec.camera, spec.persons
-    W, D, Hc = uniform_in(rng, room.width), uniform_in(rng, room.depth), uniform_in(rng, room.height)
-    height, tilt = uniform_in(rng, cs.height), uniform_in(rng, cs.tilt_deg)
-    dist, yaw, gap = (
-        uniform_in(rng, cs.distance),
-        np.deg2rad(uniform_in(rng, cs.yaw_deg)),
-        uniform_in(rng, cs.wall_gap),
-    )
-    aw, ad = uniform_in(rng, ps.area_width), uniform_in(rng, ps.area_depth)
-    D = max(D, gap + dist * np.cos(yaw) + ad / 2 + 1.0)
-    lo, hi = max(0.3, 0.9 - dist * np.sin(yaw)), min(W - 0.3, W - 0.9 - dist * np.sin(yaw))
-    if lo > hi:
-        yaw, lo, hi = 0.0, 0.9, W - 0.9
-    cam_xy = np.array([rng.uniform(lo, hi), gap])
-    fwd = np.array([np.sin(yaw), np.cos(yaw)])
-    area_center = cam_xy + dist * fwd
-    # tilt/height so that standing and seated heads in the persons' area are in view
-    view_tries = 0
-    for view_tries in range(1, 31):
-        pose = _camera_pose(np.array([cam_xy[0], cam_xy[1], height]), yaw, np.deg2rad(tilt))
-        probe = np.array([[*area_center, 1.8], [*area_center, 1.05], [*(area_center - fwd * ad / 2), 1.8]])
-        uv = project(world_to_camera(probe, pose), K)
-        if np.all(np.isfinite(uv)) and np.all((uv[:, 1] > 0.04 * K.height) & (uv[:, 1] < 0.96 * K.height)):
-            break
-        tilt = uniform_in(rng, cs.tilt_deg)
-        if view_tries % 2 == 0:
-            height = uniform_in(rng, cs.height)
-    else:
-        tilt = float(np.clip(np.degrees(np.arctan2(height - 1.4, dist)), *cs.tilt_deg))
-        pose = _camera_pose(np.array([cam_xy[0], cam_xy[1], height]), yaw, np.deg2rad(tilt))
-    cam = np.array([cam_xy[0], cam_xy[1], height])
-    zfar = float(np.ceil(np.sqrt(W * W + D * D + Hc * Hc) + 1.0))
-    camera = Camera(K, pose, cs.znear, max(zfar, 5.0))
-    return _Placement(
-        W, D, Hc, height, tilt, dist, yaw, gap, aw, ad, area_center, fwd, cam, pose, camera, view_tries
-    )
-
-
-def _furnish(spec: SceneSpec, rng: np.random.Generator, pl: _Placement) -> tuple[_Furnisher, dict[str, Any]]:
+def _furnish(spec: SceneSpec, rng: np.random.Generator, pl: Placement) -> tuple[_Furnisher, dict[str, Any]]:
     """The room shell, then the spec's furniture, then its objects (each item's count drawn
     before its pieces are placed); returns the furnished state and the shell's factors."""
     room_items, struct = build_room(rng, spec.room, pl.W, pl.D, pl.Hc)
@@ -636,7 +563,7 @@ def _seats_in_view(seats: list[Seat], pose: np.ndarray, K: Intrinsics) -> list[S
 
 
 def _layout_factors(
-    pl: _Placement, struct: dict[str, Any], b: _Furnisher, seats: list[Seat], cands: Candidates
+    pl: Placement, struct: dict[str, Any], b: _Furnisher, seats: list[Seat], cands: Candidates
 ) -> dict[str, Any]:
     """The layout's factor levels (JSON-serialisable), as every frame of it records them."""
     kinds = sorted({it.name.rsplit("_", 1)[0] for it in b.items if it.category != "structure"})
@@ -667,7 +594,7 @@ def _layout_factors(
 def _build_layout(spec: SceneSpec, seed: int, scene_id: int, K: Intrinsics) -> Layout:
     """The layout of scene ``scene_id``, every draw from ``scene_rng(seed, scene_id)`` (see the module)."""
     rng = scene_rng(seed, scene_id)
-    pl = _place_camera(spec, rng, K)
+    pl = place_camera(spec, rng, K)
     b, struct = _furnish(spec, rng, pl)
     occ = OccluderSet(
         [

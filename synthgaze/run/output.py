@@ -52,7 +52,7 @@ def plan_output(out: Path, identity: dict[str, Any], overwrite: bool) -> OutputP
     a dataset made with another configuration unless ``overwrite`` (the message lists the
     settings that differ).
     """
-    from synthgaze.options import describe_difference
+    from synthgaze.run.settings import describe_difference
 
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -1,27 +1,23 @@
-"""Props: every kind of furniture and object, one record each in :data:`PROP_KINDS`.
+"""How each kind of prop is built: what a built prop is (:class:`Prop`: its mesh, footprint,
+surfaces and seats) and one builder per kind, plus the hand-held forms.
 
 A prop is built in its own frame (metres): floor, or for wall-hung objects the mounting
 point, at the origin; its front towards +y; z up. A builder ``(rng, colour) -> Prop``
 draws its sizes from the generator it is given and colours its faces (sRGB in [0, 1]);
-the layout (:mod:`synthgaze.layout`) places it. Everything else synthgaze knows about a
-kind (its default palette, where it may go, how it is turned and placed, whether people
-hold it) is a field of its :class:`PropKind`; the scene specs' validation
-(:mod:`synthgaze.config`) accepts exactly the kinds and places of this table.
-
-A new kind is a builder plus one entry in :data:`PROP_KINDS`; see docs/extending.md.
+the layout (:mod:`synthgaze.scenes.layout`) places it. Which builder makes which kind, and
+everything else known about a kind, is the table of :mod:`synthgaze.scenes.props`.
 Nothing here draws or imports a renderer.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from synthgaze.colors import FABRIC, METAL, OFFICE, WOOD, Color, bright_color, draw_color, shade
-from synthgaze.meshes import (
+from synthgaze.scenes.colors import METAL, WOOD, bright_color, draw_color, shade
+from synthgaze.scenes.meshes import (
     MeshParts,
     add_box,
     add_cylinder,
@@ -34,9 +30,6 @@ from synthgaze.meshes import (
     rot_y,
     rot_z,
 )
-
-FLOOR, SURFACE, WALL = "floor", "surface", "wall"  # where a layout puts a prop (PropKind.mounting)
-ZONES = ("any", "back", "front")  # where on a surface an object stands (PropKind.zone)
 
 
 class PropSurface(NamedTuple):
@@ -74,90 +67,6 @@ class Prop:
     metallic: float = 0.0
 
 
-Builder = Callable[[np.random.Generator, Any], Prop]  # (rng, sRGB colour) -> Prop
-HeldBuilder = Callable[[np.random.Generator], MeshParts]  # rng -> mesh centred at its origin, front +y
-
-
-@dataclass(frozen=True)
-class PropKind:
-    """Everything synthgaze knows about one kind of prop.
-
-    build: ``(rng, colour) -> Prop``; None for a kind that only appears in people's hands.
-    mounting: where a layout may put it: ``("floor",)`` for furniture (standing on the
-        floor, free in the room or against a wall); for objects, ``"surface"`` (on a
-        furniture surface), ``"wall"`` (hung on a wall) or both; ``()`` for held-only kinds.
-    palette: default sRGB colours, one drawn per prop (a spec's ``colors`` replace them);
-        empty: a random bright colour.
-    free_heading: furniture on the floor turns to any heading (else a multiple of 90 deg).
-    surface: furniture whose surfaces objects stand on (its builder returns ``surfaces``);
-        objects name such kinds in their ``where``.
-    takes_chair: furniture a chair may stand at (the spec field ``chair``).
-    oriented: an object faces the front of its surface (else it gets a random heading).
-    zone: where on a surface an object stands: ``"back"`` (screens, lamps), ``"front"``
-        (keyboards), ``"any"``.
-    wall_height: (min, max) metres of the centre of a wall-hung object; needed with "wall".
-    wall_build: the wall-hung form's builder, when it differs from ``build`` (a TV's mount).
-    held: ``rng -> MeshParts`` of a hand-held form centred at its origin, front face +y
-        (the ``holding`` activity); None: never held.
-    """
-
-    build: Builder | None
-    mounting: tuple[str, ...]
-    palette: tuple[Color, ...] = ()
-    free_heading: bool = False
-    surface: bool = False
-    takes_chair: bool = False
-    oriented: bool = False
-    zone: str = "any"
-    wall_height: tuple[float, float] | None = None
-    wall_build: Builder | None = None
-    held: HeldBuilder | None = None
-
-    def __post_init__(self) -> None:
-        m = self.mounting
-        if m == (FLOOR,):
-            if self.oriented or self.zone != "any" or self.wall_height or self.wall_build:
-                raise ValueError(
-                    "furniture (mounting 'floor') takes no object fields "
-                    "(oriented, zone, wall_height, wall_build)"
-                )
-        elif set(m) <= {SURFACE, WALL} and len(set(m)) == len(m):
-            if self.free_heading or self.surface or self.takes_chair:
-                raise ValueError("objects take no furniture fields (free_heading, surface, takes_chair)")
-        else:
-            raise ValueError(
-                f"mounting must be ('floor',), a non-empty subset of ('surface', 'wall') or (), got {m!r}"
-            )
-        if m and self.build is None:
-            raise ValueError("a kind a layout places needs a builder")
-        if not m and self.held is None:
-            raise ValueError("a kind with no mounting must be held (give held=...)")
-        if (WALL in m) != (self.wall_height is not None):
-            raise ValueError("wall_height is needed with mounting 'wall', and only then")
-        if self.wall_build is not None and WALL not in m:
-            raise ValueError("wall_build needs mounting 'wall'")
-        if self.zone not in ZONES:
-            raise ValueError(f"zone must be one of {', '.join(ZONES)}, got {self.zone!r}")
-
-    @property
-    def is_furniture(self) -> bool:
-        """Furniture stands on the floor; objects go on surfaces, walls or into hands."""
-        return self.mounting == (FLOOR,)
-
-    @property
-    def on_surface(self) -> bool:
-        """Whether an object may stand on a furniture surface."""
-        return SURFACE in self.mounting
-
-    @property
-    def on_wall(self) -> bool:
-        """Whether an object may hang on a wall."""
-        return WALL in self.mounting
-
-
-# =========================================================================== builders
-
-
 def _blocks_image(
     rng: np.random.Generator, nu: int, nv: int, palette: list[tuple[float, float, float]]
 ) -> np.ndarray:
@@ -179,7 +88,7 @@ def _legs(mp: MeshParts, w: float, d: float, h: float, t: float, color: Any, ins
             add_box(mp, (t, t, h), (sx * (w / 2 - inset - t / 2), sy * (d / 2 - inset - t / 2), h / 2), color)
 
 
-def _build_desk(rng: np.random.Generator, color: Any) -> Prop:
+def build_desk(rng: np.random.Generator, color: Any) -> Prop:
     w, d, h = rng.uniform(1.0, 1.6), rng.uniform(0.6, 0.8), rng.uniform(0.72, 0.77)
     mp = MeshParts()
     add_box(mp, (w, d, 0.03), (0, 0, h - 0.015), color)
@@ -190,7 +99,7 @@ def _build_desk(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, d, h), [PropSurface(0.0, 0.0, w / 2 - 0.03, d / 2 - 0.03, h, 1.2)])
 
 
-def _build_bench(rng: np.random.Generator, color: Any) -> Prop:
+def build_bench(rng: np.random.Generator, color: Any) -> Prop:
     w, d, h = rng.uniform(1.2, 2.0), rng.uniform(0.65, 0.8), rng.uniform(0.86, 0.92)
     mp = MeshParts()
     top = (0.12, 0.12, 0.13) if rng.random() < 0.4 else color
@@ -202,7 +111,7 @@ def _build_bench(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, d, h), [PropSurface(0.0, 0.0, w / 2 - 0.03, d / 2 - 0.03, h, 1.2)])
 
 
-def _build_table(rng: np.random.Generator, color: Any, low: bool = False) -> Prop:
+def build_table(rng: np.random.Generator, color: Any, low: bool = False) -> Prop:
     if low:
         w, d, h = rng.uniform(0.8, 1.2), rng.uniform(0.5, 0.7), rng.uniform(0.38, 0.46)
     else:
@@ -215,7 +124,7 @@ def _build_table(rng: np.random.Generator, color: Any, low: bool = False) -> Pro
     return Prop(mp, (w, d, h), [PropSurface(0.0, 0.0, w / 2 - 0.03, d / 2 - 0.03, h, 1.2)])
 
 
-def _build_shelf(rng: np.random.Generator, color: Any) -> Prop:
+def build_shelf(rng: np.random.Generator, color: Any) -> Prop:
     w, d, h = rng.uniform(0.6, 1.2), rng.uniform(0.3, 0.4), rng.uniform(1.2, 2.0)
     n = int(rng.integers(3, 6))
     t = 0.02
@@ -232,7 +141,7 @@ def _build_shelf(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, d, h), surfaces)
 
 
-def _build_cabinet(rng: np.random.Generator, color: Any) -> Prop:
+def build_cabinet(rng: np.random.Generator, color: Any) -> Prop:
     w, d, h = rng.uniform(0.6, 1.2), rng.uniform(0.4, 0.55), rng.uniform(0.7, 1.05)
     mp = MeshParts()
     add_box(mp, (w, d, h - 0.05), (0, 0, (h - 0.05) / 2 + 0.05), color)
@@ -255,7 +164,7 @@ def _build_cabinet(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, d, h), [PropSurface(0.0, 0.0, w / 2 - 0.02, d / 2 - 0.02, h, 1.5)])
 
 
-def _build_sofa(rng: np.random.Generator, color: Any, single: bool = False) -> Prop:
+def build_sofa(rng: np.random.Generator, color: Any, single: bool = False) -> Prop:
     w = rng.uniform(0.8, 0.95) if single else rng.uniform(1.6, 2.3)
     d, seat = rng.uniform(0.8, 0.95), rng.uniform(0.41, 0.46)
     arm = rng.uniform(0.12, 0.2)
@@ -294,7 +203,7 @@ def build_chair(rng: np.random.Generator, color: Any, seat: float | None = None)
     return Prop(mp, (s, s, h + back), [], [PropSeat(0.0, -0.05, float(h), float(rng.uniform(-2.0, 5.0)))])
 
 
-def _build_plant(rng: np.random.Generator, color: Any, small: bool = False) -> Prop:
+def build_plant(rng: np.random.Generator, color: Any, small: bool = False) -> Prop:
     k = 0.35 if small else 1.0
     r, hp = rng.uniform(0.14, 0.22) * k, rng.uniform(0.3, 0.45) * k
     mp = MeshParts()
@@ -311,7 +220,7 @@ def _build_plant(rng: np.random.Generator, color: Any, small: bool = False) -> P
     return Prop(mp, (w, w, float(top)))
 
 
-def _build_floor_lamp(rng: np.random.Generator, color: Any) -> Prop:
+def build_floor_lamp(rng: np.random.Generator, color: Any) -> Prop:
     h = rng.uniform(1.4, 1.75)
     mp = MeshParts()
     add_cylinder(mp, 0.15, 0.03, color, (0, 0, 0), 14)
@@ -323,7 +232,7 @@ def _build_floor_lamp(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (0.4, 0.4, h))
 
 
-def _build_monitor(rng: np.random.Generator, color: Any) -> Prop:
+def build_monitor(rng: np.random.Generator, color: Any) -> Prop:
     w, h, lift = rng.uniform(0.45, 0.65), rng.uniform(0.28, 0.4), rng.uniform(0.1, 0.18)
     mp = MeshParts()
     add_box(mp, (0.22, 0.18, 0.015), (0, 0, 0.0075), color)
@@ -334,7 +243,7 @@ def _build_monitor(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, 0.2, lift + h), roughness=0.35)
 
 
-def _build_laptop(rng: np.random.Generator, color: Any) -> Prop:
+def build_laptop(rng: np.random.Generator, color: Any) -> Prop:
     w, d = rng.uniform(0.3, 0.38), rng.uniform(0.21, 0.26)
     mp = MeshParts()
     add_box(mp, (w, d, 0.02), (0, 0, 0.01), color)
@@ -347,7 +256,7 @@ def _build_laptop(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, d, d + 0.02), roughness=0.4, metallic=0.3)
 
 
-def _build_keyboard(rng: np.random.Generator, color: Any) -> Prop:
+def build_keyboard(rng: np.random.Generator, color: Any) -> Prop:
     w, d = rng.uniform(0.36, 0.46), rng.uniform(0.12, 0.16)
     mp = MeshParts()
     add_box(mp, (w, d, 0.022), (0, 0, 0.011), color)
@@ -356,7 +265,7 @@ def _build_keyboard(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, d, 0.026))
 
 
-def _build_mug(rng: np.random.Generator, color: Any) -> Prop:
+def build_mug(rng: np.random.Generator, color: Any) -> Prop:
     r, h = rng.uniform(0.035, 0.045), rng.uniform(0.08, 0.11)
     mp = MeshParts()
     add_cylinder(mp, r, h, color, (0, 0, 0), 12)
@@ -364,7 +273,7 @@ def _build_mug(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (2 * r + 0.04, 2 * r, h), roughness=0.4)
 
 
-def _build_bottle(rng: np.random.Generator, color: Any) -> Prop:
+def build_bottle(rng: np.random.Generator, color: Any) -> Prop:
     r, h = rng.uniform(0.03, 0.045), rng.uniform(0.16, 0.26)
     mp = MeshParts()
     v, f = revolve(np.array([0, 0, 0.7 * h, 0.82 * h, h, h]), np.array([0, r, r, 0.4 * r, 0.35 * r, 0]), 12)
@@ -373,7 +282,7 @@ def _build_bottle(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (2 * r, 2 * r, h + 0.02), roughness=0.3)
 
 
-def _build_book(rng: np.random.Generator, color: Any) -> Prop:
+def build_book(rng: np.random.Generator, color: Any) -> Prop:
     w, d, t = rng.uniform(0.15, 0.25), rng.uniform(0.2, 0.3), rng.uniform(0.02, 0.05)
     mp = MeshParts()
     add_box(mp, (w, d, t), (0, 0, t / 2), color)
@@ -381,7 +290,7 @@ def _build_book(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w + 0.01, d, t))
 
 
-def _build_books(rng: np.random.Generator, color: Any) -> Prop:
+def build_books(rng: np.random.Generator, color: Any) -> Prop:
     n = int(rng.integers(3, 9))
     widths = rng.uniform(0.02, 0.05, n)
     heights = rng.uniform(0.17, 0.3, n)
@@ -395,7 +304,7 @@ def _build_books(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (float(widths.sum()), depth, float(heights.max())))
 
 
-def _build_box(rng: np.random.Generator, color: Any) -> Prop:
+def build_box(rng: np.random.Generator, color: Any) -> Prop:
     e = rng.uniform(0.12, 0.4, 3)
     e[2] = min(e[2], 0.35)
     mp = MeshParts()
@@ -405,7 +314,7 @@ def _build_box(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (float(e[0]), float(e[1]), float(e[2])))
 
 
-def _build_vase(rng: np.random.Generator, color: Any) -> Prop:
+def build_vase(rng: np.random.Generator, color: Any) -> Prop:
     r, h = rng.uniform(0.05, 0.09), rng.uniform(0.18, 0.35)
     mp = MeshParts()
     z = np.array([0, 0, 0.3, 0.75, 0.95, 1.0, 1.0]) * h
@@ -422,7 +331,7 @@ def _build_vase(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (2 * r + 0.06, 2 * r + 0.06, float(top)), roughness=0.3)
 
 
-def _build_desk_lamp(rng: np.random.Generator, color: Any) -> Prop:
+def build_desk_lamp(rng: np.random.Generator, color: Any) -> Prop:
     mp = MeshParts()
     add_cylinder(mp, 0.07, 0.02, color, (0, 0, 0), 12)
     a = np.deg2rad(rng.uniform(10.0, 30.0))
@@ -442,7 +351,7 @@ def _build_desk_lamp(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (0.16, 0.3, float(top[2] + 0.05)))
 
 
-def _build_flask(rng: np.random.Generator, color: Any) -> Prop:
+def build_flask(rng: np.random.Generator, color: Any) -> Prop:
     r, h = rng.uniform(0.045, 0.07), rng.uniform(0.14, 0.24)
     mp = MeshParts()
     z = np.array([0, 0, 0.05, 0.55, 0.7, 1.0, 1.0]) * h
@@ -455,7 +364,7 @@ def _build_flask(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (2 * r, 2 * r, h), roughness=0.15)
 
 
-def _build_tv(rng: np.random.Generator, color: Any, wall: bool = False) -> Prop:
+def build_tv(rng: np.random.Generator, color: Any, wall: bool = False) -> Prop:
     w = rng.uniform(0.9, 1.4)
     h = w * 0.5625
     mp = MeshParts()
@@ -471,7 +380,7 @@ def _build_tv(rng: np.random.Generator, color: Any, wall: bool = False) -> Prop:
     return Prop(mp, (w, 0.22, 0.1 + h), roughness=0.3)
 
 
-def _build_robot_arm(rng: np.random.Generator, color: Any) -> Prop:
+def build_robot_arm(rng: np.random.Generator, color: Any) -> Prop:
     """A 4-joint industrial arm: base, shoulder, elbow, wrist and a two-finger gripper, in a
     random configuration."""
     grey = (0.25, 0.25, 0.27)
@@ -508,7 +417,7 @@ def _build_robot_arm(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (0.3, 0.3, top), roughness=0.4, metallic=0.4)
 
 
-def _build_poster(rng: np.random.Generator, color: Any) -> Prop:
+def build_poster(rng: np.random.Generator, color: Any) -> Prop:
     w, h = rng.uniform(0.4, 0.8), rng.uniform(0.5, 1.0)
     mp = MeshParts()
     nu, nv = int(rng.integers(2, 6)), int(rng.integers(2, 7))
@@ -526,7 +435,7 @@ def _build_poster(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, 0.007, h))
 
 
-def _build_picture(rng: np.random.Generator, color: Any) -> Prop:
+def build_picture(rng: np.random.Generator, color: Any) -> Prop:
     w, h = rng.uniform(0.3, 0.9), rng.uniform(0.3, 0.7)
     fr = rng.uniform(0.02, 0.05)
     mp = MeshParts()
@@ -548,7 +457,7 @@ def _build_picture(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, 0.03, h))
 
 
-def _build_clock(rng: np.random.Generator, color: Any) -> Prop:
+def build_clock(rng: np.random.Generator, color: Any) -> Prop:
     r = rng.uniform(0.12, 0.18)
     mp = MeshParts()
     Ry = rot_x(-np.pi / 2)  # +z -> +y
@@ -568,7 +477,7 @@ def _build_clock(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (2 * r, 0.05, 2 * r))
 
 
-def _build_whiteboard(rng: np.random.Generator, color: Any) -> Prop:
+def build_whiteboard(rng: np.random.Generator, color: Any) -> Prop:
     w, h = rng.uniform(1.2, 1.9), rng.uniform(0.85, 1.2)
     mp = MeshParts()
     add_box(mp, (w, 0.02, h), (0, 0.01, 0), (0.7, 0.7, 0.72))
@@ -588,7 +497,7 @@ def _build_whiteboard(rng: np.random.Generator, color: Any) -> Prop:
     return Prop(mp, (w, 0.06, h + 0.02), roughness=0.3)
 
 
-def _build_window(rng: np.random.Generator, color: Any) -> Prop:
+def build_window(rng: np.random.Generator, color: Any) -> Prop:
     w, h = rng.uniform(0.9, 1.6), rng.uniform(1.0, 1.4)
     mp = MeshParts()
     frame_c = draw_color(rng, ((0.95, 0.95, 0.95), (0.3, 0.3, 0.32), (0.55, 0.38, 0.22)), 0.03)
@@ -604,7 +513,7 @@ def _build_window(rng: np.random.Generator, color: Any) -> Prop:
 # =========================================================================== hand-held forms
 
 
-def _held_book(rng: np.random.Generator) -> MeshParts:
+def held_book(rng: np.random.Generator) -> MeshParts:
     """A book held open-side out: cover and a label on its front (+y) face."""
     mp = MeshParts()
     w, h, t = rng.uniform(0.13, 0.2), rng.uniform(0.18, 0.26), rng.uniform(0.02, 0.04)
@@ -614,7 +523,7 @@ def _held_book(rng: np.random.Generator) -> MeshParts:
     return mp
 
 
-def _held_screen(
+def held_screen(
     rng: np.random.Generator, width: tuple[float, float], height: tuple[float, float]
 ) -> MeshParts:
     """A tablet or phone: a metal slab of the given width / height ranges (metres), its screen
@@ -627,7 +536,7 @@ def _held_screen(
     return mp
 
 
-def _held_mug(rng: np.random.Generator) -> MeshParts:
+def held_mug(rng: np.random.Generator) -> MeshParts:
     """A mug (a cylinder) centred on its origin."""
     mp = MeshParts()
     r, h = rng.uniform(0.035, 0.045), rng.uniform(0.08, 0.11)
@@ -635,103 +544,9 @@ def _held_mug(rng: np.random.Generator) -> MeshParts:
     return mp
 
 
-def _held_box(rng: np.random.Generator) -> MeshParts:
+def held_box(rng: np.random.Generator) -> MeshParts:
     """A small box of random proportions."""
     mp = MeshParts()
     e = rng.uniform(0.1, 0.2, 3)
     add_box(mp, tuple(e), (0, 0, 0), bright_color(rng))
     return mp
-
-
-# =========================================================================== the table
-
-# One record per kind. The order matters only among held kinds: the holding activity draws
-# one by its position in held_kinds(), so adding, removing or reordering a held kind changes
-# what people hold in frames made before; other kinds can go anywhere.
-PROP_KINDS: dict[str, PropKind] = {
-    # furniture
-    "desk": PropKind(_build_desk, (FLOOR,), WOOD + OFFICE, surface=True, takes_chair=True),
-    "bench": PropKind(_build_bench, (FLOOR,), OFFICE + METAL, surface=True, takes_chair=True),
-    "table": PropKind(_build_table, (FLOOR,), WOOD, surface=True),
-    "coffee_table": PropKind(lambda r, c: _build_table(r, c, low=True), (FLOOR,), WOOD, surface=True),
-    "shelf": PropKind(_build_shelf, (FLOOR,), WOOD + OFFICE, surface=True),
-    "cabinet": PropKind(_build_cabinet, (FLOOR,), WOOD + OFFICE, surface=True),
-    "sofa": PropKind(_build_sofa, (FLOOR,), FABRIC),
-    "armchair": PropKind(lambda r, c: _build_sofa(r, c, single=True), (FLOOR,), FABRIC, free_heading=True),
-    "chair": PropKind(build_chair, (FLOOR,), FABRIC + METAL, free_heading=True),
-    "plant": PropKind(
-        _build_plant, (FLOOR,), ((0.55, 0.35, 0.25), (0.85, 0.85, 0.82), (0.2, 0.2, 0.22)), free_heading=True
-    ),
-    "floor_lamp": PropKind(_build_floor_lamp, (FLOOR,), METAL + OFFICE, free_heading=True),
-    # objects on surfaces
-    "monitor": PropKind(
-        _build_monitor,
-        (SURFACE,),
-        ((0.08, 0.08, 0.09), (0.2, 0.2, 0.22), (0.85, 0.85, 0.85)),
-        oriented=True,
-        zone="back",
-    ),
-    "laptop": PropKind(_build_laptop, (SURFACE,), METAL, oriented=True, zone="front"),
-    "keyboard": PropKind(
-        _build_keyboard, (SURFACE,), ((0.1, 0.1, 0.1), (0.9, 0.9, 0.9)), oriented=True, zone="front"
-    ),
-    "book": PropKind(_build_book, (SURFACE,), held=_held_book),
-    "tablet": PropKind(None, (), held=lambda r: _held_screen(r, (0.16, 0.2), (0.23, 0.27))),
-    "phone": PropKind(None, (), held=lambda r: _held_screen(r, (0.065, 0.08), (0.13, 0.16))),
-    "mug": PropKind(_build_mug, (SURFACE,), held=_held_mug),
-    "box": PropKind(_build_box, (SURFACE,), held=_held_box),
-    "books": PropKind(_build_books, (SURFACE,), oriented=True),
-    "bottle": PropKind(_build_bottle, (SURFACE,)),
-    "vase": PropKind(_build_vase, (SURFACE,)),
-    "desk_lamp": PropKind(_build_desk_lamp, (SURFACE,), oriented=True, zone="back"),
-    "flask": PropKind(_build_flask, (SURFACE,), ((0.75, 0.88, 0.92),)),
-    "plant_small": PropKind(lambda r, c: _build_plant(r, c, small=True), (SURFACE,)),
-    "robot_arm": PropKind(
-        _build_robot_arm,
-        (SURFACE,),
-        ((0.95, 0.55, 0.1), (0.9, 0.9, 0.9), (0.2, 0.45, 0.75)),
-        oriented=True,
-        zone="back",
-    ),
-    # on a surface or on a wall
-    "tv": PropKind(
-        _build_tv,
-        (SURFACE, WALL),
-        ((0.05, 0.05, 0.06),),
-        oriented=True,
-        zone="back",
-        wall_height=(1.2, 1.6),
-        wall_build=lambda r, c: _build_tv(r, c, wall=True),
-    ),
-    # on walls
-    "poster": PropKind(_build_poster, (WALL,), wall_height=(1.3, 1.8)),
-    "picture": PropKind(_build_picture, (WALL,), wall_height=(1.3, 1.8)),
-    "clock": PropKind(_build_clock, (WALL,), ((0.9, 0.9, 0.9), (0.1, 0.1, 0.1)), wall_height=(1.7, 2.1)),
-    "whiteboard": PropKind(_build_whiteboard, (WALL,), ((0.97, 0.97, 0.97),), wall_height=(1.3, 1.55)),
-    "window": PropKind(_build_window, (WALL,), ((0.75, 0.85, 0.95),), wall_height=(1.35, 1.6)),
-}
-
-
-def furniture_kinds() -> tuple[str, ...]:
-    """Names of the furniture kinds (mounting "floor"), sorted."""
-    return tuple(sorted(k for k, p in PROP_KINDS.items() if p.is_furniture))
-
-
-def object_kinds() -> tuple[str, ...]:
-    """Names of the object kinds a layout places (on surfaces or walls), sorted."""
-    return tuple(sorted(k for k, p in PROP_KINDS.items() if p.on_surface or p.on_wall))
-
-
-def surface_kinds() -> tuple[str, ...]:
-    """Names of the furniture kinds whose surfaces objects stand on, sorted."""
-    return tuple(sorted(k for k, p in PROP_KINDS.items() if p.surface))
-
-
-def chair_kinds() -> tuple[str, ...]:
-    """Names of the furniture kinds a chair may stand at, in table order."""
-    return tuple(k for k, p in PROP_KINDS.items() if p.takes_chair)
-
-
-def held_kinds() -> tuple[str, ...]:
-    """Names of the kinds people hold, in table order (the holding activity draws by position)."""
-    return tuple(k for k, p in PROP_KINDS.items() if p.held is not None)

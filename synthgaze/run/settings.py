@@ -26,7 +26,7 @@ from gfie.camera import Intrinsics
 from gfie.errors import ConfigError
 from gfie.layout import FORMAT_VERSION
 from synthgaze.seeding import DEFAULT_SHARES
-from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
+from synthgaze.sensor.models import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
 # The loggers whose records a run shows: the generator's and the format package's (which writes
 # the aggregate files), not OpenGL's INFO chatter.
@@ -109,7 +109,7 @@ class GeneratorConfig:
         a path to a spec file.
     persons: (min, max) people per frame, inclusive.
     width, height: image size in pixels (even, 32..3840 x 32..2160).
-    depth_noise: sensor model name (a key of ``synthgaze.sensor.DEPTH_MODELS``).
+    depth_noise: sensor model name (a key of ``synthgaze.sensor.models.DEPTH_MODELS``).
     depth_format: ``"npy"`` (float32 metres, NaN invalid; GFIE's) or ``"png16"`` (uint16 mm, 0 invalid).
     frames_per_scene: frames per scene layout (GFIE scene folder).
     shares: train / valid / test fractions of the split schedule.
@@ -117,7 +117,7 @@ class GeneratorConfig:
     gl: OpenGL platform, ``"auto"``, ``"egl"`` or ``"osmesa"``.
     overwrite: replace an existing dataset in ``out``.
     backend: ``"local"`` (a process pool on this machine) or ``"ray"`` (tasks on a Ray cluster,
-        :mod:`synthgaze.distributed`).
+        :mod:`synthgaze.run.ray_cluster`).
     address: the Ray cluster (``"auto"`` or ``HOST:PORT``; None: ``$RAY_ADDRESS``, else a new
         local instance); only with the ``ray`` backend.
     intrinsics: the camera's ``(fx, fy, cx, cy)`` in pixels at ``width`` x ``height``; None
@@ -154,7 +154,7 @@ class GeneratorConfig:
         """Raise :class:`ConfigError` naming the first invalid setting.
 
         depth_noise_models: accepted noise model names (default: the keys of
-            ``synthgaze.sensor.DEPTH_MODELS``).
+            ``synthgaze.sensor.models.DEPTH_MODELS``).
         """
         _int_at_least("n (number of frames)", self.n, 1)
         if self.n > MAX_FRAMES:

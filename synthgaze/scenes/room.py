@@ -2,7 +2,7 @@
 
 World frame: metres, z up, floor at z = 0; the room spans ``[0, W] x [0, D] x [0, Hc]``;
 the camera stands near the front wall (y = 0). Walls face into the room. Each surface is a
-grid of flat cells (:func:`synthgaze.meshes.grid_panel`) coloured by its pattern, with its
+grid of flat cells (:func:`synthgaze.scenes.meshes.grid_panel`) coloured by its pattern, with its
 plain rectangle as the visibility proxy. The patterns a spec may ask for are
 :data:`WALL_PATTERNS` and :data:`FLOOR_PATTERNS` (the spec validation reads them here).
 """
@@ -14,12 +14,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from synthgaze.colors import Color, draw_color, shade
-from synthgaze.meshes import MeshParts, grid_panel, rgba8
-from synthgaze.placement import LayoutItem, draw_weighted
+from synthgaze.scenes.colors import Color, draw_color, shade
+from synthgaze.scenes.meshes import MeshParts, grid_panel, rgba8
+from synthgaze.scenes.placement import LayoutItem, draw_weighted
 
 if TYPE_CHECKING:
-    from synthgaze.config import RoomSpec
+    from synthgaze.scenes.spec import RoomSpec
 
 WALL_PATTERNS = ("plain", "stripes", "panels", "tiles")
 FLOOR_PATTERNS = ("plain", "checks", "planks", "carpet")

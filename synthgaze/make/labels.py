@@ -30,8 +30,8 @@ from gfie.rows import (
     projection_problems,
 )
 from gfie.skeleton import COCO17
-from synthgaze.frame import Frame, RenderResult
-from synthgaze.sensor import detect_keypoints
+from synthgaze.scenes.frame import Frame, RenderResult
+from synthgaze.sensor.models import detect_keypoints
 
 HEAD_PARTS = ("head",)  # SceneObject.part values that make up a person's head
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from synthgaze.kinematics import (
+from synthgaze.people.kinematics import (
     JOINT_INDEX,
     Pose,
     chain_transform,
@@ -34,8 +34,8 @@ from synthgaze.kinematics import (
     yaw_pitch_of,
     yaw_pitch_rotation,
 )
-from synthgaze.mannequin import Mannequin
-from synthgaze.meshes import rot_x, rot_y, rot_z
+from synthgaze.people.mannequin import Mannequin
+from synthgaze.scenes.meshes import rot_x, rot_y, rot_z
 
 ACTIVITIES = ("idle", "pointing", "touching", "reaching", "holding", "typing")
 IDLE_VARIANTS = ("arms_down", "hands_front", "hands_on_hips")

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gfie.camera import Intrinsics
-from synthgaze.frame import SceneObject
-from synthgaze.meshes import rot_z, to_trimesh
+from synthgaze.scenes.frame import SceneObject
+from synthgaze.scenes.meshes import rot_z, to_trimesh
 
 
 def uniform_in(rng: np.random.Generator, r: tuple[float, float]) -> float:
@@ -95,10 +95,10 @@ def facing_yaw(frm: np.ndarray, to: np.ndarray) -> float:
 
 @dataclass
 class LayoutItem:
-    """A placed mesh (world frame, metres) before it becomes a :class:`~synthgaze.frame.SceneObject`.
+    """A placed mesh (world frame, metres) before it becomes a :class:`~synthgaze.scenes.frame.SceneObject`.
 
     vertices (V, 3) float64, faces (F, 3) int64, colors (F, 4) uint8 face colours; category:
-    one of ``synthgaze.frame.CATEGORIES``; target: gaze targets may lie on it; front: the
+    one of ``synthgaze.scenes.frame.CATEGORIES``; target: gaze targets may lie on it; front: the
     plan direction it faces; edge_point: a plan point on the front edge of what it stands
     on (for objects) or of itself (furniture); proxy: simpler triangles (vertices, faces)
     standing in for it in visibility tests (a wall's plane for its patterned panels).

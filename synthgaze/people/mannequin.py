@@ -25,8 +25,17 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from synthgaze.kinematics import JOINT_INDEX, N_JOINTS, PARTS
-from synthgaze.meshes import MeshParts, box, capsule_profile, ellipsoid, revolve, revolve_cells, rgba8, rot_x
+from synthgaze.people.kinematics import JOINT_INDEX, N_JOINTS, PARTS
+from synthgaze.scenes.meshes import (
+    MeshParts,
+    box,
+    capsule_profile,
+    ellipsoid,
+    revolve,
+    revolve_cells,
+    rgba8,
+    rot_x,
+)
 
 SKIN_TONES = (
     (0.98, 0.87, 0.77),

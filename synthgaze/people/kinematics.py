@@ -26,10 +26,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gfie.skeleton import COCO17
-from synthgaze.meshes import rot_x, rot_z
+from synthgaze.scenes.meshes import rot_x, rot_z
 
 if TYPE_CHECKING:
-    from synthgaze.mannequin import Mannequin
+    from synthgaze.people.mannequin import Mannequin
 
 # fmt: off
 JOINTS = (
@@ -160,7 +160,7 @@ def head_point(T: np.ndarray, local: np.ndarray) -> np.ndarray:
 
 
 def coco17(model: Mannequin, T: np.ndarray) -> np.ndarray:
-    """(17, 3) float64 world COCO-17 keypoints (:data:`gfie.skeleton.COCO17` order) from FK
+    """(17, 3) float64 world COCO-17 keypoints (:data:`synthgaze.frame.COCO17` order) from FK
     transforms ``T``; face keypoints are head landmarks, the others joint centres."""
     out = np.empty((17, 3))
     for i, name in enumerate(COCO17):

@@ -20,15 +20,18 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from synthgaze.behaviour import ACTIVITIES
-from synthgaze.props import PROP_KINDS, chair_kinds, furniture_kinds, object_kinds, surface_kinds
-from synthgaze.room import FLOOR_PATTERNS, WALL_PATTERNS
+from gfie.layout import SPLITS
+from synthgaze.people.behaviour import ACTIVITIES
+from synthgaze.scenes.props import PROP_KINDS, chair_kinds, furniture_kinds, object_kinds, surface_kinds
+from synthgaze.scenes.room import FLOOR_PATTERNS, WALL_PATTERNS
+from synthgaze.seeding import Slot
 
 Range = tuple[float, float]
 IntRange = tuple[int, int]
@@ -205,9 +208,9 @@ class PersonsSpec:
 class ItemSpec:
     """One kind of furniture or object and how many of it a layout gets.
 
-    kind: a furniture or object kind of :data:`synthgaze.props.PROP_KINDS`; count: (min,
+    kind: a furniture or object kind of :data:`synthgaze.scenes.props.PROP_KINDS`; count: (min,
     max) per layout; where: for furniture, walls of :data:`WALLS` and/or ``"floor"``; for
-    objects, the surface kinds (``synthgaze.props.surface_kinds()``) it may stand on and/or
+    objects, the surface kinds (``synthgaze.scenes.props.surface_kinds()``) it may stand on and/or
     ``"wall"``, as its kind's mounting allows; colors: palette (empty: the kind's default);
     target: whether its surface may hold gaze targets; chair: for kinds that take a chair
     (desks and benches), probability that a chair stands at it.
@@ -253,9 +256,9 @@ class SceneSpec:
 
 
 def scenes_dir() -> Path:
-    """The folder of the built-in specs: ``scenes/`` inside the package (package data, so a wheel
-    install finds them where a checkout does)."""
-    return Path(__file__).resolve().parent / "scenes"
+    """The folder of the built-in specs: ``synthgaze/scenes/``, this module's own (package data, so a
+    wheel install finds them where a checkout does)."""
+    return Path(__file__).resolve().parent
 
 
 def scene_names() -> list[str]:
@@ -585,3 +588,22 @@ class _Section:
             if x not in allowed:
                 self.fail(key, f"has {x!r}, which is not allowed here; use some of: {', '.join(allowed)}")
         return tuple(dict.fromkeys(v))
+
+
+def resolve_specs(scene: str) -> dict[str, Any]:
+    """``"all"`` -> every built-in spec ``{name: SceneSpec}`` (in :func:`scene_names` order);
+    a name or a path -> ``{spec.name: spec}``. Raises :class:`SpecError`."""
+    if scene == "all":
+        names = list(scene_names())
+        if not names:
+            raise SpecError(f"no built-in scene specs found ({scenes_dir()} has no .yaml file)")
+        return {name: load_scene_spec(name) for name in names}
+    spec = load_scene_spec(scene)
+    return {spec.name: spec}
+
+
+def spec_name_for(slot: Slot, names: Sequence[str]) -> str:
+    """The scene family of ``slot``'s layout: the families take turns per split, each split
+    starting one family further along, so every split sees every family as soon as it has
+    as many layouts as there are families."""
+    return names[(slot.scene_index + SPLITS.index(slot.split)) % len(names)]

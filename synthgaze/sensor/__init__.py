@@ -1,0 +1,2 @@
+"""The simulated sensors: depth models (``models.DEPTH_MODELS``), RGB noise and the
+detector-like key points."""
