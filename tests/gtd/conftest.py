@@ -1,4 +1,11 @@
-"""Fixtures of the gtd tests: tiny trained runs (one epoch on a few rows of the tiny dataset)."""
+"""Fixtures of the gtd tests: a NumPy-drawn dataset for the tests that only need a dataset
+(``gfie_dataset``, no renderer), and tiny trained runs (one epoch on a few rows of the rendered
+tiny dataset).
+
+Every test that uses the generator's rendered dataset (``tiny_dataset``, directly or through a
+checkpoint trained on it) checks the generator-to-detector path and is marked ``rendered``
+(:func:`pytest_collection_modifyitems`): ``pytest -m "not rendered" tests/gtd`` runs the rest
+without OpenGL."""
 
 from __future__ import annotations
 
@@ -7,6 +14,24 @@ from pathlib import Path
 import pytest
 
 from gtd.train import TrainConfig, train
+from tests.gtd.numpy_dataset import write_numpy_dataset
+
+RENDERED_FIXTURES = ("tiny_dataset", "tiny_hashes", "full_checkpoint", "gaze_checkpoint")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``rendered`` every gtd test that needs the rendered dataset (its fixture closure
+    holds one of :data:`RENDERED_FIXTURES`)."""
+    for item in items:
+        if "tests/gtd/" in item.nodeid and set(getattr(item, "fixturenames", ())) & set(RENDERED_FIXTURES):
+            item.add_marker(pytest.mark.rendered)
+
+
+@pytest.fixture(scope="session")
+def gfie_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Path of a 40-frame GFIE-layout dataset (synthgaze's files: extras, masks, manifest) drawn
+    with NumPy alone (tests/gtd/numpy_dataset.py), read-only by convention."""
+    return write_numpy_dataset(tmp_path_factory.mktemp("numpy") / "gfie")
 
 
 def user_folder(d: Path, marker: str, marker_text: str) -> dict[str, str]:

@@ -1,4 +1,6 @@
-"""Evaluation protocol on generated frames: the oracle recovers known targets through retrieval."""
+"""Evaluation protocol on generated frames: the oracle recovers known targets through retrieval
+from the rendered, Kinect-like depth (``tiny_dataset``); the command's outputs and refusals on
+a dataset drawn with NumPy (``gfie_dataset``)."""
 
 from __future__ import annotations
 
@@ -49,9 +51,9 @@ def test_random_predictor_is_seeded(test_split):
     assert a == b and a != c
 
 
-def test_evaluate_cli_writes_json_and_rows(tiny_dataset, tmp_path):
+def test_evaluate_cli_writes_json_and_rows(gfie_dataset, tmp_path):
     out, rows = tmp_path / "m.json", tmp_path / "rows.csv"
-    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(tiny_dataset),
+    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(gfie_dataset),
                         "--split", "test", "--predictor", "oracle", "--out", str(out),
                         "--per-sample", str(rows)], capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr
@@ -59,7 +61,7 @@ def test_evaluate_cli_writes_json_and_rows(tiny_dataset, tmp_path):
     assert {"dist_3d", "angle_deg", "auc", "dist_2d", "n"} <= set(m) and m["n"] > 0
     assert len(rows.read_text().strip().splitlines()) == m["n"] + 1
     # beside each mean, its interval over the test layouts, and the counts
-    scenes = np.unique(GFIEDataset(tiny_dataset, "test", DataConfig(keypoints=None, head_crop_size=None),
+    scenes = np.unique(GFIEDataset(gfie_dataset, "test", DataConfig(keypoints=None, head_crop_size=None),
                                    train=False).columns["scene_id"])
     assert m["n_rows"] == m["n"] and m["n_layouts"] == len(scenes)
     for k in ("dist_3d", "angle_deg", "auc", "dist_2d"):
@@ -75,7 +77,7 @@ def test_evaluate_cli_writes_json_and_rows(tiny_dataset, tmp_path):
     assert f"{m['dist_3d']:.3f}" in row
     layouts = "1 layout" if m["n_layouts"] == 1 else f"{m['n_layouts']} layouts"
     assert f"{m['n']} samples, {layouts} (intervals" in r.stdout
-    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(tiny_dataset),
+    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(gfie_dataset),
                         "--split", "test", "--predictor", "oracle", "--json"],
                        capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr
@@ -86,15 +88,15 @@ def test_evaluate_cli_writes_json_and_rows(tiny_dataset, tmp_path):
     (["--predictor", "nope.pt"], "does not exist"),
     (["--predictor", "oracle", "--split", "nosuch"], "nosuch_annotation.txt"),
 ])
-def test_evaluate_cli_bad_input_one_line(tiny_dataset, args, msg):
-    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(tiny_dataset), *args],
+def test_evaluate_cli_bad_input_one_line(gfie_dataset, args, msg):
+    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(gfie_dataset), *args],
                        capture_output=True, text=True, check=False)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and msg in r.stderr and "Traceback" not in r.stderr
 
 
 @pytest.mark.parametrize("damage, msg", [("cut", "truncated JPEG"), ("bomb", "more than 67108864 pixels")])
-def test_evaluate_cli_names_a_truncated_jpeg_before_computing(damage, msg, tiny_dataset, tmp_path):
+def test_evaluate_cli_names_a_truncated_jpeg_before_computing(damage, msg, gfie_dataset, tmp_path):
     import shutil
 
     from gfie import annotations as gfie_annotations
@@ -102,7 +104,7 @@ def test_evaluate_cli_names_a_truncated_jpeg_before_computing(damage, msg, tiny_
     from tests.synthgaze.test_gfie import claim_size
 
     root = tmp_path / "data"
-    shutil.copytree(tiny_dataset, root)
+    shutil.copytree(gfie_dataset, root)
     rows = gfie_annotations.read_annotations(root / layout.annotation_file("test"))
     jpg = layout.frame_file(root, "rgb", "test", int(rows["scene_id"][-1]), int(rows["frame_id"][-1]), ".jpg")
     data = jpg.read_bytes()
@@ -116,10 +118,10 @@ def test_evaluate_cli_names_a_truncated_jpeg_before_computing(damage, msg, tiny_
     assert not out.exists()
 
 
-def test_evaluate_cli_rejects_non_checkpoint(tiny_dataset, tmp_path):
+def test_evaluate_cli_rejects_non_checkpoint(gfie_dataset, tmp_path):
     bad = tmp_path / "model.pt"
     bad.write_bytes(b"\x00not a checkpoint")
-    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(tiny_dataset),
+    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "evaluate", "--root", str(gfie_dataset),
                         "--predictor", str(bad)], capture_output=True, text=True, check=False)
     assert r.returncode == 2 and "cannot read checkpoint" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1

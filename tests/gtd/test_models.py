@@ -302,14 +302,14 @@ def test_a_planted_hub_cache_file_is_refused_and_runs_nothing(tmp_path, monkeypa
     assert not marker.exists()
 
 
-def test_train_with_a_planted_hub_cache_file_is_one_line(tiny_dataset, tmp_path) -> None:
+def test_train_with_a_planted_hub_cache_file_is_one_line(gfie_dataset, tmp_path) -> None:
     import os
     import subprocess
     import sys
 
     home, marker = _planted_cache(tmp_path)
     env = {**os.environ, "TORCH_HOME": str(home)}
-    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "train", "--root", str(tiny_dataset), "--out",
+    r = subprocess.run([sys.executable, "-m", "gtd", "-q", "train", "--root", str(gfie_dataset), "--out",
                         str(tmp_path / "run"), "--stage", "gaze", "--epochs", "1", "--pretrained", "imagenet",
                         "--threads", "1"], capture_output=True, text=True, timeout=600, check=False, env=env)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr

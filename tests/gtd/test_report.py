@@ -159,10 +159,10 @@ def test_report_of_a_gaze_only_checkpoint(tiny_dataset, gaze_checkpoint, tmp_pat
         np.mean([r["gaze_angle_deg"] for r in _rows(tmp_path / "rows.csv")]), rel=1e-12)
 
 
-def test_report_folder_is_checked_before_evaluating(tiny_dataset, tmp_path):
+def test_report_folder_is_checked_before_evaluating(gfie_dataset, tmp_path):
     (tmp_path / "report").mkdir()
     (tmp_path / "report" / "notes.txt").write_text("mine")
-    r = _evaluate(tiny_dataset, tmp_path, "--predictor", "oracle")
+    r = _evaluate(gfie_dataset, tmp_path, "--predictor", "oracle")
     assert r.returncode == 2 and "did not write" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "metrics.json").exists()
     assert [p.name for p in (tmp_path / "report").iterdir()] == ["notes.txt"]
@@ -180,17 +180,17 @@ def test_sample_attributes_read_activity_from_extras(tiny_dataset):
         assert a["distance"][j] == pytest.approx(np.linalg.norm(ex["persons"][k]["eye_xyz"]), abs=1e-6)
 
 
-def test_a_folder_merely_holding_a_report_json_is_refused_and_kept(tiny_dataset, tmp_path):
+def test_a_folder_merely_holding_a_report_json_is_refused_and_kept(gfie_dataset, tmp_path):
     rep = tmp_path / "report"
     mine = user_folder(rep, "report.json", '{"mine": true}')
-    r = _evaluate(tiny_dataset, tmp_path, "--predictor", "oracle", "--max-samples", "4")
+    r = _evaluate(gfie_dataset, tmp_path, "--predictor", "oracle", "--max-samples", "4")
     assert r.returncode == 2 and "did not write" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert {n: (rep / n).read_text() for n in mine} == mine
     assert not (tmp_path / "metrics.json").exists()
     # a folder the command wrote itself is replaced on a rerun
     shutil.rmtree(rep)
     for _ in range(2):
-        r = _evaluate(tiny_dataset, tmp_path, "--predictor", "oracle", "--max-samples", "4")
+        r = _evaluate(gfie_dataset, tmp_path, "--predictor", "oracle", "--max-samples", "4")
         assert r.returncode == 0, r.stderr
     assert json.loads((rep / "report.json").read_text())["written_by"]["command"] == "gtd evaluate --report"
 
