@@ -101,7 +101,7 @@ def test_evaluate_cli_names_a_truncated_jpeg_before_computing(damage, msg, gfie_
 
     from gfie import annotations as gfie_annotations
     from gfie import layout
-    from tests.synthgaze.test_gfie import claim_size
+    from tests.gfie.test_gfie import claim_size
 
     root = tmp_path / "data"
     shutil.copytree(gfie_dataset, root)

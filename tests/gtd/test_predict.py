@@ -358,7 +358,7 @@ def test_bad_input_is_one_line(case, runs, pairs, tmp_path, capsys, monkeypatch)
         d = np.load(pairs / "a.npy")
         np.save(pairs / "a.npy", d * 1000)
     elif case == "huge_image":  # Pillow: DecompressionBombError
-        from tests.synthgaze.test_gfie import claim_size
+        from tests.gfie.test_gfie import claim_size
 
         (pairs / "b.png").write_bytes(claim_size((pairs / "b.png").read_bytes(), 30000, 30000))
     elif case == "deep_json":

@@ -463,7 +463,7 @@ def _last_file(src: Path, dst: Path, kind: str, ext: str) -> Path:
 
 
 def _bomb_jpeg(src: Path, dst: Path) -> Path:
-    from tests.synthgaze.test_gfie import claim_size
+    from tests.gfie.test_gfie import claim_size
 
     p = _last_file(src, dst, "rgb", ".jpg")
     p.write_bytes(claim_size(p.read_bytes(), 30000, 30000))  # Pillow: DecompressionBombError

@@ -1,4 +1,4 @@
-"""The shared GFIE format module: readers agree with the writer, atomic writes, clear errors."""
+"""The format package (gfie): readers agree with the writer, atomic writes, clear errors."""
 
 from __future__ import annotations
 
