@@ -2,7 +2,7 @@
 
 ``gtd predict`` estimates each person's 3D eye from the key points and the depth map alone
 (:func:`gtd.person.estimate_person`). The label is synthgaze's ``bridge`` landmark, the point
-between the eyes on the face's surface (``synthgaze.mannequin``). This bench scores the
+between the eyes on the face's surface (``synthgaze.people.mannequin``). This bench scores the
 estimate on a synthgaze split and swaps its parts, one at a time, for the exact ones:
 
 - **a. predict**: the estimate (key points from ``--keypoints-key``, the written depth);
@@ -36,17 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
+from gfie.atomic import atomic_write
+from gfie.depth import read_depth
+from gfie.errors import DatasetError
+from gfie.extras import KEYPOINT_KEYS, person_keypoints, read_extras
+from gfie.layout import frame_file
 from gtd.geometry import KEYPOINT_MIN_CONF
 from gtd.person import estimate_person
-from synthgaze.gfie import (
-    KEYPOINT_KEYS,
-    DatasetError,
-    atomic_write,
-    frame_file,
-    person_keypoints,
-    read_depth,
-    read_extras,
-)
 
 ROWS = {
     "a_predict": "a. predict (estimated 2D eye and depth)",
@@ -67,12 +63,12 @@ class ExactDepth:
     """The noise-free depth of a synthgaze frame, rendered again from the generator's seeds."""
 
     def __init__(self, root: Path) -> None:
-        from synthgaze import writer
-        from synthgaze.camera import Intrinsics
+        from gfie import manifest
+        from gfie.camera import Intrinsics
         from synthgaze.render import Renderer
-        from synthgaze.runner import resolve_specs
+        from synthgaze.scenes.spec import resolve_specs
 
-        man = writer.read_manifest(root)
+        man = manifest.read_manifest(root)
         if man is None:
             raise DatasetError(f"{root} has no manifest.json: --exact-depth needs a synthgaze dataset")
         c = man["config"]
@@ -87,10 +83,10 @@ class ExactDepth:
         self.checked = self.mismatched = 0
 
     def __call__(self, ex: dict, written: np.ndarray) -> np.ndarray:
-        from synthgaze.runner import spec_name_for
-        from synthgaze.sampler import sample_frame
+        from synthgaze.make.sampler import sample_frame
+        from synthgaze.scenes.spec import spec_name_for
         from synthgaze.seeding import sensor_rng, split_schedule
-        from synthgaze.sensor import simulate_depth
+        from synthgaze.sensor.models import simulate_depth
 
         idx = int(ex["frame_index"])
         if idx >= len(self.slots):

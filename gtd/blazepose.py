@@ -46,9 +46,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from gfie.integrity import file_digest
 from gtd.keypoints import NUM_JOINTS
 from gtd.pose import PoseError, head_prior_box
-from synthgaze.gfie import file_digest
 
 # ---------------------------------------------------------------------------------------
 # The model files

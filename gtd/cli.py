@@ -12,6 +12,7 @@ import sys
 import threading
 from typing import NoReturn
 
+from gfie.atomic import atomic_write
 from gfie.command import (
     EXIT_USAGE,
     Parser,
@@ -23,7 +24,6 @@ from gfie.command import (
     check_verbosity,
     error_line,
 )
-from synthgaze.gfie import atomic_write
 
 # the `gtd` console script, or `python -m gtd` (whose sys.argv[0] is gtd/__main__.py)
 PROG = "gtd" if os.path.basename(sys.argv[0]) == "gtd" else "python -m gtd"
@@ -453,9 +453,9 @@ def main(argv: list[str] | None = None) -> int:
     a.command_line = f"{PROG} {shlex.join(sys.argv[1:] if argv is None else argv)}"  # (report stamps)
     level = logging.DEBUG if a.verbose else (logging.WARNING if a.quiet or rank else logging.INFO)
     logging.basicConfig(level=level, format=f"{tag}%(levelname)s %(name)s: %(message)s")
+    from gfie.errors import DatasetError
     from gtd.checkpoint import CheckpointError
     from gtd.train_config import TrainError
-    from synthgaze.gfie import DatasetError
 
     if rank is not None and a.command != "train":
         print(f"{tag}{PROG} {a.command}: error: only train runs under torchrun (data-parallel); run "

@@ -9,12 +9,12 @@ from typing import Any
 
 import torch
 
+from gfie.atomic import atomic_write, write_csv
 from gfie.command import refuse_existing
 from gtd.device import torch_device
 from gtd.evaluate import summarize
 from gtd.outputs import check_output_file
 from gtd.predictors import load_predictor
-from synthgaze.gfie import atomic_write, write_csv
 
 
 @dataclass(frozen=True)

@@ -1,14 +1,14 @@
 """COCO-17 for gtd: the joint names and indices, the left-right mirror, the bones, and the one
 way key points are written to JSON (the extras' ``keypoints_2d_detected``, predict's output).
 
-The names and bones are the format's (:data:`synthgaze.frame.COCO17`); see docs/format.md.
+The names and bones are the format's (:data:`gfie.skeleton.COCO17`); see docs/format.md.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from synthgaze.frame import COCO17, COCO17_BONES
+from gfie.skeleton import COCO17, COCO17_BONES
 
 COCO17_NAMES: tuple[str, ...] = tuple(COCO17)
 NUM_JOINTS = len(COCO17_NAMES)  # 17

@@ -45,19 +45,13 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from gfie.annotations import read_annotations
+from gfie.errors import DatasetError
+from gfie.extras import KEYPOINT_KEYS, read_extras, write_extras
+from gfie.integrity import file_digest
+from gfie.layout import SPLITS, annotation_file, frame_file
+from gfie.readers import read_image
 from gtd.keypoints import NUM_JOINTS, keypoints_json
-from synthgaze.gfie import (
-    KEYPOINT_KEYS,
-    SPLITS,
-    DatasetError,
-    annotation_file,
-    file_digest,
-    frame_file,
-    read_annotations,
-    read_extras,
-    read_image,
-    write_extras,
-)
 
 log = logging.getLogger(__name__)
 

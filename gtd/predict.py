@@ -38,6 +38,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from gfie.atomic import atomic_open, atomic_write, creatable_problem
+from gfie.camera import read_intrinsics
+from gfie.errors import DatasetError
+from gfie.extras import KEYPOINT_KEYS, extras_numbers, person_keypoints, read_extras
+from gfie.integrity import file_digest
+from gfie.readers import read_image, read_json
 from gtd import transforms as T
 from gtd.data import DataConfig, decode_rgb, decode_scale, frame_inputs, scene_image
 from gtd.device import onnx_device, torch_device
@@ -53,20 +59,6 @@ from gtd.rgbd_frames import (
     find_frames,
     parse_intrinsics,
     read_frame_depth,
-)
-from synthgaze.gfie import (
-    KEYPOINT_KEYS,
-    DatasetError,
-    atomic_open,
-    atomic_write,
-    creatable_problem,
-    extras_numbers,
-    file_digest,
-    person_keypoints,
-    read_extras,
-    read_image,
-    read_intrinsics,
-    read_json,
 )
 
 log = logging.getLogger(__name__)

@@ -10,19 +10,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from synthgaze.gfie import (
-    CAMERA_FILE,
-    SPLITS,
-    DatasetError,
-    frame_file,
-    image_size,
-    npy_header,
-    read_depth,
-    read_image,
-    read_npy,
-)
-from synthgaze.options import ConfigError
-from synthgaze.options import parse_intrinsics as synth_parse_intrinsics
+from gfie.camera import parse_intrinsics as synth_parse_intrinsics
+from gfie.depth import read_depth
+from gfie.errors import ConfigError, DatasetError
+from gfie.layout import CAMERA_FILE, SPLITS, frame_file
+from gfie.readers import image_size, npy_header, read_image, read_npy
 
 # A float .npy depth is metres (GFIE); one whose valid values have a median above this is
 # refused as not metres (millimetres, most likely: an indoor frame's median is 1-5 m).
@@ -54,7 +46,7 @@ class FrameSpec:
 
 def parse_intrinsics(value: str) -> np.ndarray:
     """``"fx,fy,cx,cy"`` or a ``CameraKinect.npy``-style file -> (4,) float64 pixels (the
-    generator's own parser, :func:`synthgaze.options.parse_intrinsics`).
+    generator's own parser, :func:`gfie.camera.parse_intrinsics`).
 
     Raises:
         PredictError: neither 4 numbers with fx, fy > 0 nor a readable intrinsics file.

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from gfie.atomic import atomic_open, write_csv
 from gtd import distributed
 from gtd.checkpoint import CheckpointError, read_checkpoint
 from gtd.train_config import (
@@ -28,7 +29,6 @@ from gtd.train_config import (
     TrainConfig,
     TrainError,
 )
-from synthgaze.gfie import atomic_open, write_csv
 
 log = logging.getLogger(__name__)
 

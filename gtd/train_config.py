@@ -86,7 +86,7 @@ KEEP_POLICIES = ("best", "last", "all")  # what the run folder keeps (TrainConfi
 LOG_MODES = ("csv", "tensorboard")
 TENSORBOARD_DIR = "tensorboard"
 TENSORBOARD_INSTALL = "pip install 'synthgaze[tensorboard]' (or: pip install tensorboard)"
-# The temporaries of a run's atomic writes (synthgaze.gfie.temporary_path): ".{name}.{pid}.tmp".
+# The temporaries of a run's atomic writes (gfie.atomic.temporary_path): ".{name}.{pid}.tmp".
 RUN_TMP = re.compile(r"\.(last\.pt|model\.pt|metrics\.csv|curves\.png|epoch\d{3}\.pt)\.(\d+)\.tmp")
 
 

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from gfie.camera import parse_intrinsics
 from gfie.command import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
@@ -35,17 +36,17 @@ from gfie.command import (
     unknown_command,
 )
 from gfie.command import Parser as _Parser
-from synthgaze.options import (
+from gfie.errors import ConfigError
+from synthgaze.run.settings import (
     BACKENDS,
     DEFAULT_OUT,
     DEPTH_FORMATS,
     GL_CHOICES,
+    LOG_PACKAGES,
     MAX_WORKERS,
-    ConfigError,
     GeneratorConfig,
     available_cores,
     intrinsics_for_hfov,
-    parse_intrinsics,
     parse_persons,
     parse_resolution,
 )
@@ -84,8 +85,8 @@ def _typed(fn):
 
 
 def _depth_model(text: str) -> str:
-    """``--depth-noise``: a key of :data:`synthgaze.sensor.DEPTH_MODELS`."""
-    from synthgaze.sensor import DEPTH_MODELS
+    """``--depth-noise``: a key of :data:`synthgaze.sensor.models.DEPTH_MODELS`."""
+    from synthgaze.sensor.models import DEPTH_MODELS
 
     if text not in DEPTH_MODELS:
         raise argparse.ArgumentTypeError(f"unknown depth noise model {text!r}; choose one of "
@@ -95,7 +96,7 @@ def _depth_model(text: str) -> str:
 
 def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The generator's argument parser (``--help`` explains every flag)."""
-    from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
+    from synthgaze.sensor.models import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
     models = "; ".join(f"{name}: {m.description}" for name, m in DEPTH_MODELS.items())
     p = _Parser(
@@ -167,7 +168,7 @@ def build_check_parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 def _image_path(text: str) -> Path:
     """``preview --out``: a path whose suffix names an image format."""
-    from synthgaze.preview import image_format_problem
+    from gfie.preview import image_format_problem
 
     why = image_format_problem(Path(text))
     if why:
@@ -209,17 +210,19 @@ _handler: logging.Handler | None = None
 
 
 def setup_logging(level: int) -> None:
-    """Send the package's log records to stderr at ``level`` (idempotent)."""
+    """Send the generator's and the format package's log records to stderr at ``level`` (idempotent)."""
     global _handler
-    pkg = logging.getLogger("synthgaze")
+    loggers = [logging.getLogger(name) for name in LOG_PACKAGES]
     if _handler is not None:
-        pkg.removeHandler(_handler)
+        for pkg in loggers:
+            pkg.removeHandler(_handler)
     _handler = logging.StreamHandler(sys.stderr)
     fmt = "%(levelname)s %(name)s: %(message)s" if level <= logging.DEBUG else "%(message)s"
     _handler.setFormatter(logging.Formatter(fmt))
-    pkg.addHandler(_handler)
-    pkg.setLevel(level)
-    pkg.propagate = False
+    for pkg in loggers:
+        pkg.addHandler(_handler)
+        pkg.setLevel(level)
+        pkg.propagate = False
 
 
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
@@ -249,14 +252,14 @@ def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, A
     Returns (specs, output plan, OpenGL platform). Raises ConfigError (incl. OutputError),
     ``config.SpecError`` or ``render.RenderBackendError``.
     """
-    from synthgaze import writer
     from synthgaze.render import select_platform
-    from synthgaze.runner import resolve_specs
+    from synthgaze.run import output
+    from synthgaze.scenes.spec import resolve_specs
     from synthgaze.seeding import SPLITS
 
     config.validate()
     if config.backend == "ray":
-        from synthgaze.distributed import import_ray
+        from synthgaze.run.ray_cluster import import_ray
 
         import_ray()  # a one-line error naming the extra to install
     specs = resolve_specs(config.scene)
@@ -266,7 +269,7 @@ def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, A
                 raise ConfigError(f"persons max {config.persons[1]} exceeds the {spec.pool_size(split)} "
                                   f"{split} identities of scene {name!r}; lower --persons or raise "
                                   f"persons.pool_size.{split} in the spec")
-    plan = writer.plan_output(Path(config.out), config.identity(specs), config.overwrite)
+    plan = output.plan_output(Path(config.out), config.identity(specs), config.overwrite)
     try:
         platform = select_platform(gl)
     except ValueError as e:
@@ -275,8 +278,8 @@ def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, A
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
-    from synthgaze.config import SpecError
     from synthgaze.render import RenderBackendError
+    from synthgaze.scenes.spec import SpecError
 
     return ConfigError, SpecError, RenderBackendError
 
@@ -316,29 +319,30 @@ def _generate_inner(argv: Sequence[str], prog: str | None, note: str = "") -> in
     log.debug("OpenGL platform %s; %d scene spec(s): %s", platform, len(specs), ", ".join(specs))
     connected = False
     if config.backend == "ray":
-        from synthgaze import distributed
+        from synthgaze.run import ray_cluster
 
-        connected = distributed.connect(config.address)
+        connected = ray_cluster.connect(config.address)
     try:
         return _run_and_report(config, specs, plan, args, prog)
     finally:
         if connected:
-            distributed.disconnect()
+            ray_cluster.disconnect()
 
 
 def _run_and_report(config: GeneratorConfig, specs: dict[str, Any], plan: Any, args: argparse.Namespace,
                     prog: str | None) -> int:
-    from synthgaze.runner import GenerationError, run
+    from synthgaze.make.maker import GenerationError
+    from synthgaze.run.runner import run
 
     try:
         from tqdm.contrib.logging import logging_redirect_tqdm
 
-        with logging_redirect_tqdm(loggers=[logging.getLogger("synthgaze")]):
+        with logging_redirect_tqdm(loggers=[logging.getLogger(name) for name in LOG_PACKAGES]):
             summary = run(config, specs, plan, progress=not args.quiet)
     except KeyboardInterrupt as e:
-        from synthgaze import writer
+        from gfie import layout
 
-        done = len(writer.scan_frames(config.out)) if Path(config.out).is_dir() else 0
+        done = len(layout.scan_frames(config.out)) if Path(config.out).is_dir() else 0
         what = "terminated" if isinstance(e, _Terminated) else "interrupted"
         sys.stderr.write(f"{_prog(prog)}: {what}; {done} complete frames kept in {config.out}; "
                          "run the same command again to resume\n")
@@ -359,37 +363,37 @@ def _run_and_report(config: GeneratorConfig, specs: dict[str, Any], plan: Any, a
 
 
 def _check(argv: Sequence[str], prog: str | None) -> int:
-    from synthgaze import writer
+    from gfie import checker
 
     args = build_check_parser(prog).parse_args(argv)
     check_verbosity(args)
     folder = _dataset_dir(args)
     setup_logging(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
-    report = writer.check_dataset(folder, progress=not args.quiet)
+    report = checker.check_dataset(folder, progress=not args.quiet)
     sys.stdout.write(report.text() + "\n")
     return EXIT_FAILED if report.n_failures else EXIT_OK
 
 
 def _preview(argv: Sequence[str], prog: str | None) -> int:
-    from synthgaze import writer
-    from synthgaze.preview import write_preview
+    from gfie import checker, errors, layout
+    from gfie.preview import write_preview
 
     args = build_preview_parser(prog).parse_args(argv)
     check_verbosity(args)
     folder = _dataset_dir(args)
     setup_logging(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
-    why = writer.gfie_layout_problem(folder)
+    why = checker.gfie_layout_problem(folder)
     if why:
-        raise writer.OutputError(why)
-    target = args.out if args.out is not None else folder / writer.PREVIEW_FILE
+        raise errors.OutputError(why)
+    target = args.out if args.out is not None else folder / layout.PREVIEW_FILE
     if target.is_file() and not args.overwrite:
-        raise writer.OutputError(f"--out {target} exists; give another path or --overwrite to replace it")
+        raise errors.OutputError(f"--out {target} exists; give another path or --overwrite to replace it")
     try:
         path = write_preview(folder, args.out, n=args.n)
     except (OSError, ValueError) as e:
-        raise writer.OutputError(str(e)) from None
+        raise errors.OutputError(str(e)) from None
     if path is None:
-        raise writer.OutputError(f"{folder} has no annotated frames to draw")
+        raise errors.OutputError(f"{folder} has no annotated frames to draw")
     if not args.quiet:
         sys.stdout.write(f"{path}\n")
     return EXIT_OK

@@ -259,8 +259,8 @@ def test_keypoints_json_writes_the_format_of_docs_format_md():
 
 
 def test_coco17_in_one_place():
+    from gfie.skeleton import COCO17
     from gtd.keypoints import COCO17_FLIP, COCO17_NAMES, FACE, NUM_JOINTS
-    from synthgaze.frame import COCO17
 
     assert COCO17_NAMES == COCO17 and NUM_JOINTS == 17 and FACE == (0, 1, 2, 3, 4)
     assert COCO17_FLIP == (0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15)

@@ -19,7 +19,7 @@ from tests.conftest import hash_tree
 
 REPO = Path(__file__).resolve().parents[1]
 # what the build reads: the project's metadata and its three packages
-SOURCES = ("pyproject.toml", "README.md", "LICENSE", "CITATION.cff", "synthgaze", "gtd", "gfie")
+SOURCES = ("pyproject.toml", "README.md", "LICENSE", "CITATION.cff", "gfie", "synthgaze", "gtd")
 GEN_ARGS = ("--n", "3", "--frames-per-scene", "1", "--resolution", "160x90", "--workers", "1", "-q")
 
 
@@ -118,6 +118,7 @@ def test_the_wheel_generates_from_a_fresh_venv_outside_the_checkout(tmp_path):
         entry_points = z.read(info).decode()
     assert {"synthgaze/scenes/office.yaml", "synthgaze/scenes/living_room.yaml",
             "synthgaze/scenes/lab.yaml"} <= names
+    assert {"gfie/layout.py", "gfie/checker.py", "synthgaze/cli.py", "gtd/cli.py"} <= names  # the three packages
     assert "synthgaze = synthgaze.cli:main" in entry_points and "gtd = gtd.cli:main" in entry_points
     assert "gfie/command.py" in names  # the format package under both
     assert not any(n.startswith(("tests/", "bench/", "scenes/")) for n in names)
@@ -127,7 +128,7 @@ def test_the_wheel_generates_from_a_fresh_venv_outside_the_checkout(tmp_path):
     work = tmp_path / "work"  # the current folder of every command: not the checkout
     work.mkdir()
     where = _run([venv / "bin" / "python", "-c",
-                  ("import json, synthgaze, synthgaze.config as c; "
+                  ("import json, synthgaze, synthgaze.scenes.spec as c; "
                    "print(json.dumps([synthgaze.__file__, str(c.scenes_dir()), c.scene_names()]))")], cwd=work)
     assert where.returncode == 0, where.stderr
     module, scenes, names = json.loads(where.stdout)

@@ -33,11 +33,11 @@ on the people's faces, adapting partly), mapped by a filmic tone curve
 (:func:`tone_map`: highlights roll off over about 3 stops rather than clip) and sRGB
 encoded by the framebuffer.
 
-Conventions (see :mod:`synthgaze.camera`): the camera is a pinhole with the frame's
+Conventions (see :mod:`gfie.camera`): the camera is a pinhole with the frame's
 intrinsics; the projection's principal point is shifted by +0.5 px so that integer pixel
 coordinates are pixel centres (OpenCV); vertices are taken to the OpenCV camera frame
-as :func:`synthgaze.camera.world_to_camera` does and to OpenGL's by negating y and z (the
-axis change of :func:`synthgaze.camera.opencv_to_opengl_pose`). Depth is planar z in
+as :func:`gfie.camera.world_to_camera` does and to OpenGL's by negating y and z (the
+axis change of :func:`gfie.camera.opencv_to_opengl_pose`). Depth is planar z in
 metres, NaN where nothing was hit (or outside ``[Camera.znear, Camera.zfar]``).
 
 Meshes are drawn as given, in world coordinates. Back faces are culled, so every mesh
@@ -81,13 +81,12 @@ The package's modules, in the order a frame passes through them:
 
 Importing this package does not import pyrender or OpenGL (that happens when a Renderer
 is made), nor trimesh (until :class:`Renderer` is first used);
-:class:`~synthgaze.frame.RenderResult`, the result container, lives in
-:mod:`synthgaze.frame` and is re-exported here.
+:class:`~synthgaze.scenes.frame.RenderResult`, the result container, lives in
+:mod:`synthgaze.scenes.frame` and is re-exported here.
 """
 
 from typing import Any
 
-from synthgaze.frame import RenderResult
 from synthgaze.render.platform import PLATFORM_ENV, PLATFORMS, RenderBackendError, select_platform
 from synthgaze.render.shaders import MAX_LIGHTS
 from synthgaze.render.shading import (
@@ -103,6 +102,7 @@ from synthgaze.render.shading import (
     srgb_to_linear,
     tone_map,
 )
+from synthgaze.scenes.frame import RenderResult
 
 # Loaded on first use (PEP 562), so that choosing a platform does not import trimesh (a second):
 _LAZY = {"Renderer": "renderer", "MAX_INSTANCE_ID": "renderer", "CREASE_ANGLE_DEG": "vertices",

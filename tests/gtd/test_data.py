@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 import torch
 
+from gfie.annotations import read_annotations
+from gfie.errors import DatasetError
 from gtd import transforms as T
 from gtd.data import DataConfig, GFIEDataset, make_loader
 from gtd.geometry import normalize_pose
-from synthgaze.gfie import DatasetError, read_annotations
 
 torch.set_num_threads(1)
 

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import torch
 
+from gfie.depth import read_depth
+from gfie.extras import KEYPOINT_KEYS, person_keypoints, read_extras
 from gtd import cli
 from gtd.data import DataConfig, GFIEDataset, decode_rgb, decode_scale
 from gtd.evaluate import evaluate_model
@@ -26,7 +28,6 @@ from gtd.person import (
 from gtd.predict import load_pipeline, predict_frame
 from gtd.train import train
 from gtd.train_config import TrainConfig
-from synthgaze.gfie import KEYPOINT_KEYS, person_keypoints, read_depth, read_extras
 
 FAST = {"preset": "cpu", "epochs": 1, "batch_size": 4, "max_train": 8, "max_val": 4, "threads": 1}
 K = np.array([100.0, 100.0, 80.0, 45.0])  # intrinsics of the synthetic 160 x 90 frames
@@ -358,7 +359,7 @@ def test_bad_input_is_one_line(case, runs, pairs, tmp_path, capsys, monkeypatch)
         d = np.load(pairs / "a.npy")
         np.save(pairs / "a.npy", d * 1000)
     elif case == "huge_image":  # Pillow: DecompressionBombError
-        from tests.synthgaze.test_gfie import claim_size
+        from tests.gfie.test_gfie import claim_size
 
         (pairs / "b.png").write_bytes(claim_size((pairs / "b.png").read_bytes(), 30000, 30000))
     elif case == "deep_json":

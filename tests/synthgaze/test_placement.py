@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synthgaze.camera import Intrinsics
-from synthgaze.placement import (
+from gfie.camera import Intrinsics
+from synthgaze.scenes.placement import (
     circle_rect_distance,
     draw_weighted,
     facing_yaw,

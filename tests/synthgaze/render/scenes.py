@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from synthgaze.camera import Intrinsics
-from synthgaze.frame import Camera, Frame, Light, Person, SceneObject
+from gfie.camera import Intrinsics
 from synthgaze.render import linear_to_srgb, srgb_to_linear, tone_map
+from synthgaze.scenes.frame import Camera, Frame, Light, Person, SceneObject
 
 W, H = 64, 48
 # Non-integer principal point: a half-pixel convention error shows up at once.
