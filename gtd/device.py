@@ -39,6 +39,16 @@ def torch_device(name: str) -> torch.device:
     return dev
 
 
+def onnx_cuda_available() -> bool:
+    """Whether the installed ONNX Runtime offers the CUDA execution provider (onnxruntime-gpu);
+    False without ONNX Runtime (the command that needs it says how to install it)."""
+    try:
+        import onnxruntime
+    except ImportError:
+        return False
+    return "CUDAExecutionProvider" in onnxruntime.get_available_providers()
+
+
 def onnx_device(name: str, cuda_available: bool | None = None) -> str:
     """``--device`` for ONNX Runtime: cpu, cuda or cuda:N; auto is cuda when the installed ONNX
     Runtime offers its CUDA provider (onnxruntime-gpu) and torch sees a GPU, else cpu.
@@ -49,8 +59,6 @@ def onnx_device(name: str, cuda_available: bool | None = None) -> str:
     if not torch.cuda.is_available():
         return "cpu"
     if cuda_available is None:
-        from gtd.pose import onnx_cuda_available
-
         cuda_available = onnx_cuda_available()
     return "cuda" if cuda_available else "cpu"
 

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from gtd.pose import PoseError
+from gtd.pose import PoseError, estimate
 
 ESTIMATORS = ("blazepose", "rtmpose")
 DETECTOR_KINDS = ("yolox", "rtmdet", "blazepose")
@@ -82,13 +82,6 @@ def build_detector(kind: str, det_weights: str = "", pose_models: str = "", devi
     from gtd.pose import PersonDetector
 
     return PersonDetector(det_weights, kind=kind, device=device, threads=threads)
-
-
-def estimate(pose, bgr: np.ndarray, boxes: np.ndarray, rois: list | None = None) -> np.ndarray:
-    """(N, 17, 3) key points of the persons in ``boxes`` (with their ROIs where the estimator takes them)."""
-    if rois is not None and getattr(pose, "accepts_rois", False):
-        return pose(bgr, boxes, rois)
-    return pose(bgr, boxes)
 
 
 def detect_and_estimate(pose, detector, bgr: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:

@@ -121,11 +121,6 @@ def _providers(device: str) -> list:
         raise PoseError(str(e)) from None
 
 
-def onnx_cuda_available() -> bool:
-    """Whether the installed ONNX Runtime offers the CUDA execution provider (onnxruntime-gpu)."""
-    return "CUDAExecutionProvider" in _onnxruntime().get_available_providers()
-
-
 def load_session(path: str | os.PathLike, device: str = "cpu", threads: int = 0, what: str = "pose"):
     """An ONNX Runtime session of the model file ``path`` on ``device`` (a ``--device``: auto,
     cpu, cuda or cuda:N; :func:`gtd.device.onnx_providers`).
@@ -497,13 +492,18 @@ def person_boxes(bgr: np.ndarray, head_boxes: list[np.ndarray], detector: Person
     return np.array(boxes, dtype=np.float64).reshape(-1, 4), sources
 
 
+def estimate(pose, bgr: np.ndarray, boxes: np.ndarray, rois: list | None = None) -> np.ndarray:
+    """(N, 17, 3) key points of the persons in ``boxes`` (with their ROIs where the estimator takes them)."""
+    if rois is not None and getattr(pose, "accepts_rois", False):
+        return pose(bgr, boxes, rois)
+    return pose(bgr, boxes)
+
+
 def frame_keypoints(bgr: np.ndarray, head_boxes: list[np.ndarray], pose: Any, detector: Any
                     ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Key points (P, 17, 3), person boxes (P, 4) and their sources for the annotated head
     boxes of a frame: :func:`person_boxes`, or the BlazePose detector's ROIs
     (:meth:`gtd.blazepose.BlazePoseDetector.match_heads`)."""
-    from gtd.estimators import estimate
-
     if hasattr(detector, "match_heads"):
         boxes, sources, rois = detector.match_heads(bgr, head_boxes)
         return estimate(pose, bgr, boxes, rois), boxes, sources

@@ -1,5 +1,5 @@
-"""No import cycle among the modules of the format package and the generator, deferred imports
-(inside functions) included: each module can be read, and changed, knowing only what it
+"""No import cycle among the modules of the format package, the generator and the detector,
+deferred imports (inside functions) included: each module can be read, and changed, knowing only what it
 imports. Imports only for type checkers (``if TYPE_CHECKING:``) are not run, so they do not count;
 ``from package import submodule`` counts as an import of the submodule."""
 
@@ -9,7 +9,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("gfie", "synthgaze")
+PACKAGES = ("gfie", "synthgaze", "gtd")
 
 
 def modules(root: Path, packages: tuple[str, ...]) -> dict[str, Path]:
@@ -93,9 +93,10 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return found
 
 
-def test_the_format_package_and_the_generator_have_no_import_cycle():
+def test_the_format_package_the_generator_and_the_detector_have_no_import_cycle():
     mods = modules(ROOT, PACKAGES)
-    assert {"gfie.checker", "synthgaze.run.runner", "synthgaze.run.ray_cluster", "synthgaze.make.maker"} <= set(mods)
+    assert {"gfie.checker", "synthgaze.run.runner", "synthgaze.run.ray_cluster", "synthgaze.make.maker", "gtd.pose",
+            "gtd.estimators", "gtd.blazepose", "gtd.device"} <= set(mods)
     assert cycles(import_graph(mods)) == []
 
 
