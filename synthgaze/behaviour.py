@@ -40,6 +40,11 @@ from synthgaze.meshes import rot_x, rot_y, rot_z
 ACTIVITIES = ("idle", "pointing", "touching", "reaching", "holding", "typing")
 IDLE_VARIANTS = ("arms_down", "hands_front", "hands_on_hips")
 SIDES = ("left", "right")
+# "v3": format 3's behaviour (arms act out the activity towards the target, the body turns
+# to the target beyond torso_follow_deg); "balanced": incidental arm poses for the idle
+# activity (:mod:`synthgaze.arm_poses`) and the body's turn independent of the target for
+# most persons (see synthgaze.config.PersonsSpec and docs/behaviour.md).
+BEHAVIOURS = ("v3", "balanced")
 
 _J = JOINT_INDEX
 _DOWN = np.array([0.0, 0.0, -1.0])

@@ -23,14 +23,18 @@ from typing import Any, NoReturn
 
 from synthgaze.options import (
     BACKENDS,
+    BEHAVIOUR_CHOICES,
+    DEFAULT_KEYPOINT_MODEL,
     DEFAULT_OUT,
     DEPTH_FORMATS,
     GL_CHOICES,
+    KEYPOINT_MODELS,
     MAX_WORKERS,
     ConfigError,
     GeneratorConfig,
     available_cores,
     intrinsics_for_hfov,
+    parse_activity,
     parse_intrinsics,
     parse_persons,
     parse_resolution,
@@ -151,6 +155,18 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--gl", choices=GL_CHOICES, default=None,
                    help="OpenGL platform for offscreen rendering (default: $SYNTHGAZE_GL, else auto: "
                         "EGL, then OSMesa)")
+    p.add_argument("--behaviour", choices=BEHAVIOUR_CHOICES, default=None,
+                   help="persons' behaviour for every scene spec: balanced (incidental arm poses, the "
+                        "body's turn mostly independent of the target, a GFIE-like activity mix) or v3 "
+                        "(format 3's, with each spec's activity_v3 mix) (default: each spec's "
+                        "persons.behaviour, balanced in the built-in specs); see docs/behaviour.md")
+    p.add_argument("--activity", type=_typed(parse_activity), default=None, metavar="NAME=W[,NAME=W...]",
+                   help="replace every spec's activity mix, e.g. idle=1 for an idle-only variant of the "
+                        "same layouts (default: the specs' mixes)")
+    p.add_argument("--keypoints-model", choices=KEYPOINT_MODELS, default=DEFAULT_KEYPOINT_MODEL,
+                   help="keypoints_2d_detected: measured (drawn from the table measured with BlazePose, "
+                        "synthgaze/data/keypoint_noise.json; default) or oracle (format 3's, built from "
+                        "the exact occlusion flag)")
     verbosity = p.add_mutually_exclusive_group()
     verbosity.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
     verbosity.add_argument("-v", "--verbose", action="store_true",
@@ -223,6 +239,7 @@ def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
         depth_noise=args.depth_noise, depth_format=args.depth_format,
         frames_per_scene=args.frames_per_scene, gl=args.gl or "auto", overwrite=args.overwrite,
         backend=args.backend, address=args.address, intrinsics=intrinsics,
+        behaviour=args.behaviour, activity=args.activity, keypoints_model=args.keypoints_model,
     )
 
 
@@ -244,7 +261,7 @@ def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, A
         from synthgaze.distributed import import_ray
 
         import_ray()  # a one-line error naming the extra to install
-    specs = resolve_specs(config.scene)
+    specs = config.apply_to_specs(resolve_specs(config.scene))
     for name, spec in specs.items():
         for split in SPLITS:
             if config.persons[1] > spec.pool_size(split):

@@ -26,7 +26,7 @@ from typing import Any
 
 import yaml
 
-from synthgaze.behaviour import ACTIVITIES
+from synthgaze.behaviour import ACTIVITIES, BEHAVIOURS
 from synthgaze.props import PROP_KINDS, chair_kinds, furniture_kinds, object_kinds, surface_kinds
 from synthgaze.room import FLOOR_PATTERNS, WALL_PATTERNS
 
@@ -176,11 +176,18 @@ class PersonsSpec:
     area_width / area_depth: extent (metres) of the persons' area across and along the
     camera's view, centred ``camera.distance`` in front of it.
     pool_size: identities available per split, ``(train, valid, test)``.
-    posture: weights over :data:`POSTURES`; activity: weights over :data:`ACTIVITIES`.
+    posture: weights over :data:`POSTURES`; activity: weights over :data:`ACTIVITIES`, the
+    mix of the ``balanced`` behaviour; activity_v3: the mix of the ``v3`` behaviour (format
+    3's, so that ``behaviour: v3`` reproduces format 3's frames).
     head_eye_ratio: (mean, std) of the fraction of a gaze shift the head makes.
     eye_limit_deg: the largest eye-in-head rotation; torso_follow_deg: head yaw relative
     to the torso beyond which the torso turns; facing_camera: probability that a freely
     placed person first faces the camera (otherwise a uniform heading).
+    behaviour: ``"balanced"`` (default) or ``"v3"`` (:data:`synthgaze.behaviour.BEHAVIOURS`).
+    torso_follows_target: ``balanced`` only: probability that a person's body turns to the
+    target beyond ``torso_follow_deg`` (as ``v3``); the others turn only as far as the
+    head's anatomical range requires, so their body's heading is drawn independently of
+    the target.
     """
 
     area_width: Range = (1.5, 3.0)
@@ -188,6 +195,14 @@ class PersonsSpec:
     pool_size: tuple[int, int, int] = (40, 10, 10)
     posture: Weights = (("standing", 0.65), ("sitting", 0.35))
     activity: Weights = (
+        ("idle", 0.6),
+        ("pointing", 0.04),
+        ("touching", 0.04),
+        ("reaching", 0.04),
+        ("holding", 0.1),
+        ("typing", 0.18),
+    )
+    activity_v3: Weights = (
         ("idle", 0.25),
         ("pointing", 0.15),
         ("touching", 0.15),
@@ -199,6 +214,12 @@ class PersonsSpec:
     eye_limit_deg: float = 35.0
     torso_follow_deg: float = 45.0
     facing_camera: float = 0.5
+    behaviour: str = "balanced"
+    torso_follows_target: float = 0.2
+
+    def mix(self) -> Weights:
+        """The activity weights the behaviour draws from: ``activity_v3`` for ``v3``."""
+        return self.activity_v3 if self.behaviour == "v3" else self.activity
 
 
 @dataclass(frozen=True)
@@ -385,10 +406,13 @@ def _parse_persons(s: _Section) -> PersonsSpec:
         pool_size=sizes,  # type: ignore[arg-type]
         posture=s.weights("posture", POSTURES, d.posture),
         activity=s.weights("activity", ACTIVITIES, d.activity),
+        activity_v3=s.weights("activity_v3", ACTIVITIES, d.activity_v3),
         head_eye_ratio=he,
         eye_limit_deg=s.number("eye_limit_deg", d.eye_limit_deg, 5.0, 60.0),
         torso_follow_deg=s.number("torso_follow_deg", d.torso_follow_deg, 5.0, 120.0),
         facing_camera=s.number("facing_camera", d.facing_camera, 0.0, 1.0),
+        behaviour=s.choice("behaviour", BEHAVIOURS, d.behaviour),
+        torso_follows_target=s.number("torso_follows_target", d.torso_follows_target, 0.0, 1.0),
     )
     s.finish()
     return persons
@@ -489,6 +513,12 @@ class _Section:
         v = self._get(key, default)
         if not isinstance(v, str) or (not v and default is None):
             self.fail(key, f"must be a non-empty string, got {v!r}")
+        return v
+
+    def choice(self, key: str, allowed: tuple[str, ...], default: str) -> str:
+        v = self.string(key, default)
+        if v not in allowed:
+            self.fail(key, f"must be one of {', '.join(allowed)}, got {v!r}")
         return v
 
     def boolean(self, key: str, default: bool) -> bool:

@@ -23,6 +23,7 @@ import numpy as np
 from synthgaze.camera import Intrinsics, project, world_to_camera
 from synthgaze.frame import COCO17, Frame, RenderResult
 from synthgaze.gfie import GFIE_COLUMNS
+from synthgaze.keypoint_noise import measured_keypoints
 from synthgaze.options import FORMAT_VERSION
 from synthgaze.sensor import detect_keypoints
 
@@ -223,13 +224,16 @@ def _person_scale(kp2d: np.ndarray, head_box: list[float]) -> float:
 # labels
 # --------------------------------------------------------------------------------------
 def make_labels(frame: Frame, result: RenderResult, sensed_depth: np.ndarray,
-                sensor_rng: np.random.Generator) -> FrameLabels:
+                sensor_rng: np.random.Generator, keypoints_model: str = "oracle") -> FrameLabels:
     """Labels of one frame, per docs/format.md.
 
     frame: what was rendered; result: its exact render (rgb, depth, instance at (H, W));
     sensed_depth: (H, W) float32 metres, NaN invalid, the depth that will be written (its
     value at each target is recorded as ``target_depth_sensed``, and its valid fraction as
-    ``depth_valid_fraction``); sensor_rng: draws the detector-like keypoints.
+    ``depth_valid_fraction``); sensor_rng: draws the detector-like keypoints; keypoints_model:
+    ``"oracle"`` (:func:`synthgaze.sensor.detect_keypoints`, from the exact occlusion flag) or
+    ``"measured"`` (:func:`synthgaze.keypoint_noise.measured_keypoints`, the table measured
+    with BlazePose).
 
     Head box: bounds of the projected ``Person.head_points``, clipped to the image's pixel
     centres; face box likewise from ``face_points``. Keypoint visibility: see
@@ -261,7 +265,12 @@ def make_labels(frame: Frame, result: RenderResult, sensed_depth: np.ndarray,
         kp3d = world_to_camera(joints, pose)
         kp2d = project(kp3d, k)
         vis = joint_visibility(kp3d, kp2d, person_of == p, result.instance, result.depth)
-        detected = detect_keypoints(kp2d, vis, _person_scale(kp2d, head_box), (w, h), sensor_rng)
+        if keypoints_model == "measured":
+            detected = measured_keypoints(kp2d, vis, (w, h), sensor_rng)
+        elif keypoints_model == "oracle":
+            detected = detect_keypoints(kp2d, vis, _person_scale(kp2d, head_box), (w, h), sensor_rng)
+        else:
+            raise ValueError(f"keypoints_model must be 'oracle' or 'measured', got {keypoints_model!r}")
         tc, tr = _pixel(target_uv)
         sensed_at_target = float(sensed[tr, tc]) if _inside(tc, tr, w, h) else math.nan
 

@@ -27,8 +27,10 @@ from synthgaze.seeding import DEFAULT_SHARES
 from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
 # The format written (docs/format.md, "Format versions"): 3 = the quantile-table sensor noise and
-# unfiltered mask PNGs, with extras JSON that record their frame's files (sizes, SHA-256) and are sealed.
-FORMAT_VERSION = 3
+# unfiltered mask PNGs, with extras JSON that record their frame's files (sizes, SHA-256) and are sealed;
+# 4 = the balanced behaviour and the measured detector-like key points by default (both switchable
+# back to format 3's: --behaviour v3 --keypoints-model oracle; docs/behaviour.md).
+FORMAT_VERSION = 4
 SEALED_FORMAT = 3  # the first format whose extras record and seal their frame's files (2 was never released)
 DEPTH_FORMATS = ("npy", "png16")
 GL_CHOICES = ("auto", "egl", "osmesa")
@@ -42,7 +44,10 @@ MIN_SIDE = 32
 MAX_WIDTH, MAX_HEIGHT = 3840, 2160
 MAX_FRAMES_PER_SCENE = 9999  # frame numbers are written with 4 digits (GFIE's layout)
 MAX_WORKERS = 256
-FOV_RANGE_DEG = (30.0, 140.0)  # fields of view --intrinsics / --hfov may give, each axis
+FOV_RANGE_DEG = (30.0, 140.0)
+BEHAVIOUR_CHOICES = ("v3", "balanced")  # synthgaze.behaviour.BEHAVIOURS
+KEYPOINT_MODELS = ("oracle", "measured")  # synthgaze.keypoint_noise
+DEFAULT_KEYPOINT_MODEL = "measured"  # fields of view --intrinsics / --hfov may give, each axis
 
 
 class ConfigError(ValueError):
@@ -151,6 +156,13 @@ class GeneratorConfig:
         local instance); only with the ``ray`` backend.
     intrinsics: the camera's ``(fx, fy, cx, cy)`` in pixels at ``width`` x ``height``; None
         (default): the Azure Kinect's colour camera scaled to the resolution, as GFIE's.
+    behaviour: None (default: each spec's ``persons.behaviour``) or ``"v3"`` / ``"balanced"``
+        for every spec (:meth:`apply_to_specs`).
+    activity: None (each spec's mix) or ``((activity, weight), ...)`` replacing every spec's
+        mix, e.g. ``(("idle", 1.0),)`` for an idle-only variant of the same layouts.
+    keypoints_model: how ``keypoints_2d_detected`` is drawn: ``"measured"`` (default, from
+        the table measured with BlazePose, :mod:`synthgaze.keypoint_noise`) or ``"oracle"``
+        (format 3's, built from the exact occlusion flag, :func:`synthgaze.sensor.detect_keypoints`).
     """
 
     n: int
@@ -171,6 +183,24 @@ class GeneratorConfig:
     backend: str = "local"
     address: str | None = None
     intrinsics: tuple[float, float, float, float] | None = None
+    behaviour: str | None = None
+    activity: tuple[tuple[str, float], ...] | None = None
+    keypoints_model: str = DEFAULT_KEYPOINT_MODEL
+
+    def apply_to_specs(self, specs: dict[str, Any]) -> dict[str, Any]:
+        """``specs`` ({name: SceneSpec}) with :attr:`behaviour` and :attr:`activity` applied
+        to every spec's persons (the mix the behaviour draws from is replaced)."""
+        from dataclasses import replace
+
+        out = {}
+        for name, spec in specs.items():
+            ps = spec.persons
+            if self.behaviour is not None:
+                ps = replace(ps, behaviour=self.behaviour)
+            if self.activity is not None:
+                ps = replace(ps, activity=tuple(self.activity), activity_v3=tuple(self.activity))
+            out[name] = replace(spec, persons=ps)
+        return out
 
     def camera(self) -> Intrinsics:
         """The pinhole every frame is rendered with (see ``intrinsics``)."""
@@ -233,6 +263,13 @@ class GeneratorConfig:
             raise ConfigError("scene must be 'all', a built-in scene name or a spec file path")
         if self.intrinsics is not None:
             self._validate_intrinsics()
+        if self.behaviour is not None and self.behaviour not in BEHAVIOUR_CHOICES:
+            raise ConfigError(f"unknown behaviour {self.behaviour!r}; choose one of {', '.join(BEHAVIOUR_CHOICES)}")
+        if self.keypoints_model not in KEYPOINT_MODELS:
+            raise ConfigError(f"unknown key-point model {self.keypoints_model!r}; choose one of "
+                              f"{', '.join(KEYPOINT_MODELS)}")
+        if self.activity is not None:
+            _validate_activity(self.activity)
 
     def _validate_intrinsics(self) -> None:
         k = tuple(self.intrinsics or ())
@@ -272,6 +309,12 @@ class GeneratorConfig:
         }
         if self.intrinsics is not None:  # absent for the default camera: older folders keep their identity
             identity["intrinsics"] = [float(v) for v in self.intrinsics]
+        # the factors of format 4 (the specs' digests above cover the resolved behaviour and mix)
+        identity["keypoints_model"] = self.keypoints_model
+        identity["behaviour"] = {name: getattr(getattr(s, "persons", None), "behaviour", None)
+                                 for name, s in specs.items()}
+        identity["activity_override"] = (None if self.activity is None
+                                         else [[a, float(w)] for a, w in self.activity])
         return identity
 
 
@@ -300,3 +343,32 @@ def _int_at_least(name: str, value: Any, lo: int) -> None:
         raise ConfigError(f"{name} must be an integer, got {value!r}")
     if value < lo:
         raise ConfigError(f"{name} must be >= {lo}, got {value}")
+
+
+def parse_activity(text: str) -> tuple[tuple[str, float], ...]:
+    """``"idle=1"`` or ``"idle=0.5,pointing=0.5"`` -> ``(("idle", 1.0), ...)`` (order kept)."""
+    out = []
+    for part in str(text).split(","):
+        name, eq, w = part.strip().partition("=")
+        if not eq:
+            raise ConfigError(f"activity mix {text!r}: write NAME=WEIGHT[,NAME=WEIGHT...], e.g. idle=1")
+        try:
+            out.append((name.strip(), float(w)))
+        except ValueError:
+            raise ConfigError(f"activity mix {text!r}: weight {w!r} of {name!r} is not a number") from None
+    mix = tuple(out)
+    _validate_activity(mix)
+    return mix
+
+
+def _validate_activity(mix: Any) -> None:
+    from synthgaze.behaviour import ACTIVITIES
+
+    names = [a for a, _ in mix]
+    for a, w in mix:
+        if a not in ACTIVITIES:
+            raise ConfigError(f"unknown activity {a!r} in the activity mix; use some of: {', '.join(ACTIVITIES)}")
+        if not math.isfinite(w) or w < 0:
+            raise ConfigError(f"activity weight of {a!r} must be a non-negative number, got {w}")
+    if len(set(names)) != len(names) or sum(w for _, w in mix) <= 0:
+        raise ConfigError("the activity mix needs distinct activities and at least one positive weight")

@@ -194,7 +194,7 @@ class FrameMaker:
             rng = sensor_rng(cfg.seed, slot.index, attempt)
             depth = simulate_depth(result.depth, result.rgb, cfg.depth_noise, rng)
             rgb = simulate_rgb(result.rgb, rng)
-            labels = make_labels(frame, result, depth, rng)
+            labels = make_labels(frame, result, depth, rng, cfg.keypoints_model)
             problems = _failures(check_frame(frame, result, labels))
             if not problems:
                 problems = self.written_problems(labels, depth)

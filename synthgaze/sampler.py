@@ -35,12 +35,12 @@ from __future__ import annotations
 
 import logging
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from synthgaze import behaviour
+from synthgaze import arm_poses, behaviour
 from synthgaze.camera import Intrinsics, project, world_to_camera
 from synthgaze.colors import draw_color
 from synthgaze.config import SceneSpec
@@ -177,6 +177,7 @@ class _Draft:
     arms: dict[str, Any] = field(default_factory=dict)
     held: LayoutItem | None = None
     held_kind: str = ""
+    carried: LayoutItem | None = None
     chair_item: LayoutItem | None = None
     res: behaviour.GazeResult | None = None
     dist: float = 0.0
@@ -286,7 +287,7 @@ class _FrameSampler:
             allowed.add("typing")
         if len(self.reachable):
             allowed |= {"touching", "reaching"}
-        a = draw_weighted(self.rng, ps.activity, allowed)
+        a = draw_weighted(self.rng, ps.mix(), allowed)
         return a if a is not None else "idle"
 
     # ------------------------------------------------------------------ one person
@@ -377,6 +378,7 @@ class _FrameSampler:
         after the arms), the torso following it, the arms doing the activity; then the knees'
         footprint of a turned sitter and a free chair under them."""
         rng, model, cand = self.rng, d.model, self.layout.candidates
+        balanced = self.spec.persons.behaviour == "balanced"
         if d.activity == "holding":
             d.mode = "none"
         elif d.target_k < 0:
@@ -388,12 +390,29 @@ class _FrameSampler:
         if d.target_k >= 0:
             d.target, d.normal = cand.points[d.target_k], cand.normals[d.target_k]
             d.target_name = cand.names[int(cand.obj[d.target_k])]
-            d.pose, d.torso = behaviour.follow_torso(model, d.pose, d.target, d.params, d.mode)
+            params, follows = d.params, True
+            if balanced and d.activity not in ("touching", "reaching"):
+                # most bodies keep their own heading: they turn only as far as the head's range needs
+                follows = bool(rng.random() < self.spec.persons.torso_follows_target)
+                if not follows:
+                    params = replace(params, torso_follow_deg=max(params.torso_follow_deg, params.head_yaw_limit_deg))
+            d.pose, d.torso = behaviour.follow_torso(model, d.pose, d.target, params, d.mode)
+            if balanced:
+                d.torso["torso_follows_target"] = follows
         else:
             d.torso = dict(_NO_TORSO)
-        d.pose, d.arms = behaviour.set_arms(
-            model, d.pose, d.activity, rng, d.target, d.normal, d.seat.desk if d.seat else None
-        )
+        desk = d.seat.desk if d.seat else None
+        if balanced and d.activity == "idle":
+            variants = arm_poses.variants_for(d.posture, desk is not None)
+            variant = variants[int(rng.integers(len(variants)))]
+            d.pose, d.arms = arm_poses.incidental_arms(model, d.pose, variant, rng, desk)
+            if d.arms["carried_object"]:
+                T = forward_kinematics(model, d.pose)
+                d.carried = arm_poses.carried_item(
+                    model, T, d.arms["active_arm"], d.arms["carried_object"], f"carried_p{d.p}_{d.arms['carried_object']}", rng
+                )
+        else:
+            d.pose, d.arms = behaviour.set_arms(model, d.pose, d.activity, rng, d.target, d.normal, desk)
         if d.activity in ("touching", "typing") and not d.arms.get("reached", True):
             self._reject("unreachable")
         if d.activity == "holding":
@@ -473,7 +492,7 @@ class _FrameSampler:
         if not check_segments(L.occluders, static):
             self._reject("occluded_static")
         parts = posed_parts(d.model, res.transforms, res.pose.eye_rotations)
-        extras = [it for it in (d.chair_item, d.held) if it is not None]
+        extras = [it for it in (d.chair_item, d.held, d.carried) if it is not None]
         own = occluders(
             [f"person{p}/{name}" for name, *_ in parts] + [it.name for it in extras],
             [(v, f) for _, v, f, _ in parts] + [(it.vertices, it.faces) for it in extras],

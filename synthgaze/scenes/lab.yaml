@@ -39,7 +39,10 @@ persons:
   # area_depth: [1.0, 2.0]
   # pool_size: {train: 40, valid: 10, test: 10}
   posture: {standing: 0.8, sitting: 0.2}     # default {standing: 0.65, sitting: 0.35}
-  activity: {idle: 0.2, pointing: 0.2, touching: 0.2, reaching: 0.15, holding: 0.15, typing: 0.1}
+  # behaviour: balanced   # or v3: format 3's arms and torso, drawing activity_v3
+  activity: {idle: 0.65, pointing: 0.05, touching: 0.05, reaching: 0.05, holding: 0.1, typing: 0.1}
+  activity_v3: {idle: 0.2, pointing: 0.2, touching: 0.2, reaching: 0.15, holding: 0.15, typing: 0.1}
+  # torso_follows_target: 0.2
   # head_eye_ratio: {mean: 0.6, std: 0.12}
   # eye_limit_deg: 35.0
   # torso_follow_deg: 45.0

@@ -43,7 +43,10 @@ persons:
   area_depth: [1.0, 2.0]     # along the view
   pool_size: {train: 40, valid: 10, test: 10}
   posture: {standing: 0.6, sitting: 0.4}
-  activity: {idle: 0.2, pointing: 0.15, touching: 0.15, reaching: 0.1, holding: 0.15, typing: 0.25}
+  behaviour: balanced      # or v3: format 3's arms and torso, drawing activity_v3
+  activity: {idle: 0.55, pointing: 0.04, touching: 0.04, reaching: 0.04, holding: 0.08, typing: 0.25}
+  activity_v3: {idle: 0.2, pointing: 0.15, touching: 0.15, reaching: 0.1, holding: 0.15, typing: 0.25}
+  torso_follows_target: 0.2
   head_eye_ratio: {mean: 0.6, std: 0.12}
   eye_limit_deg: 35.0
   torso_follow_deg: 45.0
