@@ -42,6 +42,13 @@ QUANTILES = np.linspace(0.0, 1.0, 41)
 CONF_EDGES = np.linspace(0.0, 1.0, 21)
 CORRECT_FRACTION = 0.05  # found-correct: error <= 0.05 x person size (PCK@0.05)
 MIN_SIZE_PX = 4.0
+# Bins the person-level and pair-level rates are measured in (the estimator's failures are not
+# uniform: it misses mostly persons with few visible joints, it flips side-on persons more
+# often and a pair more often when its two joints lie close together):
+VISIBLE_EDGES = (3, 6, 9, 12, 15)  # number of visible joints -> person miss rate
+FACING_EDGES = (-0.15, -0.08, -0.03, 0.03, 0.08, 0.15)  # (u_left - u_right) shoulder / size -> person flip
+SEPARATION_EDGES = (0.03, 0.08, 0.15, 0.3)  # exact pair distance / size -> pair flip rate
+MIN_BIN = 20  # a bin with fewer samples uses the rate pooled over its bins
 TABLE_FILE = "keypoint_noise.json"
 
 
@@ -72,6 +79,15 @@ def load_table(path: str | Path | None = None) -> dict[str, Any]:
 # --------------------------------------------------------------------------- drawing
 
 
+def _bin(x: float, edges: tuple[float, ...]) -> int:
+    return int(np.searchsorted(np.asarray(edges, dtype=np.float64), x, side="right"))
+
+
+def _facing(exact: np.ndarray, size: float) -> float:
+    """(u of the left shoulder - u of the right one) / size: > 0 facing the camera, < 0 away."""
+    return float(exact[5, 0] - exact[6, 0]) / size
+
+
 def measured_keypoints(kp2d: np.ndarray, visibility: np.ndarray, image_size: tuple[int, int],
                        rng: np.random.Generator, table: dict[str, Any] | None = None) -> np.ndarray:
     """Detector-like key points of one person drawn from the measured ``table``.
@@ -84,7 +100,9 @@ def measured_keypoints(kp2d: np.ndarray, visibility: np.ndarray, image_size: tup
     (person miss rate), whether it sees the person facing the other way (every left/right
     pair swapped; else each pair swaps at its own rate), per joint a miss, an error radius
     (the joint's and class's quantiles x person size) in a uniform direction, and a
-    confidence from the class's histogram of found-correct or found-wrong joints.
+    confidence from the class's histogram of found-correct or found-wrong joints. A pair is
+    made to end up swapped (nearer the exact pair crossed) or not at its drawn state, so
+    that the jitter does not add swaps to the table's rates.
     """
     t = load_table() if table is None else table
     kp = np.asarray(kp2d, dtype=np.float64)
@@ -106,19 +124,23 @@ def measured_keypoints(kp2d: np.ndarray, visibility: np.ndarray, image_size: tup
 
     out = np.full((17, 3), np.nan)
     out[:, 2] = 0.0
-    if u_person[0] < t["person_miss_rate"]:
+    if u_person[0] < t["person_miss_rate"][_bin(int((vis == 2).sum()), VISIBLE_EDGES)]:
         return out
     exact = np.nan_to_num(kp)
     det = exact.copy()
+    flipped = u_person[1] < t["person_flip_rate"][_bin(_facing(exact, size), FACING_EDGES)]
+    key_err = "err_quantiles_flipped" if flipped else "err_quantiles"
     for j, name in enumerate(COCO17_NAMES):
         cell = t["joints"][name][CLASSES[vis[j]]]
-        r = float(np.interp(u_err[j], QUANTILES, cell["err_quantiles"])) * size
+        r = float(np.interp(u_err[j], QUANTILES, cell[key_err])) * size
         det[j] += r * np.array([np.cos(angle[j]), np.sin(angle[j])])
-    flipped = u_person[1] < t["person_flip_rate"]
     for k, (a, b) in enumerate(LR_PAIRS):
         key = f"{COCO17_NAMES[a]}/{COCO17_NAMES[b]}"
-        rate = t["pair_flip"]["flipped" if flipped else "not_flipped"][key]
-        if u_pairs[k] < rate:
+        sep = float(np.linalg.norm(exact[a] - exact[b])) / size
+        rate = t["pair_flip"]["flipped" if flipped else "not_flipped"][key][_bin(sep, SEPARATION_EDGES)]
+        straight = np.linalg.norm(det[a] - exact[a]) + np.linalg.norm(det[b] - exact[b])
+        crossed = np.linalg.norm(det[a] - exact[b]) + np.linalg.norm(det[b] - exact[a])
+        if (u_pairs[k] < rate) != (crossed < straight):  # the pair ends up swapped at the table's rate
             det[[a, b]] = det[[b, a]]
     det[:, 0] = np.clip(det[:, 0], 0.0, w - 1.0)
     det[:, 1] = np.clip(det[:, 1], 0.0, h - 1.0)
@@ -162,12 +184,13 @@ def make_table(root: str | Path, splits: tuple[str, ...] = ("train", "valid")) -
     files = sorted(p for s in splits for p in (root / "extras" / s).glob("*/*.json"))
     if not files:
         raise ValueError(f"{root} has no extras JSON under extras/{{{','.join(splits)}}}")
-    err: dict[tuple[int, int], list[float]] = {}
+    err: dict[tuple[int, int, bool], list[float]] = {}
     miss: dict[tuple[int, int], list[bool]] = {}
     conf: dict[tuple[int, str], list[float]] = {}
-    flips: dict[tuple[bool, int], list[bool]] = {}
-    persons = kept = nobody = 0
-    person_flips: list[bool] = []
+    flips: dict[tuple[bool, int, int], list[bool]] = {}
+    persons = kept = 0
+    person_found: dict[int, list[bool]] = {}
+    person_flips: dict[int, list[bool]] = {}
     estimator = None
     for f in files:
         d = json.loads(f.read_text(encoding="utf-8"))
@@ -182,20 +205,21 @@ def make_table(root: str | Path, splits: tuple[str, ...] = ("train", "valid")) -
                 continue
             kept += 1
             found = np.isfinite(cand[:, 0])
+            person_found.setdefault(_bin(int((exact[:, 2] == 2).sum()), VISIBLE_EDGES), []).append(bool(found.any()))
             if not found.any():
-                nobody += 1
                 continue
             size = person_size(exact)
             flipped = _shoulders_flipped(cand, exact)
             if flipped is not None:
-                person_flips.append(flipped)
+                person_flips.setdefault(_bin(_facing(exact, size), FACING_EDGES), []).append(flipped)
             c = cand.copy()
             for k, (a, b) in enumerate(LR_PAIRS):
                 if exact[a, 2] >= 1 and exact[b, 2] >= 1 and found[a] and found[b]:
                     st = np.linalg.norm(c[a, :2] - exact[a, :2]) + np.linalg.norm(c[b, :2] - exact[b, :2])
                     cr = np.linalg.norm(c[a, :2] - exact[b, :2]) + np.linalg.norm(c[b, :2] - exact[a, :2])
                     if flipped is not None:
-                        flips.setdefault((flipped, k), []).append(bool(cr < st))
+                        sep = float(np.linalg.norm(exact[a, :2] - exact[b, :2])) / size
+                        flips.setdefault((flipped, k, _bin(sep, SEPARATION_EDGES)), []).append(bool(cr < st))
                     if cr < st:  # measure the position error of the unswapped pair
                         c[[a, b]] = c[[b, a]]
             for j in range(17):
@@ -203,7 +227,7 @@ def make_table(root: str | Path, splits: tuple[str, ...] = ("train", "valid")) -
                 miss.setdefault((j, cls), []).append(not found[j])
                 if found[j]:
                     e = float(np.linalg.norm(c[j, :2] - exact[j, :2])) / size
-                    err.setdefault((j, cls), []).append(e)
+                    err.setdefault((j, cls, bool(flipped)), []).append(e)
                     e_named = float(np.linalg.norm(cand[j, :2] - exact[j, :2])) / size
                     kind = "correct" if e_named <= CORRECT_FRACTION else "wrong"
                     conf.setdefault((cls, kind), []).append(float(cand[j, 2]))
@@ -213,16 +237,19 @@ def make_table(root: str | Path, splits: tuple[str, ...] = ("train", "valid")) -
     def quantiles(v: list[float]) -> list[float]:
         return [round(float(x), 5) for x in np.quantile(v, QUANTILES)] if v else [0.0] * len(QUANTILES)
 
-    pooled_err = {c: [e for (j, cc), v in err.items() if cc == c for e in v] for c in range(3)}
+    pooled_err = {(c, f): [e for (j, cc, ff), v in err.items() if cc == c and ff == f for e in v]
+                  for c in range(3) for f in (False, True)}
     joints: dict[str, Any] = {}
     for j, name in enumerate(COCO17_NAMES):
         joints[name] = {}
         for c, cls in enumerate(CLASSES):
             m = miss.get((j, c), [])
-            e = err.get((j, c), [])
-            # a sparse cell falls back on the class's errors pooled over joints
-            joints[name][cls] = {"n": len(m), "miss": round(float(np.mean(m)), 5) if m else 1.0,
-                                 "err_quantiles": quantiles(e if len(e) >= 30 else pooled_err[c])}
+            cell: dict[str, Any] = {"n": len(m), "miss": round(float(np.mean(m)), 5) if m else 1.0}
+            for f, key in ((False, "err_quantiles"), (True, "err_quantiles_flipped")):
+                e = err.get((j, c, f), [])
+                # a sparse cell falls back on the class's errors pooled over joints
+                cell[key] = quantiles(e if len(e) >= 30 else pooled_err[(c, f)] or pooled_err[(c, False)])
+            joints[name][cls] = cell
     cdf: dict[str, Any] = {}
     hist: dict[str, Any] = {}
     for c, cls in enumerate(CLASSES):
@@ -232,12 +259,20 @@ def make_table(root: str | Path, splits: tuple[str, ...] = ("train", "valid")) -
             hcount = np.histogram(np.clip(v, 0.0, 1.0), bins=CONF_EDGES)[0] if v else np.ones(20)
             hist[cls][kind] = [int(x) for x in hcount]
             cdf[cls][kind] = [round(float(x), 6) for x in np.cumsum(hcount) / hcount.sum()]
+    def rates(groups: dict[int, list[bool]], n_bins: int, default: float) -> list[float]:
+        pooled = [x for v in groups.values() for x in v]
+        base = float(np.mean(pooled)) if pooled else default
+        return [round(float(np.mean(groups[b])) if len(groups.get(b, [])) >= MIN_BIN else base, 5)
+                for b in range(n_bins)]
+
     pair_flip = {
         state: {f"{COCO17_NAMES[a]}/{COCO17_NAMES[b]}":
-                round(float(np.mean(flips.get((state == "flipped", k), [state == "flipped"]))), 5)
+                rates({sb: v for (fl, kk, sb), v in flips.items() if fl == (state == "flipped") and kk == k},
+                      len(SEPARATION_EDGES) + 1, float(state == "flipped"))
                 for k, (a, b) in enumerate(LR_PAIRS)}
         for state in ("flipped", "not_flipped")
     }
+    found_rates = rates(person_found, len(VISIBLE_EDGES) + 1, 1.0)
     return {
         "source": {
             "estimator": estimator,
@@ -251,8 +286,11 @@ def make_table(root: str | Path, splits: tuple[str, ...] = ("train", "valid")) -
         },
         "normaliser": "longer side of the box around the person's 17 exact projected key points",
         "correct_fraction": CORRECT_FRACTION,
-        "person_miss_rate": round(nobody / kept, 5),
-        "person_flip_rate": round(float(np.mean(person_flips)), 5) if person_flips else 0.0,
+        "visible_edges": list(VISIBLE_EDGES),
+        "facing_edges": list(FACING_EDGES),
+        "separation_edges": list(SEPARATION_EDGES),
+        "person_miss_rate": [round(1.0 - r, 5) for r in found_rates],
+        "person_flip_rate": rates(person_flips, len(FACING_EDGES) + 1, 0.0),
         "pair_flip": pair_flip,
         "quantiles": [round(float(q), 4) for q in QUANTILES],
         "conf_edges": [round(float(x), 4) for x in CONF_EDGES],
@@ -280,8 +318,8 @@ def main(argv: list[str] | None = None) -> int:
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(table, indent=1) + "\n", encoding="utf-8")
     s = table["source"]
-    print(f"keypoint_noise: {s['persons_measured']} of {s['persons']} persons measured; person miss "
-          f"{table['person_miss_rate']:.3f}, person flip {table['person_flip_rate']:.3f}; wrote {a.out}")
+    print(f"keypoint_noise: {s['persons_measured']} of {s['persons']} persons measured; person miss by visible "
+          f"joints {table['person_miss_rate']}, person flip by facing {table['person_flip_rate']}; wrote {a.out}")
     return 0
 
 

@@ -37,11 +37,14 @@ persons:
   area_depth: [1.0, 2.0]
   pool_size: {train: 40, valid: 10, test: 10}
   posture: {standing: 0.55, sitting: 0.45}
-  activity: {idle: 0.3, pointing: 0.2, touching: 0.2, reaching: 0.1, holding: 0.2}
+  behaviour: balanced      # or v3: format 3's arms and torso, drawing activity_v3
+  activity: {idle: 0.7, pointing: 0.05, touching: 0.04, reaching: 0.04, holding: 0.17}
+  activity_v3: {idle: 0.3, pointing: 0.2, touching: 0.2, reaching: 0.1, holding: 0.2}
   head_eye_ratio: {mean: 0.6, std: 0.12}
   eye_limit_deg: 35.0
   torso_follow_deg: 45.0
   facing_camera: 0.6
+  torso_follows_target: 0.2
 
 furniture:
   - {kind: sofa, count: [1, 1], where: [back, left, right]}

@@ -8,6 +8,9 @@ formula shows up here. It pins the renderer-free stages (the sampler's frames: l
 objects and their meshes, people, targets, lights, every factor; the sensor models on a
 fixed input), which are plain NumPy/OpenCV arithmetic. The rendered pixels depend on the
 OpenGL driver and are not pinned here; ``test_runner`` checks their determinism.
+``frames`` pins the ``v3`` behaviour (format 3's, recorded before format 4 and unchanged
+since: the switch reproduces it), ``frames_balanced`` the ``balanced`` default of format 4;
+``sensor.keypoints`` the oracle key points, ``keypoints_measured`` the measured table's.
 
 Floats are compared to a relative 1e-9 (absolute 1e-9 near zero; 1.5e-4 inside
 ``factors``, whose numbers the generator rounds to 4 decimals, so that a last-bit
@@ -81,7 +84,9 @@ def frame_record(frame: Any) -> dict[str, Any]:
     }
 
 
-def sample_records() -> list[dict[str, Any]]:
+def sample_records(behaviour: str = "v3") -> list[dict[str, Any]]:
+    from dataclasses import replace
+
     from synthgaze.camera import Intrinsics
     from synthgaze.config import load_scene_spec
     from synthgaze.sampler import sample_frame
@@ -90,7 +95,9 @@ def sample_records() -> list[dict[str, Any]]:
     out = []
     for family, index, split, scene_id, frame_id, attempt, persons, w, h in CASES:
         slot = Slot(index, split, index, scene_id // 3, scene_id, frame_id)
-        frame = sample_frame(load_scene_spec(family), slot, SEED, attempt, persons, Intrinsics.kinect(w, h))
+        spec = load_scene_spec(family)
+        spec = replace(spec, persons=replace(spec.persons, behaviour=behaviour))
+        frame = sample_frame(spec, slot, SEED, attempt, persons, Intrinsics.kinect(w, h))
         out.append(frame_record(frame))
     return out
 
@@ -121,9 +128,21 @@ def sensor_record() -> dict[str, Any]:
     return out
 
 
+def measured_record() -> list:
+    """The measured key-point model on a fixed person (:mod:`synthgaze.keypoint_noise`)."""
+    from synthgaze.keypoint_noise import measured_keypoints
+
+    kp = np.stack([np.linspace(20, 140, 17), np.linspace(10, 80, 17)], axis=1)
+    vis = np.array([2, 2, 1, 0, 2, 2, 2, 1, 1, 2, 2, 2, 0, 2, 1, 2, 2])
+    out = [measured_keypoints(kp, vis, (160, 90), np.random.default_rng(s)) for s in range(6)]
+    return np.nan_to_num(np.stack(out), nan=-1.0).round(12).tolist()
+
+
 def record() -> dict[str, Any]:
     """What :data:`GOLDEN` holds (JSON-able)."""
-    return json.loads(json.dumps({"frames": sample_records(), "sensor": sensor_record()}))
+    return json.loads(json.dumps({"frames": sample_records("v3"), "sensor": sensor_record(),
+                                  "frames_balanced": sample_records("balanced"),
+                                  "keypoints_measured": measured_record()}))
 
 
 def _compare(got: Any, want: Any, where: str, problems: list[str], rounded: bool = False) -> None:
@@ -185,5 +204,8 @@ if __name__ == "__main__":
     rec = record()
     frames = ",\n".join(json.dumps(f, separators=(",", ":")) for f in rec["frames"])
     sensor = json.dumps(rec["sensor"], separators=(",", ":"))
-    GOLDEN.write_text(f'{{"frames": [\n{frames}\n],\n"sensor": {sensor}}}\n', encoding="utf-8")
+    balanced = ",\n".join(json.dumps(f, separators=(",", ":")) for f in rec["frames_balanced"])
+    measured = json.dumps(rec["keypoints_measured"], separators=(",", ":"))
+    GOLDEN.write_text(f'{{"frames": [\n{frames}\n],\n"sensor": {sensor},\n"frames_balanced": [\n{balanced}\n],\n'
+                      f'"keypoints_measured": {measured}}}\n', encoding="utf-8")
     print(f"wrote {GOLDEN}")
