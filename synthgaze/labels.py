@@ -465,7 +465,9 @@ def check_row(row: Mapping[str, Any], depth: np.ndarray, intrinsics: Intrinsics,
     around the eye pixel between ``eye_Z - tol_eye_m`` (the back of the head, or hair, when
     facing away) and ``eye_Z + tol_m``.
 
-    A window without any valid depth (a sensor hole) gives a warning, not a failure.
+    A window without any valid depth (a sensor hole) gives a warning, not a failure; so does
+    a target whose 3x3 neighbourhood (:data:`GENERATED_TARGET_WINDOW`) is a hole, whatever the
+    wider window sees around it (the generator keeps such targets, as real Kinect data has them).
     Defaults are loose enough for real GFIE's 1920x1080 annotations and Kinect noise
     (3 px is 0.16 % of the width; 0.15 m covers a target clicked a few pixels off a
     depth edge); synthgaze's own output is exact to rounding, and the generator demands
@@ -494,6 +496,10 @@ def check_row(row: Mapping[str, Any], depth: np.ndarray, intrinsics: Intrinsics,
             continue
         vals = _window(d, c, r, windows[name])
         vals = vals[np.isfinite(vals) & (vals > 0)]
+        if name == "target" and windows[name] > GENERATED_TARGET_WINDOW:
+            inner = _window(d, c, r, GENERATED_TARGET_WINDOW)
+            if not np.any(np.isfinite(inner) & (inner > 0)):  # a sensor hole at the target itself:
+                vals = inner[:0]  # what the wider window sees is the background around it
         zz = float(row[z])
         if vals.size == 0:
             problems.append(f"{WARNING_PREFIX}{where}: no valid depth near the {name} pixel ({c}, {r})")
