@@ -119,8 +119,11 @@ def test_resampling_on_failed_checks_is_deterministic(tmp_path, monkeypatch):
         return ["warning: warnings never reject a frame"]
 
     monkeypatch.setattr(labels, "check_frame", fail_first_attempt_of_frame_2)
-    config = GeneratorConfig(n=4, out=tmp_path / "d", workers=1, persons=(1, 2), width=160, height=90)
-    specs = runner.resolve_specs("all")
+    # format 3's behaviour: its frame 2 passes the written checks at attempt 1 (the balanced
+    # behaviour's attempt 1 is a frame the written checks resample once more)
+    config = GeneratorConfig(n=4, out=tmp_path / "d", workers=1, persons=(1, 2), width=160, height=90,
+                             behaviour="v3")
+    specs = config.apply_to_specs(runner.resolve_specs("all"))
     slots = split_schedule(4)
     with runner.FrameMaker(config, specs) as maker:
         made = maker.make(slots[2])
