@@ -135,6 +135,10 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="npy: float32 metres, NaN invalid, as GFIE (default); png16: uint16 millimetres "
                         "PNG, 0 invalid, about 6x smaller with Kinect noise (readers must convert, see "
                         "docs/format.md)")
+    p.add_argument("--bodies", choices=("skinned", "capsule"), default=None,
+                   help="the mannequins' bodies in every scene: skinned (smooth bodies deformed by the "
+                        "skeleton, with hands, faces and hair) or capsule (rigid capsule parts, format 3's) "
+                        "(default: as each scene spec's persons.bodies says; the built-in ones: skinned)")
     p.add_argument("--frames-per-scene", type=_positive_int("--frames-per-scene"), default=25, metavar="F",
                    help="frames per scene layout (room, furniture, camera) (default: 25)")
     p.add_argument("--overwrite", action="store_true",
@@ -222,7 +226,7 @@ def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
         scene=args.scene, persons=tuple(args.persons), width=width, height=height,
         depth_noise=args.depth_noise, depth_format=args.depth_format,
         frames_per_scene=args.frames_per_scene, gl=args.gl or "auto", overwrite=args.overwrite,
-        backend=args.backend, address=args.address, intrinsics=intrinsics,
+        backend=args.backend, address=args.address, intrinsics=intrinsics, bodies=args.bodies,
     )
 
 
@@ -244,7 +248,7 @@ def prepare(config: GeneratorConfig, gl: str | None = None) -> tuple[dict[str, A
         from synthgaze.distributed import import_ray
 
         import_ray()  # a one-line error naming the extra to install
-    specs = resolve_specs(config.scene)
+    specs = resolve_specs(config.scene, config.bodies)
     for name, spec in specs.items():
         for split in SPLITS:
             if config.persons[1] > spec.pool_size(split):

@@ -37,6 +37,7 @@ Weights = tuple[tuple[str, float], ...]
 
 WALLS = ("back", "left", "right")
 POSTURES = ("standing", "sitting")
+BODIES = ("skinned", "capsule")  # PersonsSpec.bodies: synthgaze.body_mesh.BODY_KINDS
 SPLIT_NAMES = ("train", "valid", "test")
 
 
@@ -181,6 +182,9 @@ class PersonsSpec:
     eye_limit_deg: the largest eye-in-head rotation; torso_follow_deg: head yaw relative
     to the torso beyond which the torso turns; facing_camera: probability that a freely
     placed person first faces the camera (otherwise a uniform heading).
+    bodies: how the mannequins are drawn, one of :data:`BODIES`: ``"skinned"`` (smooth bodies
+    deformed by the skeleton, with hands, faces and hair; :mod:`synthgaze.body_mesh`) or
+    ``"capsule"`` (the rigid capsule parts of format 3; same skeletons and labels).
     """
 
     area_width: Range = (1.5, 3.0)
@@ -199,6 +203,7 @@ class PersonsSpec:
     eye_limit_deg: float = 35.0
     torso_follow_deg: float = 45.0
     facing_camera: float = 0.5
+    bodies: str = "skinned"
 
 
 @dataclass(frozen=True)
@@ -389,7 +394,10 @@ def _parse_persons(s: _Section) -> PersonsSpec:
         eye_limit_deg=s.number("eye_limit_deg", d.eye_limit_deg, 5.0, 60.0),
         torso_follow_deg=s.number("torso_follow_deg", d.torso_follow_deg, 5.0, 120.0),
         facing_camera=s.number("facing_camera", d.facing_camera, 0.0, 1.0),
+        bodies=s.string("bodies", d.bodies),
     )
+    if persons.bodies not in BODIES:
+        s.fail("bodies", f"must be one of {', '.join(BODIES)}, got {persons.bodies!r}")
     s.finish()
     return persons
 

@@ -180,10 +180,15 @@ def posed_parts(
     model: Mannequin, T: np.ndarray, eye_rotations: np.ndarray
 ) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
     """World-space meshes of every part: ``[(part, vertices (V, 3), faces (F, 3), face_colors
-    (F, 4) uint8)]`` in :data:`PARTS` order. The eyeballs, turned by ``eye_rotations``
+    (F, 4) uint8)]`` in :data:`PARTS` order (a skinned body's parts are its skinned mesh's,
+    see :func:`synthgaze.body_mesh.posed_skin_parts`). The eyeballs, turned by ``eye_rotations``
     (2, 3, 3, head frame), are merged into the ``head`` part."""
     if np.shape(eye_rotations) != (2, 3, 3):
         raise ValueError(f"eye_rotations must be (2, 3, 3), got {np.shape(eye_rotations)}")
+    if model.skin is not None:  # a skinned body (synthgaze.body_mesh), deformed by the skeleton
+        from synthgaze.body_mesh import posed_skin_parts
+
+        return posed_skin_parts(model, T, eye_rotations)
     out = []
     ev, ef, ec = model.eyeball
     for p in model.parts:

@@ -187,7 +187,10 @@ class Mannequin:
     :data:`~synthgaze.kinematics.HEAD_LANDMARKS`
     plus ``bridge`` and ``head_center``. eye_local: the ``bridge`` landmark (Person.eye).
     head_points: (K, 3) points on the head surface, head frame. face_points: (M, 3) points of
-    the face (eyes, brows, nose, mouth region), head frame.
+    the face (eyes, brows, nose, mouth region), head frame. skin: None for the capsule
+    bodies (rigid parts); for the skinned ones (:mod:`synthgaze.body_mesh`) the
+    :class:`~synthgaze.body_mesh.SkinnedBody` that :func:`~synthgaze.kinematics.posed_parts`
+    deforms (``parts`` then hold its rest-pose parts).
     """
 
     body: Body
@@ -201,6 +204,7 @@ class Mannequin:
     landmarks: dict[str, np.ndarray]
     head_points: np.ndarray
     face_points: np.ndarray
+    skin: Any = None
 
     @property
     def eye_local(self) -> np.ndarray:
@@ -533,9 +537,17 @@ def build_mannequin(body: Body) -> Mannequin:
 
 
 @functools.lru_cache(maxsize=256)
-def mannequin_for(seed: int, person_id: int) -> Mannequin:
+def mannequin_for(seed: int, person_id: int, bodies: str = "skinned") -> Mannequin:
     """The mannequin of identity ``person_id`` under master ``seed`` (cached; its body comes
-    only from ``seeding.identity_rng(seed, person_id)``)."""
+    only from ``seeding.identity_rng(seed, person_id)``), drawn as ``bodies``: ``"skinned"``
+    (:mod:`synthgaze.body_mesh`) or ``"capsule"`` (rigid parts, :func:`build_mannequin`)."""
     from synthgaze.seeding import identity_rng
 
-    return build_mannequin(sample_body(identity_rng(seed, person_id)))
+    body = sample_body(identity_rng(seed, person_id))
+    if bodies == "capsule":
+        return build_mannequin(body)
+    if bodies == "skinned":
+        from synthgaze.body_mesh import build_skinned_mannequin
+
+        return build_skinned_mannequin(body)
+    raise ValueError(f"unknown bodies {bodies!r}; valid: skinned, capsule")

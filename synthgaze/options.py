@@ -27,8 +27,9 @@ from synthgaze.seeding import DEFAULT_SHARES
 from synthgaze.sensor import DEFAULT_DEPTH_MODEL, DEPTH_MODELS
 
 # The format written (docs/format.md, "Format versions"): 3 = the quantile-table sensor noise and
-# unfiltered mask PNGs, with extras JSON that record their frame's files (sizes, SHA-256) and are sealed.
-FORMAT_VERSION = 3
+# unfiltered mask PNGs, with extras JSON that record their frame's files (sizes, SHA-256) and are sealed;
+# 4 = skinned mannequin bodies by default (persons.bodies; "capsule" draws format 3's).
+FORMAT_VERSION = 4
 SEALED_FORMAT = 3  # the first format whose extras record and seal their frame's files (2 was never released)
 DEPTH_FORMATS = ("npy", "png16")
 GL_CHOICES = ("auto", "egl", "osmesa")
@@ -151,6 +152,8 @@ class GeneratorConfig:
         local instance); only with the ``ray`` backend.
     intrinsics: the camera's ``(fx, fy, cx, cy)`` in pixels at ``width`` x ``height``; None
         (default): the Azure Kinect's colour camera scaled to the resolution, as GFIE's.
+    bodies: the mannequins' bodies in every scene spec, ``"skinned"`` or ``"capsule"``
+        (``synthgaze.config.BODIES``); None (default): as each spec's ``persons.bodies`` says.
     """
 
     n: int
@@ -171,6 +174,7 @@ class GeneratorConfig:
     backend: str = "local"
     address: str | None = None
     intrinsics: tuple[float, float, float, float] | None = None
+    bodies: str | None = None
 
     def camera(self) -> Intrinsics:
         """The pinhole every frame is rendered with (see ``intrinsics``)."""
@@ -233,6 +237,8 @@ class GeneratorConfig:
             raise ConfigError("scene must be 'all', a built-in scene name or a spec file path")
         if self.intrinsics is not None:
             self._validate_intrinsics()
+        if self.bodies is not None and self.bodies not in ("skinned", "capsule"):
+            raise ConfigError(f"bodies must be skinned or capsule, got {self.bodies!r}")
 
     def _validate_intrinsics(self) -> None:
         k = tuple(self.intrinsics or ())
@@ -269,6 +275,8 @@ class GeneratorConfig:
             "frames_per_scene": int(self.frames_per_scene),
             "split_shares": [float(s) for s in self.shares],
             "max_attempts": int(self.max_attempts),
+            # how each spec's mannequins are drawn (also inside its digest), readable here
+            "bodies": {name: getattr(getattr(s, "persons", None), "bodies", None) for name, s in specs.items()},
         }
         if self.intrinsics is not None:  # absent for the default camera: older folders keep their identity
             identity["intrinsics"] = [float(v) for v in self.intrinsics]

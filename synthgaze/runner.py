@@ -69,18 +69,27 @@ WRITE_THREADS = 2  # threads per frame-making process encoding and writing (dura
 # --------------------------------------------------------------------------- scene specs
 
 
-def resolve_specs(scene: str) -> dict[str, Any]:
+def resolve_specs(scene: str, bodies: str | None = None) -> dict[str, Any]:
     """``"all"`` -> every built-in spec ``{name: SceneSpec}`` (in :func:`scene_names` order);
-    a name or a path -> ``{spec.name: spec}``. Raises ``synthgaze.config.SpecError``."""
+    a name or a path -> ``{spec.name: spec}``; with ``bodies`` (``"skinned"`` or
+    ``"capsule"``), every spec's ``persons.bodies`` set to it. Raises
+    ``synthgaze.config.SpecError``."""
+    import dataclasses
+
     from synthgaze.config import SpecError, load_scene_spec, scene_names, scenes_dir
 
     if scene == "all":
         names = list(scene_names())
         if not names:
             raise SpecError(f"no built-in scene specs found ({scenes_dir()} has no .yaml file)")
-        return {name: load_scene_spec(name) for name in names}
-    spec = load_scene_spec(scene)
-    return {spec.name: spec}
+        specs = {name: load_scene_spec(name) for name in names}
+    else:
+        spec = load_scene_spec(scene)
+        specs = {spec.name: spec}
+    if bodies is not None:
+        specs = {name: dataclasses.replace(s, persons=dataclasses.replace(s.persons, bodies=bodies))
+                 for name, s in specs.items()}
+    return specs
 
 
 def spec_name_for(slot: Slot, names: Sequence[str]) -> str:

@@ -297,7 +297,7 @@ class _FrameSampler:
         counting the reason) when a check fails. The steps draw from ``self.rng`` in a fixed
         order, so the same generator state gives the same person."""
         ps = self.spec.persons
-        model = mannequin_for(self.seed, person_id)
+        model = mannequin_for(self.seed, person_id, ps.bodies)
         params = behaviour.draw_gaze_params(
             self.rng, ps.head_eye_ratio[0], ps.head_eye_ratio[1], ps.eye_limit_deg, ps.torso_follow_deg
         )

@@ -1,0 +1,403 @@
+"""Skinned mannequin bodies: one smooth rest-pose mesh per identity, deformed by the skeleton.
+
+``bodies: skinned`` (the default of the scene specs' ``persons`` section; ``capsule`` keeps
+the rigid capsule parts of :mod:`synthgaze.mannequin`). A skinned identity has the same
+:class:`~synthgaze.mannequin.Body`, skeleton (bone offsets, root height) and landmarks as its
+capsule twin, so every label is the same point of the same person; what differs is the
+surface drawn around the skeleton:
+
+- the trunk, each arm and each leg are one lofted tube each: elliptic cross-sections along
+  the rest pose's bones (pelvis and buttocks, waist, ribcage, shoulders, trapezius and neck;
+  deltoid, upper arm, elbow, forearm, wrist; thigh, knee, calf, ankle), interpolated smoothly
+  (PCHIP) so that no capsule or joint sphere shows;
+- hands are a palm, a block of fingers and a thumb; feet are shoes; the head, its face and
+  hair come from :mod:`synthgaze.face`;
+- clothing: a shirt (the identity's top colour and pattern: stripes, checks or two tones,
+  long or short sleeves, a neckline), a belt, trousers, shoes, over its skin tone;
+- every vertex carries up to :data:`INFLUENCES` bone weights that blend across each joint
+  (and tie the tops of the limbs to the trunk a little), and a posed body is the
+  linear-blend skinning of the rest mesh by the frame's joint transforms
+  (:func:`skin_vertices`).
+
+The posed mesh is handed out in the parts of :data:`~synthgaze.kinematics.PARTS` (each
+triangle goes to the part of the bone that moves it most), so occlusion checks and masks
+still know a hand from a head. Model space is the rest pose with the pelvis joint at the
+origin, facing +y (metres; see :mod:`synthgaze.kinematics`). Nothing here draws or
+imports a renderer; nothing here is random (a body is a function of its identity).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+
+from synthgaze.kinematics import JOINT_INDEX, N_JOINTS, PARTS, Pose, forward_kinematics
+from synthgaze.mannequin import (
+    Body,
+    Mannequin,
+    PartTemplate,
+    _dimensions,
+    _offsets,
+    _pattern_colors,
+)
+from synthgaze.meshes import MeshParts, box, revolve_cells, rgba8, rot_x
+
+BODY_KINDS = ("skinned", "capsule")  # the values of synthgaze.config.PersonsSpec.bodies
+INFLUENCES = 3  # bone weights per vertex
+_J = JOINT_INDEX
+_PART_OF_JOINT = {JOINT_INDEX[joint]: name for name, joint in PARTS}
+_SEGMENTS = {"trunk": 20, "arm": 12, "leg": 14}
+
+
+@dataclass(frozen=True)
+class SkinPart:
+    """One part of the skinned mesh: name (of :data:`PARTS`), joint (its bone's index),
+    vertex_ids (n,) int64 into the body's vertices, faces (F, 3) int64 into vertex_ids,
+    face_colors (F, 4) uint8."""
+
+    name: str
+    joint: int
+    vertex_ids: np.ndarray
+    faces: np.ndarray
+    face_colors: np.ndarray
+
+
+@dataclass(frozen=True)
+class SkinnedBody:
+    """A rest-pose body mesh and its skin weights.
+
+    vertices: (V, 3) float64 model space (rest pose, pelvis joint at the origin), metres;
+    bones: (V, K) int64 joint indices; weights: (V, K) float64, each row summing to 1;
+    rest_joints: (17, 3) float64 joint positions of the rest pose, model space;
+    parts: one :class:`SkinPart` per entry of :data:`PARTS`, in that order.
+    """
+
+    vertices: np.ndarray
+    bones: np.ndarray
+    weights: np.ndarray
+    rest_joints: np.ndarray
+    parts: tuple[SkinPart, ...]
+
+    @property
+    def n_faces(self) -> int:
+        """Triangles of the body (without the eyeballs)."""
+        return int(sum(len(p.faces) for p in self.parts))
+
+
+def skin_vertices(skin: SkinnedBody, T: np.ndarray) -> np.ndarray:
+    """(V, 3) float64 world vertices of ``skin`` posed by FK transforms ``T`` (17, 4, 4):
+    linear-blend skinning, ``v' = sum_k w_k (R_b (v - p_b) + t_b)`` with ``p_b`` the bone's
+    rest joint position (rest rotations are the identity)."""
+    if np.shape(T) != (N_JOINTS, 4, 4):
+        raise ValueError(f"T must be ({N_JOINTS}, 4, 4), got {np.shape(T)}")
+    b = skin.bones
+    local = skin.vertices[:, None, :] - skin.rest_joints[b]  # (V, K, 3)
+    moved = np.einsum("vkij,vkj->vki", T[b, :3, :3], local) + T[b, :3, 3]  # (V, K, 3)
+    return np.einsum("vk,vki->vi", skin.weights, moved)
+
+
+def posed_skin_parts(
+    model: Mannequin, T: np.ndarray, eye_rotations: np.ndarray
+) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`synthgaze.kinematics.posed_parts` for a skinned mannequin: ``[(part, vertices
+    (V, 3), faces (F, 3), face_colors (F, 4) uint8)]`` in :data:`PARTS` order, world metres,
+    the eyeballs (turned by ``eye_rotations`` (2, 3, 3), head frame) merged into ``head``."""
+    skin = model.skin
+    world = skin_vertices(skin, T)
+    ev, ef, ec = model.eyeball
+    head = T[_J["head"]]
+    out = []
+    for p in skin.parts:
+        v = world[p.vertex_ids]
+        if p.name == "head":
+            n = len(v)
+            eyes = [ev @ eye_rotations[i].T + model.eye_centers[i] for i in range(2)]
+            v = np.concatenate([v, np.concatenate(eyes) @ head[:3, :3].T + head[:3, 3]])
+            f = np.concatenate([p.faces, ef + n, ef + n + len(ev)])
+            c = np.concatenate([p.face_colors, ec, ec])
+            out.append((p.name, v, f, c))
+        else:
+            out.append((p.name, v, p.faces, p.face_colors))
+    return out
+
+
+# --------------------------------------------------------------------------- building
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _chain_weights(z: np.ndarray, joints: list[int], cuts: list[float], widths: list[float]) -> np.ndarray:
+    """(V, N_JOINTS) weights along a chain hanging or standing along z: bone ``joints[i]``
+    below ``cuts[i]`` (ascending heights), ``joints[i + 1]`` above it, blended smoothly over
+    ``widths[i]`` metres around the cut."""
+    w = np.zeros((len(z), N_JOINTS))
+    w[:, joints[0]] = 1.0
+    for i, (cut, width) in enumerate(zip(cuts, widths)):
+        up = _smoothstep((z - cut) / width + 0.5)  # 0 below, 1 above
+        w *= (1.0 - up)[:, None]
+        w[:, joints[i + 1]] += up
+    return w
+
+
+def _loft(
+    keys: np.ndarray, z: np.ndarray, segments: int, x0: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A closed tube along z through elliptic rings: keys (n, 4) rows (z, half-width x,
+    half-depth y, centre y) interpolated smoothly at heights ``z`` (ascending, within the
+    keys), closed by poles at both ends; centred on x = ``x0``. Returns vertices (V, 3),
+    faces (F, 3) outwards, cells (F, 2) (ring, segment) and the ring height of each face."""
+    zk = keys[:, 0]
+    fa, fb, fy = (PchipInterpolator(zk, keys[:, i]) for i in (1, 2, 3))
+    zz = np.concatenate([[zk[0] - 1e-3], z, [zk[-1] + 1e-3]])
+    r = np.ones(len(zz))
+    r[0] = r[-1] = 0.0
+    v, f, cells = revolve_cells(zz, r, segments)
+    # the ring of each vertex: poles are single vertices
+    sizes = np.where(r > 0, segments, 1)
+    ring = np.repeat(np.arange(len(zz)), sizes)
+    zr = np.clip(zz[ring], zk[0], zk[-1])
+    a, b, yc = fa(zr), fb(zr), fy(zr)
+    v = np.stack([x0 + a * v[:, 0], yc + b * v[:, 1], v[:, 2]], axis=1)
+    v[ring == 0, 2] = zk[0]
+    v[ring == len(zz) - 1, 2] = zk[-1]
+    face_z = zz[np.clip(cells[:, 0], 0, len(zz) - 1)]
+    return v, f, cells, face_z
+
+
+def _heights(z0: float, z1: float, step: float) -> np.ndarray:
+    """Ring heights strictly inside (z0, z1), about ``step`` apart (at least 4)."""
+    n = max(4, int(np.ceil((z1 - z0) / step)))
+    return np.linspace(z0, z1, n + 1)[1:-1]
+
+
+class _Builder:
+    """Accumulates pieces with per-vertex weights (V, N_JOINTS) and per-face colours."""
+
+    def __init__(self) -> None:
+        self.v: list[np.ndarray] = []
+        self.f: list[np.ndarray] = []
+        self.c: list[np.ndarray] = []
+        self.w: list[np.ndarray] = []
+        self.n = 0
+
+    def add(self, v: np.ndarray, f: np.ndarray, colors: np.ndarray, w: np.ndarray) -> None:
+        self.v.append(v)
+        self.f.append(f + self.n)
+        self.c.append(colors)
+        self.w.append(w)
+        self.n += len(v)
+
+    def rigid(self, mp: MeshParts, joint: int, offset: np.ndarray) -> None:
+        """Add ``mp``'s pieces (in ``joint``'s frame) riding on ``joint`` alone."""
+        v, f, c = mp.arrays()
+        w = np.zeros((len(v), N_JOINTS))
+        w[:, joint] = 1.0
+        self.add(v + offset, f, c, w)
+
+
+def _trunk(body: Body, L: dict, R: dict, P: np.ndarray, step: float, out: _Builder) -> None:
+    sw, hw, dr = body.shoulder_width, body.hip_width, body.torso_depth
+    hip_z = P[_J["hip_left"], 2]
+    chest_z, neck_z, head_z = P[_J["chest"], 2], P[_J["neck"], 2], P[_J["head"], 2]
+    sh_z = P[_J["shoulder_left"], 2]
+    hw2 = 0.5 * hw + 0.95 * R["thigh"]
+    ua = R["upper_arm"]
+    chest_a = 0.5 * sw - 0.15 * ua
+    k = [  # z, half-width, half-depth, centre y
+        (hip_z - 0.85 * R["thigh"], 0.35 * hw2, 0.35 * hw2 * dr, -0.005),
+        (hip_z - 0.55 * R["thigh"], 0.82 * hw2, 0.9 * hw2 * dr, -0.008),
+        (hip_z, hw2, 1.05 * hw2 * dr, -0.01),
+        (0.5 * (hip_z + 0.0) + 0.02, 0.98 * hw2, 1.02 * hw2 * dr, -0.008),
+        (0.45 * chest_z, 1.0 * R["waist"], 1.1 * R["waist"] * dr, 0.0),
+        (chest_z, 1.06 * R["waist"], 1.12 * R["waist"] * dr, 0.004),
+        (chest_z + 0.45 * L["chest"], chest_a, 1.05 * chest_a * dr, 0.01),
+        (chest_z + 0.78 * L["chest"], 0.5 * sw + 0.15 * ua, 0.95 * chest_a * dr, 0.006),
+        (sh_z, 0.5 * sw + 0.5 * ua, 0.72 * chest_a * dr, 0.0),
+        (sh_z + 0.75 * ua, 0.34 * sw, 0.55 * chest_a * dr, -0.004),
+        (neck_z + 0.012, 1.15 * R["neck"], 1.05 * R["neck"], 0.0),
+        (neck_z + 0.5 * L["neck"], R["neck"], 0.95 * R["neck"], 0.005),
+        (head_z + 0.03, 0.95 * R["neck"], 0.9 * R["neck"], 0.01),
+        (head_z + 0.06, 0.5 * R["neck"], 0.5 * R["neck"], 0.01),
+    ]
+    keys = np.array(k)
+    z = _heights(keys[0, 0], keys[-1, 0], step)
+    v, f, cells, fz = _loft(keys, z, _SEGMENTS["trunk"], 0.0)
+    # weights: pelvis / spine / chest / neck / head along the trunk
+    w = _chain_weights(
+        v[:, 2],
+        [_J["pelvis"], _J["spine"], _J["chest"], _J["neck"], _J["head"]],
+        [0.0, chest_z, neck_z, head_z],
+        [0.08, 0.1, 0.05, 0.04],
+    )
+    # below the hip joints the pelvis follows the thighs in part (sitting keeps a seat)
+    below = 0.55 * _smoothstep((hip_z - v[:, 2]) / (0.8 * R["thigh"]) + 0.15)
+    side = 0.5 + 0.5 * np.tanh(v[:, 0] / (0.25 * hw))  # 0: left (-x), 1: right
+    w *= (1.0 - below)[:, None]
+    w[:, _J["hip_left"]] += below * (1.0 - side)
+    w[:, _J["hip_right"]] += below * side
+    # clothing: trousers up to the belt, a belt, the shirt up to the neckline, skin above
+    belt_z = 0.3 * chest_z
+    neckline = sh_z + 0.45 * ua
+    cols = _pattern_colors(cells, body, body.top, body.top_pattern)
+    cols[fz < belt_z + 0.035] = rgba8(_belt(body))
+    cols[fz < belt_z] = rgba8(body.bottom)
+    cols[fz > neckline] = rgba8(body.skin)
+    out.add(v, f, cols, w)
+
+
+def _belt(body: Body) -> tuple[float, float, float]:
+    b = np.asarray(body.bottom) * 0.45
+    return (float(b[0]), float(b[1]), float(b[2]))
+
+
+def _arm(body: Body, L: dict, R: dict, P: np.ndarray, step: float, side: str, out: _Builder) -> None:
+    sj, ej, wj = _J[f"shoulder_{side}"], _J[f"elbow_{side}"], _J[f"wrist_{side}"]
+    x0 = P[sj, 0]
+    zs, ze, zw = P[sj, 2], P[ej, 2], P[wj, 2]
+    ua, el, fa, wr = R["upper_arm"], R["elbow"], R["forearm"], R["wrist"]
+    lu, lf = L["upper_arm"], L["forearm"]
+    k = [
+        (zw - 0.03, 0.6 * wr, 0.55 * wr, 0.0),
+        (zw - 0.012, 0.95 * wr, 0.8 * wr, 0.0),
+        (zw + 0.25 * lf, 0.95 * fa, 0.8 * fa, 0.0),
+        (zw + 0.7 * lf, 1.1 * fa, 0.95 * fa, 0.002),
+        (ze, el, 0.95 * el, -0.003),
+        (ze + 0.3 * lu, 0.9 * ua, 0.92 * ua, 0.0),
+        (ze + 0.75 * lu, 1.0 * ua, 1.0 * ua, 0.0),
+        (zs, 1.08 * ua, 1.05 * ua, 0.0),
+        (zs + 0.55 * ua, 0.8 * ua, 0.8 * ua, 0.0),
+        (zs + 0.9 * ua, 0.3 * ua, 0.3 * ua, 0.0),
+    ]
+    keys = np.array(k)
+    z = _heights(keys[0, 0], keys[-1, 0], step)
+    v, f, cells, fz = _loft(keys, z, _SEGMENTS["arm"], x0)
+    w = _chain_weights(v[:, 2], [wj, ej, sj], [zw + 0.005, ze], [0.03, 0.07])
+    top = 0.35 * _smoothstep((v[:, 2] - zs) / (0.9 * ua))  # the deltoid stays with the trunk a little
+    w *= (1.0 - top)[:, None]
+    w[:, _J["chest"]] += top
+    stripes = "stripes" if body.top_pattern == "stripes" else "plain"
+    cols = _pattern_colors(cells, body, body.top, stripes)
+    if body.sleeves == "long":
+        cols[fz < zw + 0.02] = rgba8(body.skin)
+    else:
+        cols[fz < zs - 0.45 * lu] = rgba8(body.skin)
+    out.add(v, f, cols, w)
+    # hand: palm, fingers, thumb (wrist frame: hangs along -z, thumb forward, palm inwards)
+    s = body.height / 1.72
+    g = body.girth ** 0.5 * s
+    inward = 1.0 if side == "left" else -1.0  # towards the body's midline (+x for the left hand)
+    hand = MeshParts()
+    lh = L["hand"]
+    hand.add(*box((0.026 * g, 0.082 * s, 0.52 * lh), (0.0, 0.004, -0.27 * lh)), body.skin)
+    fv, ff = box((0.021 * g, 0.076 * s, 0.46 * lh))
+    Tf = np.eye(4)
+    Tf[:3, :3] = np.array([[np.cos(0.2), 0, inward * np.sin(0.2)], [0, 1, 0], [-inward * np.sin(0.2), 0, np.cos(0.2)]])
+    Tf[:3, 3] = (inward * 0.006, 0.0, -0.74 * lh)
+    hand.add(fv, ff, tuple(0.97 * c for c in body.skin), Tf)
+    tv, tf = box((0.02 * g, 0.022 * s, 0.36 * lh))
+    Tt = np.eye(4)
+    Tt[:3, :3] = rot_x(0.45)
+    Tt[:3, 3] = (inward * 0.008, 0.045 * s, -0.3 * lh)
+    hand.add(tv, tf, tuple(0.95 * c for c in body.skin), Tt)
+    out.rigid(hand, wj, P[wj])
+
+
+def _leg(body: Body, L: dict, R: dict, P: np.ndarray, side: str, out: _Builder) -> None:
+    hj, kj, aj = _J[f"hip_{side}"], _J[f"knee_{side}"], _J[f"ankle_{side}"]
+    x0 = P[hj, 0]
+    zh, zk, za = P[hj, 2], P[kj, 2], P[aj, 2]
+    th, kn, sh, an = R["thigh"], R["knee"], R["shin"], R["ankle"]
+    lt, ls = L["thigh"], L["shin"]
+    k = [
+        (za - 0.03, 0.6 * an, 0.6 * an, 0.0),
+        (za - 0.01, 0.98 * an, 0.98 * an, 0.0),
+        (za + 0.3 * ls, 0.95 * sh, 1.0 * sh, -0.003),
+        (za + 0.72 * ls, 1.12 * sh, 1.2 * sh, -0.008),
+        (zk, 0.95 * kn, 1.0 * kn, 0.0),
+        (zk + 0.3 * lt, 0.5 * (th + kn) * 1.05, 0.5 * (th + kn) * 1.05, 0.0),
+        (zh - 0.25 * lt, 0.95 * th, 0.98 * th, 0.0),
+        (zh, 1.0 * th, 1.0 * th, -0.005),
+        (zh + 0.5 * th, 0.85 * th, 0.85 * th, -0.005),
+        (zh + 0.9 * th, 0.3 * th, 0.3 * th, 0.0),
+    ]
+    keys = np.array(k)
+    z = _heights(keys[0, 0], keys[-1, 0], 0.035)
+    v, f, cells, fz = _loft(keys, z, _SEGMENTS["leg"], x0)
+    w = _chain_weights(v[:, 2], [aj, kj, hj], [za + 0.01, zk], [0.04, 0.08])
+    top = 0.3 * _smoothstep((v[:, 2] - zh) / (0.9 * th))
+    w *= (1.0 - top)[:, None]
+    w[:, _J["pelvis"]] += top
+    out.add(v, f, np.tile(rgba8(body.bottom), (len(f), 1)), w)
+    # shoe (ankle frame), as the capsule bodies' foot
+    s = body.height / 1.72
+    fl = L["foot_length"]
+    shoe = MeshParts()
+    shoe.add(*box((0.09 * s, fl, L["ankle_height"] + 0.012), (0.0, 0.36 * fl - 0.05 * s, -0.5 * L["ankle_height"] + 0.006)),
+             body.shoes)
+    sole = tuple(0.5 * c for c in body.shoes)
+    shoe.add(*box((0.094 * s, fl + 0.004, 0.012), (0.0, 0.36 * fl - 0.05 * s, -L["ankle_height"] + 0.006)), sole)
+    out.rigid(shoe, aj, P[aj])
+
+
+def _top_influences(w: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` largest weights of each row of ``w`` (V, J), renormalised: (bones (V, k)
+    int64, weights (V, k) float64)."""
+    order = np.argsort(-w, axis=1, kind="stable")[:, :k]
+    vals = np.take_along_axis(w, order, axis=1)
+    vals = vals / vals.sum(axis=1, keepdims=True)
+    return order.astype(np.int64), vals
+
+
+def build_skinned_mannequin(body: Body) -> Mannequin:
+    """The skinned :class:`Mannequin` of ``body``: the capsule mannequin's skeleton and
+    landmarks (:func:`synthgaze.mannequin.build_mannequin`) with a skinned body
+    (:class:`SkinnedBody` in ``skin``) and, in ``parts``, its rest-pose parts in their joints'
+    frames. A bald identity gets short hair (see :mod:`synthgaze.face`); its
+    ``body.hair_style`` says so."""
+    from synthgaze.face import build_face_head
+
+    if body.hair_style == "bald":
+        body = dataclasses.replace(body, hair_style="short")
+    L, R = _dimensions(body)
+    off, root_height = _offsets(body, L)
+    probe = Mannequin(body, off, float(root_height), L, R, (), (np.zeros((0, 3)),) * 3, np.zeros((2, 3)), {},
+                      np.zeros((0, 3)), np.zeros((0, 3)))
+    P = forward_kinematics(probe, Pose.rest(np.zeros(3)))[:, :3, 3]
+    step = 0.5 * body.pattern_period if body.top_pattern in ("stripes", "checks") else 0.03
+    out = _Builder()
+    head = MeshParts()
+    landmarks, head_points, face_points, eyeball, eye_centers = build_face_head(body, head)
+    out.rigid(head, _J["head"], P[_J["head"]])
+    _trunk(body, L, R, P, step, out)
+    for side in ("left", "right"):
+        _arm(body, L, R, P, step, side, out)
+        _leg(body, L, R, P, side, out)
+    v = np.concatenate(out.v)
+    f = np.concatenate(out.f).astype(np.int64)
+    c = np.concatenate(out.c).astype(np.uint8)
+    bones, weights = _top_influences(np.concatenate(out.w), INFLUENCES)
+    # each triangle goes to the part of the bone that moves it most
+    wf = np.zeros((len(f), N_JOINTS))
+    for kk in range(INFLUENCES):
+        for corner in range(3):
+            np.add.at(wf, (np.arange(len(f)), bones[f[:, corner], kk]), weights[f[:, corner], kk])
+    owner = np.argmax(wf, axis=1)
+    skin_parts, templates = [], []
+    for name, joint in PARTS:
+        j = _J[joint]
+        sel = np.nonzero(owner == j)[0]
+        if len(sel) == 0:
+            raise AssertionError(f"skinned body has no triangles for part {name!r}")
+        used, inv = np.unique(f[sel], return_inverse=True)
+        pf = inv.reshape(-1, 3).astype(np.int64)
+        skin_parts.append(SkinPart(name, j, used.astype(np.int64), pf, c[sel]))
+        templates.append(PartTemplate(name, j, v[used] - P[j], pf, c[sel]))
+    skin = SkinnedBody(v, bones, weights, P, tuple(skin_parts))
+    return Mannequin(body, off, float(root_height), L, R, tuple(templates), eyeball, eye_centers, landmarks,
+                     head_points, face_points, skin)
