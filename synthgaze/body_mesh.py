@@ -328,7 +328,7 @@ def _leg(body: Body, L: dict, R: dict, P: np.ndarray, side: str, out: _Builder) 
     ]
     keys = np.array(k)
     z = _heights(keys[0, 0], keys[-1, 0], 0.035)
-    v, f, cells, fz = _loft(keys, z, _SEGMENTS["leg"], x0)
+    v, f, _, _ = _loft(keys, z, _SEGMENTS["leg"], x0)
     w = _chain_weights(v[:, 2], [aj, kj, hj], [za + 0.01, zk], [0.04, 0.08])
     top = 0.3 * _smoothstep((v[:, 2] - zh) / (0.9 * th))
     w *= (1.0 - top)[:, None]

@@ -6,7 +6,9 @@ runs); this one checks that it reproduces what the generator made when the file 
 recorded, so that a refactoring which changes a single random draw, its order or a
 formula shows up here. It pins the renderer-free stages (the sampler's frames: layout,
 objects and their meshes, people, targets, lights, every factor; the sensor models on a
-fixed input), which are plain NumPy/OpenCV arithmetic. The rendered pixels depend on the
+fixed input), which are plain NumPy/OpenCV arithmetic. The frames are sampled with
+``persons.bodies: capsule``, the bodies of format 3, so that the file recorded before the
+skinned bodies still pins them (the switch keeps the old bodies' every draw). The rendered pixels depend on the
 OpenGL driver and are not pinned here; ``test_runner`` checks their determinism.
 
 Floats are compared to a relative 1e-9 (absolute 1e-9 near zero; 1.5e-4 inside
@@ -19,6 +21,7 @@ After an intended change of the output, record the file again with
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -90,7 +93,9 @@ def sample_records() -> list[dict[str, Any]]:
     out = []
     for family, index, split, scene_id, frame_id, attempt, persons, w, h in CASES:
         slot = Slot(index, split, index, scene_id // 3, scene_id, frame_id)
-        frame = sample_frame(load_scene_spec(family), slot, SEED, attempt, persons, Intrinsics.kinect(w, h))
+        spec = load_scene_spec(family)
+        spec = dataclasses.replace(spec, persons=dataclasses.replace(spec.persons, bodies="capsule"))
+        frame = sample_frame(spec, slot, SEED, attempt, persons, Intrinsics.kinect(w, h))
         out.append(frame_record(frame))
     return out
 

@@ -14,7 +14,7 @@ from synthgaze.mannequin import Mannequin, mannequin_for, sample_body
 
 @pytest.fixture(scope="module")
 def model() -> Mannequin:
-    return mannequin_for(0, 3)
+    return mannequin_for(0, 3, "capsule")  # the rigid capsule parts built here (skinned: test_body_mesh)
 
 
 def first_hit(triangles: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
