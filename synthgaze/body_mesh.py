@@ -374,6 +374,7 @@ def build_skinned_mannequin(body: Body) -> Mannequin:
     head = MeshParts()
     landmarks, head_points, face_points, eyeball, eye_centers = build_face_head(body, head)
     out.rigid(head, _J["head"], P[_J["head"]])
+    n_head = sum(len(x) for x in out.f)  # the head's triangles come first
     _trunk(body, L, R, P, step, out)
     for side in ("left", "right"):
         _arm(body, L, R, P, step, side, out)
@@ -388,6 +389,9 @@ def build_skinned_mannequin(body: Body) -> Mannequin:
         for corner in range(3):
             np.add.at(wf, (np.arange(len(f)), bones[f[:, corner], kk]), weights[f[:, corner], kk])
     owner = np.argmax(wf, axis=1)
+    # the neck's top reaches into the skull: it stays in the neck part, so that the head part is
+    # the head's own surface (its bounds are the head box's)
+    owner[(owner == _J["head"]) & (np.arange(len(f)) >= n_head)] = _J["neck"]
     skin_parts, templates = [], []
     for name, joint in PARTS:
         j = _J[joint]
