@@ -241,19 +241,13 @@ def _trunk(body: Body, L: dict, R: dict, P: np.ndarray, step: float, out: _Build
     w *= (1.0 - below)[:, None]
     w[:, _J["hip_left"]] += below * (1.0 - side)
     w[:, _J["hip_right"]] += below * side
-    # clothing: trousers up to the belt, a belt, the shirt up to a collar round the base of the
-    # neck at the back and open at the front (a V of skin): the front reads from the back
+    # clothing: trousers up to the belt, a belt, the shirt up to the neckline, skin above
     belt_z = 0.3 * chest_z
-    cen = v[f].mean(axis=1)
-    back_line = neck_z + 0.3 * L["neck"]
-    vee = 0.06 * body.height / 1.72 * np.clip(1.0 - np.abs(cen[:, 0]) / (0.6 * R["neck"] + 0.02), 0.0, 1.0)
-    front_line = neck_z - 0.01 - vee
-    fwd = np.clip(cen[:, 1] / (0.5 * R["neck"]), 0.0, 1.0)
-    neckline = back_line * (1.0 - fwd) + front_line * fwd
+    neckline = sh_z + 0.45 * ua
     cols = _pattern_colors(cells, body, body.top, body.top_pattern)
     cols[fz < belt_z + 0.035] = rgba8(_belt(body))
     cols[fz < belt_z] = rgba8(body.bottom)
-    cols[(cen[:, 2] > neckline) & (fz > belt_z + 0.035)] = rgba8(body.skin)
+    cols[fz > neckline] = rgba8(body.skin)
     out.add(v, f, cols, w)
 
 
@@ -351,26 +345,6 @@ def _leg(body: Body, L: dict, R: dict, P: np.ndarray, side: str, out: _Builder) 
     out.rigid(shoe, aj, P[aj])
 
 
-def _luma(c: tuple[float, ...]) -> float:
-    return float(np.array([0.2126, 0.7152, 0.0722]) @ np.asarray(c[:3], dtype=np.float64))
-
-
-def _hair_apart_from_skin(hair: tuple[float, float, float], skin: tuple[float, float, float],
-                          min_contrast: float = 0.18) -> tuple[float, float, float]:
-    """``hair`` darkened (or, on dark skin, lightened) until its luma differs from the skin's by
-    ``min_contrast`` at least, so that the hair tells the back of the head from the face."""
-    h = np.asarray(hair, dtype=np.float64)
-    ls = _luma(skin)
-    if abs(_luma(tuple(h)) - ls) >= min_contrast:
-        return hair
-    if ls > 0.3:
-        k = max(0.0, ls - min_contrast) / max(_luma(tuple(h)), 1e-6)
-        h = np.clip(h * min(k, 1.0), 0.0, 1.0)
-    else:
-        h = np.clip(h + (ls + min_contrast - _luma(tuple(h))), 0.0, 1.0)
-    return (float(h[0]), float(h[1]), float(h[2]))
-
-
 def _top_influences(w: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` largest weights of each row of ``w`` (V, J), renormalised: (bones (V, k)
     int64, weights (V, k) float64)."""
@@ -384,13 +358,12 @@ def build_skinned_mannequin(body: Body) -> Mannequin:
     """The skinned :class:`Mannequin` of ``body``: the capsule mannequin's skeleton and
     landmarks (:func:`synthgaze.mannequin.build_mannequin`) with a skinned body
     (:class:`SkinnedBody` in ``skin``) and, in ``parts``, its rest-pose parts in their joints'
-    frames. A bald identity gets short hair (see :mod:`synthgaze.face`) and hair of about the
-    skin's brightness is darkened (:func:`_hair_apart_from_skin`); its ``body`` says so."""
+    frames. A bald identity gets short hair (see :mod:`synthgaze.face`); its
+    ``body.hair_style`` says so."""
     from synthgaze.face import build_face_head
 
     if body.hair_style == "bald":
         body = dataclasses.replace(body, hair_style="short")
-    body = dataclasses.replace(body, hair=_hair_apart_from_skin(body.hair, body.skin))
     L, R = _dimensions(body)
     off, root_height = _offsets(body, L)
     probe = Mannequin(body, off, float(root_height), L, R, (), (np.zeros((0, 3)),) * 3, np.zeros((2, 3)), {},

@@ -43,7 +43,7 @@ def _hair(body: Body, c: np.ndarray, axes: tuple[float, float, float], ze: float
     fy = rel[:, 1] / ay  # +1 at the face, -1 at the back
     fz = rel[:, 2] / az
     forehead = (ze - c[2]) / az + 0.42  # hairline height at the front, in skull heights
-    nape = {"short": -0.8, "long": -1.0, "bun": -0.8}.get(body.hair_style, -0.8)
+    nape = {"short": -0.55, "long": -1.0, "bun": -0.55}.get(body.hair_style, -0.55)
     # hairline: from the forehead (front) over the temples to the nape (back)
     line = np.where(fy > 0, forehead - (forehead - 0.05) * (1.0 - fy) ** 2, 0.05 + (nape - 0.05) * np.abs(fy) ** 0.7)
     keep = fz > line
@@ -51,9 +51,6 @@ def _hair(body: Body, c: np.ndarray, axes: tuple[float, float, float], ze: float
         keep |= (fy < -0.1) & (fz > -1.0)
     used, inv = np.unique(sf[keep], return_inverse=True)
     mp.add(sv[used], inv.reshape(-1, 3), body.hair)
-    if body.hair_style == "long":  # and falls behind the neck onto the shoulders
-        lv, lf = ellipsoid((0.85 * ax, 0.4 * ay, 0.75 * az), rings=8, segments=14)
-        mp.add(lv + c + [0.0, -0.62 * ay, -0.95 * az], lf, body.hair)
     if body.hair_style == "bun":
         bv, bf = ellipsoid((0.045, 0.04, 0.04), rings=6, segments=10)
         mp.add(bv + c + [0.0, -0.95 * ay, 0.5 * az], bf, body.hair)
