@@ -3,7 +3,8 @@ bodies of the same seed): the whole frame at its resolution and a close-up of ea
 
 ``python scripts/mannequin_pictures.py OLD NEW --frames train/scene0/0003 ... --out docs/x``
 writes ``X_frames.jpg`` (OLD above NEW, one column per frame) and ``X_closeup.jpg`` (each
-person's box from its 2D key points, enlarged 3x, OLD left of NEW).
+frame's first person, its box from its 2D key points enlarged, OLD left of NEW, three pairs a
+row).
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ def _frame(root: Path, key: str) -> tuple[np.ndarray, dict]:
     return image, extras
 
 
-def _closeup(image: np.ndarray, extras: dict, scale: int = 3, size: tuple[int, int] = (150, 200)) -> np.ndarray:
-    """The first person's box (its key points and head box, padded), resized to ``size``
-    times ``scale`` (width, height) keeping the aspect ratio."""
+def _closeup(image: np.ndarray, extras: dict, size: tuple[int, int] = (270, 360)) -> np.ndarray:
+    """The first person's box (its key points and head box, padded) with the aspect ratio of
+    ``size`` (width, height), resized to it."""
     p = extras["persons"][0]
     kp = np.asarray(p["keypoints_2d"], dtype=np.float64)[:, :2]
     hb = np.asarray(p["head_box"], dtype=np.float64).reshape(2, 2)
@@ -40,7 +41,7 @@ def _closeup(image: np.ndarray, extras: dict, scale: int = 3, size: tuple[int, i
     x0, x1, y0, y1 = (round(v) for v in (cx - w / 2, cx + w / 2, cy - h / 2, cy + h / 2))
     pad = cv2.copyMakeBorder(image, 400, 400, 400, 400, cv2.BORDER_CONSTANT, value=(40, 40, 40))
     crop = pad[y0 + 400:y1 + 400, x0 + 400:x1 + 400]
-    return cv2.resize(crop, (size[0] * scale // 2, size[1] * scale // 2), interpolation=cv2.INTER_CUBIC)
+    return cv2.resize(crop, size, interpolation=cv2.INTER_CUBIC)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,7 +59,9 @@ def main(argv: list[str] | None = None) -> int:
         closeups.append(np.hstack([_closeup(io, eo), _closeup(inew, enew)]))
     grid = np.vstack([np.hstack(tops), np.hstack(bottoms)])
     cv2.imwrite(f"{a.out}_frames.jpg", grid, [cv2.IMWRITE_JPEG_QUALITY, 80])
-    cv2.imwrite(f"{a.out}_closeup.jpg", np.hstack(closeups), [cv2.IMWRITE_JPEG_QUALITY, 85])
+    rows = [np.hstack(closeups[i:i + 3]) for i in range(0, len(closeups), 3)]
+    rows = [np.pad(r, ((0, 0), (0, rows[0].shape[1] - r.shape[1]), (0, 0))) for r in rows]
+    cv2.imwrite(f"{a.out}_closeup.jpg", np.vstack(rows), [cv2.IMWRITE_JPEG_QUALITY, 85])
     return 0
 
 
