@@ -44,6 +44,7 @@ persons:
   # eye_limit_deg: 35.0
   # torso_follow_deg: 45.0
   # facing_camera: 0.5
+  # bodies: skinned                   # skinned (smooth, deformed by the skeleton) or capsule (format 3's)
 
 furniture:
   # kind: one of armchair bench cabinet chair coffee_table desk floor_lamp plant shelf sofa table

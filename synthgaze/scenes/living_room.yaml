@@ -41,6 +41,7 @@ persons:
   eye_limit_deg: 35.0
   torso_follow_deg: 45.0
   facing_camera: 0.6
+  # bodies: skinned                   # skinned (smooth, deformed by the skeleton) or capsule (format 3's)
 
 furniture:
   - {kind: sofa, count: [1, 1], where: [back, left, right]}

@@ -48,6 +48,7 @@ persons:
   eye_limit_deg: 35.0
   torso_follow_deg: 45.0
   facing_camera: 0.55
+  # bodies: skinned                   # skinned (smooth, deformed by the skeleton) or capsule (format 3's)
 
 furniture:
   - {kind: desk, count: [1, 3], where: [back, left, right], chair: 0.85}
