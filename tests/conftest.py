@@ -72,6 +72,14 @@ def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def tiny_exact_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 24-frame dataset as :func:`tiny_dataset` but of exact depth (``depth_noise="none"``),
+    read-only by convention: without the extras, a check cannot know which targets the Kinect
+    model left unsensed (edge holes, range), and a folder of exact depth has every target's."""
+    return make_tiny(tmp_path_factory.mktemp("tiny_exact") / "synthgaze", n=24, depth_noise="none")
+
+
+@pytest.fixture(scope="session")
 def tiny_hashes(tiny_dataset: Path) -> dict[str, str]:
     """:func:`hash_tree` of ``tiny_dataset``."""
     return hash_tree(tiny_dataset)

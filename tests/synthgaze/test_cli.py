@@ -228,14 +228,9 @@ def test_check_passes_on_generated_data_and_fails_on_a_corrupted_copy(tmp_path, 
     assert "depth near the eye pixel" in report and "and the extras JSON disagree" in report
 
 
-def test_check_on_png16_and_gfie_like_folder(tmp_path, capsys):
-    # without the extras the check cannot know which targets the Kinect model left unsensed
-    # (edge holes, range): a folder of exact depth has every target's depth
-    from tests.conftest import make_tiny
-
-    exact = make_tiny(tmp_path / "exact", n=24, depth_noise="none")
+def test_check_on_png16_and_gfie_like_folder(tmp_path, tiny_exact_dataset, capsys):
     gfie = tmp_path / "gfie"
-    shutil.copytree(exact, gfie, ignore=shutil.ignore_patterns("extras", "mask", "manifest.json"))
+    shutil.copytree(tiny_exact_dataset, gfie, ignore=shutil.ignore_patterns("extras", "mask", "manifest.json"))
     for f in (gfie / "depth").rglob("*.npy"):  # png16 depth instead of npy
         writer.atomic_write(f.with_suffix(".png"), writer.encode_depth(np.load(f), "png16"))
         f.unlink()

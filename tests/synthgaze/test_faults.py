@@ -181,13 +181,13 @@ def test_a_folder_of_the_previous_format_is_refused_with_what_to_do(tmp_path, ti
     capsys.readouterr()
 
 
-def test_check_reads_every_file_of_a_gfie_folder(tmp_path, tiny_dataset, capsys):
+def test_check_reads_every_file_of_a_gfie_folder(tmp_path, tiny_exact_dataset, capsys):
     """A real GFIE folder has no extras, masks, manifest or checksums: check still reads every
     RGB and depth file it names and reports the broken ones."""
     gfie_dir = tmp_path / "gfie"
-    shutil.copytree(tiny_dataset, gfie_dir, ignore=shutil.ignore_patterns("extras", "mask", "manifest.json"))
+    shutil.copytree(tiny_exact_dataset, gfie_dir, ignore=shutil.ignore_patterns("extras", "mask", "manifest.json"))
     assert _check(gfie_dir, capsys) == (0, [])
-    frames = writer.scan_frames(tiny_dataset)
+    frames = writer.scan_frames(tiny_exact_dataset)
     faults = (("rgb", "truncate"), ("rgb", "empty"), ("depth", "truncate"), ("depth", "empty"))
     damaged = [_damage(gfie_dir, rec, *fault) for rec, fault in zip(frames, faults, strict=False)]
     d = writer.frame_paths(gfie_dir, frames[4].split, frames[4].scene_id, frames[4].frame_id).depth
