@@ -72,7 +72,8 @@ class SkinnedBody:
     vertices: (V, 3) float64 model space (rest pose, pelvis joint at the origin), metres;
     bones: (V, K) int64 joint indices; weights: (V, K) float64, each row summing to 1;
     rest_joints: (17, 3) float64 joint positions of the rest pose, model space;
-    parts: one :class:`SkinPart` per entry of :data:`PARTS`, in that order.
+    parts: one :class:`SkinPart` per entry of :data:`PARTS`, in that order;
+    weight_matrix: (V, 17) float64, the weights as a dense matrix (row v: bone weights).
     """
 
     vertices: np.ndarray
@@ -80,6 +81,7 @@ class SkinnedBody:
     weights: np.ndarray
     rest_joints: np.ndarray
     parts: tuple[SkinPart, ...]
+    weight_matrix: np.ndarray
 
     @property
     def n_faces(self) -> int:
@@ -93,10 +95,16 @@ def skin_vertices(skin: SkinnedBody, T: np.ndarray) -> np.ndarray:
     rest joint position (rest rotations are the identity)."""
     if np.shape(T) != (N_JOINTS, 4, 4):
         raise ValueError(f"T must be ({N_JOINTS}, 4, 4), got {np.shape(T)}")
-    b = skin.bones
-    local = skin.vertices[:, None, :] - skin.rest_joints[b]  # (V, K, 3)
-    moved = np.einsum("vkij,vkj->vki", T[b, :3, :3], local) + T[b, :3, 3]  # (V, K, 3)
-    return np.einsum("vk,vki->vi", skin.weights, moved)
+    # each bone's map v -> R_b v + (t_b - R_b p_b), blended per vertex by one matrix product
+    R = T[:, :3, :3]
+    c = T[:, :3, 3] - np.einsum("bij,bj->bi", R, skin.rest_joints)
+    affine = np.concatenate([R.reshape(N_JOINTS, 9), c], axis=1)  # (17, 12)
+    blended = skin.weight_matrix @ affine  # (V, 12)
+    v = skin.vertices
+    out = blended[:, 9:].copy()
+    for i in range(3):
+        out[:, i] += blended[:, 3 * i] * v[:, 0] + blended[:, 3 * i + 1] * v[:, 1] + blended[:, 3 * i + 2] * v[:, 2]
+    return out
 
 
 def posed_skin_parts(
@@ -402,6 +410,8 @@ def build_skinned_mannequin(body: Body) -> Mannequin:
         pf = inv.reshape(-1, 3).astype(np.int64)
         skin_parts.append(SkinPart(name, j, used.astype(np.int64), pf, c[sel]))
         templates.append(PartTemplate(name, j, v[used] - P[j], pf, c[sel]))
-    skin = SkinnedBody(v, bones, weights, P, tuple(skin_parts))
+    dense = np.zeros((len(v), N_JOINTS))
+    np.put_along_axis(dense, bones, weights, axis=1)
+    skin = SkinnedBody(v, bones, weights, P, tuple(skin_parts), dense)
     return Mannequin(body, off, float(root_height), L, R, tuple(templates), eyeball, eye_centers, landmarks,
                      head_points, face_points, skin)
