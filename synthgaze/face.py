@@ -92,7 +92,9 @@ def build_face_head(
     k = np.where(chin, np.minimum(k, 0.9), k)
     under = cen[:, 2] < c[2] - 0.8 * az
     k = np.where(under, np.minimum(k, 0.8), k)
-    cols = np.array([rgba8(_shade(skin, x)) for x in np.round(k, 2)])
+    cols = np.full((len(hf), 4), 255, dtype=np.uint8)  # rgba8 of the shaded skin, face by face
+    shaded = np.clip(np.asarray(skin[:3], dtype=np.float64)[None, :] * np.round(k, 2)[:, None], 0.0, 1.0)
+    cols[:, :3] = np.rint(255.0 * shaded)
     mp.add(head_v, hf, cols)
     # eyeball: pole along +y, pupil (dark) and iris rings, sclera (as the capsule bodies')
     phi = np.deg2rad(np.array([180.0, 140.0, 105.0, 75.0, 45.0, 28.0, 14.0, 0.0]))

@@ -536,11 +536,15 @@ def build_mannequin(body: Body) -> Mannequin:
     )
 
 
-@functools.lru_cache(maxsize=256)
 def mannequin_for(seed: int, person_id: int, bodies: str = "skinned") -> Mannequin:
     """The mannequin of identity ``person_id`` under master ``seed`` (cached; its body comes
     only from ``seeding.identity_rng(seed, person_id)``), drawn as ``bodies``: ``"skinned"``
     (:mod:`synthgaze.body_mesh`) or ``"capsule"`` (rigid parts, :func:`build_mannequin`)."""
+    return _mannequin_for(int(seed), int(person_id), str(bodies))  # one cache key however called
+
+
+@functools.lru_cache(maxsize=256)
+def _mannequin_for(seed: int, person_id: int, bodies: str) -> Mannequin:
     from synthgaze.seeding import identity_rng
 
     body = sample_body(identity_rng(seed, person_id))
