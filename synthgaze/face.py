@@ -34,7 +34,7 @@ def _shade(c: tuple[float, ...], k: float | np.ndarray) -> tuple[float, float, f
 def _hair(body: Body, c: np.ndarray, axes: tuple[float, float, float], ze: float, mp: MeshParts) -> None:
     """Hair as a shell just outside the skull (centre ``c``, semi-axes ``axes``), kept over
     the top and the back: above a hairline at the forehead (a little above the brows), the
-    temples and behind the ears, down to the nape at the back (to the shoulders for long
+    temples and behind the ears, down to the nape at the back (to the bottom of the skull for long
     hair); a bun for that style."""
     ax, ay, az = axes
     sv, sf = ellipsoid((ax * 1.06, ay * 1.07, az * 1.05), rings=14, segments=22)
