@@ -269,7 +269,7 @@ def stage_times(config: GeneratorConfig, specs: dict, k: int) -> tuple[dict[str,
     from synthgaze.make.labels import check_frame, make_labels
     from synthgaze.make.maker import FrameMaker, MadeFrame
     from synthgaze.make.sampler import sample_frame
-    from synthgaze.people.mannequin import mannequin_for
+    from synthgaze.people.bodies import mannequin_for
     from synthgaze.scenes.layout import scene_layout
     from synthgaze.scenes.spec import SPLIT_NAMES
     from synthgaze.seeding import identity_pool, sensor_rng
@@ -337,7 +337,7 @@ def warm_sampling(config: GeneratorConfig, specs: dict, frames: int = 12) -> flo
     """CPU ms per sampled frame once the layout and the identities are built (the cached
     part of sampling excluded): ``frames`` frames of one office layout, 1-3 persons."""
     from synthgaze.make.sampler import sample_frame
-    from synthgaze.people.mannequin import mannequin_for
+    from synthgaze.people.bodies import mannequin_for
     from synthgaze.scenes.layout import scene_layout
     from synthgaze.scenes.spec import load_scene_spec
     from synthgaze.seeding import Slot, identity_pool

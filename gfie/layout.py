@@ -44,8 +44,9 @@ DATA_KINDS = ("rgb", "depth", "mask")  # the files an extras JSON records (its "
 FILES_KEY = "files"
 # The format written (docs/format.md, "Format versions"): 3 = the quantile-table sensor noise and
 # unfiltered mask PNGs, with extras JSON that record their frame's files (sizes, SHA-256) and are sealed;
-# 4 = the balanced behaviour and the measured detector-like key points by default (both switchable
-# back to format 3's: --behaviour v3 --keypoints-model oracle; docs/behaviour.md).
+# 4 = skinned mannequin bodies, the balanced behaviour and the measured detector-like key points by
+# default (each switchable back to format 3's: --bodies capsule --behaviour v3 --keypoints-model
+# oracle; docs/bodies.md, docs/behaviour.md).
 FORMAT_VERSION = 4
 SEALED_FORMAT = 3  # the first format whose extras record and seal their frame's files (2 was never released)
 

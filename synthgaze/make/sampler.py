@@ -1,11 +1,11 @@
-"""(scene spec, slot, seed, attempt) -> :class:`synthgaze.frame.Frame`: pure data, no renderer.
+"""(scene spec, slot, seed, attempt) -> :class:`synthgaze.scenes.frame.Frame`: pure data, no renderer.
 
 :func:`sample_frame` builds one frame in three layers of randomness, each from its own
 generator of :mod:`synthgaze.seeding`, so that the right things are shared:
 
 - the **layout** (room size and surfaces, furniture, objects, camera placement, base
   lights, candidate gaze targets) from ``scene_rng(seed, scene_id)``: every frame of a
-  scene shares it (:mod:`synthgaze.layout`, cached per process);
+  scene shares it (:mod:`synthgaze.scenes.layout`, cached per process);
 - each **mannequin identity** (body, colours) from ``identity_rng(seed, person_id)``, with
   identities drawn from the split's own pool (:func:`synthgaze.seeding.identity_pool`);
 - the **frame** (who appears, where, posture, activity, target, pose, lighting jitter) from
@@ -14,7 +14,7 @@ generator of :mod:`synthgaze.seeding`, so that the right things are shared:
 A frame is valid when every person's eye and head are inside the image and in front of
 the camera, the person stands (or sits) in free floor space inside the room, and the gaze
 target is a point on a target-candidate surface (not seen at a grazing angle) that lies
-inside the image. Sight lines are exact segment-triangle tests (:mod:`synthgaze.occlusion`,
+inside the image. Sight lines are exact segment-triangle tests (:mod:`synthgaze.scenes.occlusion`,
 walls simplified to their planes): the person sees the target (nothing but their own head,
 and the hand they point or touch with, on the way); the camera sees the target and the eye
 point (the face itself when the gaze comes towards the camera), and nothing stands in
@@ -42,6 +42,7 @@ import numpy as np
 
 from gfie.camera import Intrinsics, project, world_to_camera
 from synthgaze.people import arm_poses, behaviour
+from synthgaze.people.bodies import mannequin_for, posed_parts
 from synthgaze.people.kinematics import (
     JOINT_INDEX,
     Pose,
@@ -49,9 +50,8 @@ from synthgaze.people.kinematics import (
     coco17,
     forward_kinematics,
     head_point,
-    posed_parts,
 )
-from synthgaze.people.mannequin import Mannequin, mannequin_for
+from synthgaze.people.mannequin import Mannequin
 from synthgaze.scenes.colors import draw_color
 from synthgaze.scenes.frame import Frame, Person, SceneObject
 from synthgaze.scenes.layout import (
@@ -299,7 +299,7 @@ class _FrameSampler:
         counting the reason) when a check fails. The steps draw from ``self.rng`` in a fixed
         order, so the same generator state gives the same person."""
         ps = self.spec.persons
-        model = mannequin_for(self.seed, person_id)
+        model = mannequin_for(self.seed, person_id, ps.bodies)
         params = behaviour.draw_gaze_params(
             self.rng, ps.head_eye_ratio[0], ps.head_eye_ratio[1], ps.eye_limit_deg, ps.torso_follow_deg
         )

@@ -4,7 +4,7 @@ On GFIE, people mostly look at things without pointing at or reaching for them; 
 hang at their sides, rest in pockets, on the table or crossed, or hold a phone or a cup that
 is not what they look at. :func:`incidental_arms` poses both arms in one of
 :data:`INCIDENTAL_VARIANTS` (those a posture allows: :func:`variants_for`), with the same
-two-bone inverse kinematics as :mod:`synthgaze.behaviour`, and never looks at the gaze
+two-bone inverse kinematics as :mod:`synthgaze.people.behaviour`, and never looks at the gaze
 target: the head and eyes stay the only cue.
 
 A variant that carries an object (``carry_phone``, ``carry_cup``) returns which hand holds
@@ -137,7 +137,7 @@ def incidental_arms(
 def carried_item(
     model: Mannequin, T: np.ndarray, side: str, kind: str, name: str, rng: np.random.Generator
 ) -> LayoutItem:
-    """The object a ``carry_*`` variant holds: a ``kind`` prop (:data:`synthgaze.props.PROP_KINDS`)
+    """The object a ``carry_*`` variant holds: a ``kind`` prop (:data:`synthgaze.scenes.props.PROP_KINDS`)
     in the ``side`` hand of joint transforms ``T`` (17, 4, 4), upright (a cup) or lying in
     the palm (a phone), turned by a random yaw; never a gaze target (``target=False``)."""
     W = T[_J[f"wrist_{side}"]]

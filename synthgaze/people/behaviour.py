@@ -12,7 +12,7 @@ Arms act out an activity (:data:`ACTIVITIES`): pointing at the target, touching 
 reaching for it, holding an object in front of the chest, typing at a desk, or idle. Arm
 poses come from an analytic two-bone inverse kinematics (:func:`two_bone_ik`).
 
-Angles: yaw positive to the person's left, pitch positive up (see :mod:`synthgaze.mannequin`).
+Angles: yaw positive to the person's left, pitch positive up (see :mod:`synthgaze.people.mannequin`).
 Every function is pure; randomness comes from the ``numpy.random.Generator`` passed in.
 """
 
@@ -43,7 +43,7 @@ SIDES = ("left", "right")
 # "v3": format 3's behaviour (arms act out the activity towards the target, the body turns
 # to the target beyond torso_follow_deg); "balanced": incidental arm poses for the idle
 # activity (:mod:`synthgaze.people.arm_poses`) and the body's turn independent of the target for
-# most persons (see synthgaze.config.PersonsSpec and docs/behaviour.md).
+# most persons (see synthgaze.scenes.spec.PersonsSpec and docs/behaviour.md).
 BEHAVIOURS = ("v3", "balanced")
 
 _J = JOINT_INDEX

@@ -1,7 +1,7 @@
 """The mannequins' skeleton and its kinematics: joints, poses, forward kinematics, posed meshes.
 
 A mannequin is a kinematic tree of 17 joints (:data:`JOINTS`) with one rigid mesh part per
-bone (:data:`PARTS`); :mod:`synthgaze.mannequin` builds the identities that ride on it.
+bone (:data:`PARTS`); :mod:`synthgaze.people.mannequin` builds the identities that ride on it.
 Nothing here draws or imports a renderer.
 
 Frames and conventions (world: metres, z up, floor at z = 0):
@@ -13,7 +13,7 @@ Frames and conventions (world: metres, z up, floor at z = 0):
 - Joint ``j``'s world transform: ``T[j] = T[parent] @ translate(offset[j]) @ R[j]``; the
   root is ``translate(root) @ Rz(yaw) @ R[pelvis]``. ``yaw`` = 0 faces world +y; a
   positive yaw turns the person to their left (counter-clockwise seen from above).
-- Elementary rotations (:mod:`synthgaze.meshes`): ``Rx(+a)`` swings a hanging limb
+- Elementary rotations (:mod:`synthgaze.scenes.meshes`): ``Rx(+a)`` swings a hanging limb
   forward (hip/shoulder flexion) and tilts a forward-looking head up; ``Rz(+a)`` turns to
   the left.
 """
@@ -160,7 +160,7 @@ def head_point(T: np.ndarray, local: np.ndarray) -> np.ndarray:
 
 
 def coco17(model: Mannequin, T: np.ndarray) -> np.ndarray:
-    """(17, 3) float64 world COCO-17 keypoints (:data:`synthgaze.frame.COCO17` order) from FK
+    """(17, 3) float64 world COCO-17 keypoints (:data:`gfie.skeleton.COCO17` order) from FK
     transforms ``T``; face keypoints are head landmarks, the others joint centres."""
     out = np.empty((17, 3))
     for i, name in enumerate(COCO17):
@@ -174,31 +174,3 @@ def coco17(model: Mannequin, T: np.ndarray) -> np.ndarray:
 def eye_centers_world(model: Mannequin, T: np.ndarray) -> np.ndarray:
     """(2, 3) world centres of the left and right eyeballs."""
     return head_point(T, model.eye_centers)
-
-
-def posed_parts(
-    model: Mannequin, T: np.ndarray, eye_rotations: np.ndarray
-) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
-    """World-space meshes of every part: ``[(part, vertices (V, 3), faces (F, 3), face_colors
-    (F, 4) uint8)]`` in :data:`PARTS` order. The eyeballs, turned by ``eye_rotations``
-    (2, 3, 3, head frame), are merged into the ``head`` part."""
-    if np.shape(eye_rotations) != (2, 3, 3):
-        raise ValueError(f"eye_rotations must be (2, 3, 3), got {np.shape(eye_rotations)}")
-    out = []
-    ev, ef, ec = model.eyeball
-    for p in model.parts:
-        Tj = T[p.joint]
-        R, t = Tj[:3, :3], Tj[:3, 3]
-        if p.name == "head":
-            vs, fs, cs = [p.vertices], [p.faces], [p.face_colors]
-            n = len(p.vertices)
-            for i in range(2):
-                vs.append(ev @ eye_rotations[i].T + model.eye_centers[i])
-                fs.append(ef + n)
-                cs.append(ec)
-                n += len(ev)
-            v = np.concatenate(vs) @ R.T + t
-            out.append((p.name, v, np.concatenate(fs), np.concatenate(cs)))
-        else:
-            out.append((p.name, p.vertices @ R.T + t, p.faces, p.face_colors))
-    return out

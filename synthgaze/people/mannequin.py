@@ -2,13 +2,13 @@
 
 A :class:`Mannequin` is one identity ready to be posed: its :class:`Body` (drawn from
 ``seeding.identity_rng(seed, person_id)`` only, so it looks the same in every frame), the
-rest offsets of the skeleton of :mod:`synthgaze.kinematics`, one rigid mesh part per bone
-(:data:`~synthgaze.kinematics.PARTS`), built from surfaces of revolution (capsules,
-ellipsoids) and boxes of :mod:`synthgaze.meshes`, coloured with per-face colours (skin,
+rest offsets of the skeleton of :mod:`synthgaze.people.kinematics`, one rigid mesh part per bone
+(:data:`~synthgaze.people.kinematics.PARTS`), built from surfaces of revolution (capsules,
+ellipsoids) and boxes of :mod:`synthgaze.scenes.meshes`, coloured with per-face colours (skin,
 clothing with stripes or checks, hair, eyes with dark pupils), and its head landmarks.
 Nothing here draws or imports a renderer.
 
-Parts are built in their joint's frame (metres; see :mod:`synthgaze.kinematics` for the
+Parts are built in their joint's frame (metres; see :mod:`synthgaze.people.kinematics` for the
 person frame: x right, y forward, z up). The head carries the face landmarks: COCO-17
 ``nose``, ``left_eye``/``right_eye`` (the front of each eyeball in the rest pose),
 ``left_ear``/``right_ear``, and ``bridge``, the point between the eyes on the face
@@ -18,7 +18,6 @@ surface, which is the person's eye position as GFIE annotates it
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -193,10 +192,13 @@ class Mannequin:
     the eyeballs, in :data:`PARTS` order. eyeball: (vertices (E, 3), faces, face_colors) of
     one eyeball centred at its own origin, pupil along +y. eye_centers: (2, 3) left/right
     eyeball centres, head frame. landmarks: head-frame (3,) points:
-    :data:`~synthgaze.kinematics.HEAD_LANDMARKS`
+    :data:`~synthgaze.people.kinematics.HEAD_LANDMARKS`
     plus ``bridge`` and ``head_center``. eye_local: the ``bridge`` landmark (Person.eye).
     head_points: (K, 3) points on the head surface, head frame. face_points: (M, 3) points of
-    the face (eyes, brows, nose, mouth region), head frame.
+    the face (eyes, brows, nose, mouth region), head frame. skin: None for the capsule
+    bodies (rigid parts); for the skinned ones (:mod:`synthgaze.people.body_mesh`) the
+    :class:`~synthgaze.people.body_mesh.SkinnedBody` that :func:`~synthgaze.people.bodies.posed_parts`
+    deforms (``parts`` then hold its rest-pose parts).
     """
 
     body: Body
@@ -210,6 +212,7 @@ class Mannequin:
     landmarks: dict[str, np.ndarray]
     head_points: np.ndarray
     face_points: np.ndarray
+    skin: Any = None
 
     @property
     def eye_local(self) -> np.ndarray:
@@ -539,12 +542,3 @@ def build_mannequin(body: Body) -> Mannequin:
         head_points,
         face_points,
     )
-
-
-@functools.lru_cache(maxsize=256)
-def mannequin_for(seed: int, person_id: int) -> Mannequin:
-    """The mannequin of identity ``person_id`` under master ``seed`` (cached; its body comes
-    only from ``seeding.identity_rng(seed, person_id)``)."""
-    from synthgaze.seeding import identity_rng
-
-    return build_mannequin(sample_body(identity_rng(seed, person_id)))

@@ -44,7 +44,7 @@ MAX_WIDTH, MAX_HEIGHT = 3840, 2160
 MAX_FRAMES_PER_SCENE = 9999  # frame numbers are written with 4 digits (GFIE's layout)
 MAX_WORKERS = 256
 FOV_RANGE_DEG = (30.0, 140.0)
-BEHAVIOUR_CHOICES = ("v3", "balanced")  # synthgaze.behaviour.BEHAVIOURS
+BEHAVIOUR_CHOICES = ("v3", "balanced")  # synthgaze.people.behaviour.BEHAVIOURS
 KEYPOINT_MODELS = ("oracle", "measured")  # synthgaze.sensor.keypoint_noise
 DEFAULT_KEYPOINT_MODEL = "measured"  # fields of view --intrinsics / --hfov may give, each axis
 
@@ -132,6 +132,8 @@ class GeneratorConfig:
     keypoints_model: how ``keypoints_2d_detected`` is drawn: ``"measured"`` (default, from
         the table measured with BlazePose, :mod:`synthgaze.sensor.keypoint_noise`) or ``"oracle"``
         (format 3's, built from the exact occlusion flag, :func:`synthgaze.sensor.detect_keypoints`).
+    bodies: the mannequins' bodies in every scene spec, ``"skinned"`` or ``"capsule"``
+        (``synthgaze.scenes.spec.BODIES``); None (default): as each spec's ``persons.bodies`` says.
     """
 
     n: int
@@ -155,10 +157,12 @@ class GeneratorConfig:
     behaviour: str | None = None
     activity: tuple[tuple[str, float], ...] | None = None
     keypoints_model: str = DEFAULT_KEYPOINT_MODEL
+    bodies: str | None = None
 
     def apply_to_specs(self, specs: dict[str, Any]) -> dict[str, Any]:
-        """``specs`` ({name: SceneSpec}) with :attr:`behaviour` and :attr:`activity` applied
-        to every spec's persons (the mix the behaviour draws from is replaced)."""
+        """``specs`` ({name: SceneSpec}) with :attr:`behaviour`, :attr:`activity` and
+        :attr:`bodies` applied to every spec's persons (the mix the behaviour draws from is
+        replaced)."""
         from dataclasses import replace
 
         out = {}
@@ -168,6 +172,8 @@ class GeneratorConfig:
                 ps = replace(ps, behaviour=self.behaviour)
             if self.activity is not None:
                 ps = replace(ps, activity=tuple(self.activity), activity_v3=tuple(self.activity))
+            if self.bodies is not None:
+                ps = replace(ps, bodies=self.bodies)
             out[name] = replace(spec, persons=ps)
         return out
 
@@ -239,6 +245,8 @@ class GeneratorConfig:
                               f"{', '.join(KEYPOINT_MODELS)}")
         if self.activity is not None:
             _validate_activity(self.activity)
+        if self.bodies is not None and self.bodies not in ("skinned", "capsule"):
+            raise ConfigError(f"bodies must be skinned or capsule, got {self.bodies!r}")
 
     def _validate_intrinsics(self) -> None:
         k = tuple(self.intrinsics or ())
@@ -275,6 +283,8 @@ class GeneratorConfig:
             "frames_per_scene": int(self.frames_per_scene),
             "split_shares": [float(s) for s in self.shares],
             "max_attempts": int(self.max_attempts),
+            # how each spec's mannequins are drawn (also inside its digest), readable here
+            "bodies": {name: getattr(getattr(s, "persons", None), "bodies", None) for name, s in specs.items()},
         }
         if self.intrinsics is not None:  # absent for the default camera: older folders keep their identity
             identity["intrinsics"] = [float(v) for v in self.intrinsics]

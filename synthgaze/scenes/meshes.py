@@ -6,8 +6,8 @@ here draws or imports a renderer. Meshes are ``(vertices (V, 3) float64 metres, 
 (closed meshes face outwards, as the renderer's back-face culling needs). Colours are
 sRGB triples in [0, 1], stored per face as (F, 4) uint8 RGBA.
 
-Used by the mannequins (:mod:`synthgaze.mannequin`), the prop builders
-(:mod:`synthgaze.props`) and the room shell (:mod:`synthgaze.room`).
+Used by the mannequins (:mod:`synthgaze.people.mannequin`), the prop builders
+(:mod:`synthgaze.scenes.props`) and the room shell (:mod:`synthgaze.scenes.room`).
 """
 
 from __future__ import annotations

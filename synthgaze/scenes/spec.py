@@ -40,6 +40,7 @@ Weights = tuple[tuple[str, float], ...]
 
 WALLS = ("back", "left", "right")
 POSTURES = ("standing", "sitting")
+BODIES = ("skinned", "capsule")  # PersonsSpec.bodies: synthgaze.people.body_mesh.BODY_KINDS
 SPLIT_NAMES = ("train", "valid", "test")
 
 
@@ -186,11 +187,14 @@ class PersonsSpec:
     eye_limit_deg: the largest eye-in-head rotation; torso_follow_deg: head yaw relative
     to the torso beyond which the torso turns; facing_camera: probability that a freely
     placed person first faces the camera (otherwise a uniform heading).
-    behaviour: ``"balanced"`` (default) or ``"v3"`` (:data:`synthgaze.behaviour.BEHAVIOURS`).
+    behaviour: ``"balanced"`` (default) or ``"v3"`` (:data:`synthgaze.people.behaviour.BEHAVIOURS`).
     torso_follows_target: ``balanced`` only: probability that a person's body turns to the
     target beyond ``torso_follow_deg`` (as ``v3``); the others turn only as far as the
     head's anatomical range requires, so their body's heading is drawn independently of
     the target.
+    bodies: how the mannequins are drawn, one of :data:`BODIES`: ``"skinned"`` (smooth bodies
+    deformed by the skeleton, with hands, faces and hair; :mod:`synthgaze.people.body_mesh`) or
+    ``"capsule"`` (the rigid capsule parts of format 3; same skeletons and labels).
     """
 
     area_width: Range = (1.5, 3.0)
@@ -219,6 +223,8 @@ class PersonsSpec:
     facing_camera: float = 0.5
     behaviour: str = "balanced"
     torso_follows_target: float = 0.2
+
+    bodies: str = "skinned"
 
     def mix(self) -> Weights:
         """The activity weights the behaviour draws from: ``activity_v3`` for ``v3``."""
@@ -416,7 +422,10 @@ def _parse_persons(s: _Section) -> PersonsSpec:
         facing_camera=s.number("facing_camera", d.facing_camera, 0.0, 1.0),
         behaviour=s.choice("behaviour", BEHAVIOURS, d.behaviour),
         torso_follows_target=s.number("torso_follows_target", d.torso_follows_target, 0.0, 1.0),
+        bodies=s.string("bodies", d.bodies),
     )
+    if persons.bodies not in BODIES:
+        s.fail("bodies", f"must be one of {', '.join(BODIES)}, got {persons.bodies!r}")
     s.finish()
     return persons
 

@@ -17,8 +17,8 @@ from gfie.errors import ConfigError
 from gfie.layout import FORMAT_VERSION
 from synthgaze.make.sampler import sample_frame
 from synthgaze.people import arm_poses
+from synthgaze.people.bodies import mannequin_for
 from synthgaze.people.kinematics import JOINT_INDEX, forward_kinematics
-from synthgaze.people.mannequin import mannequin_for
 from synthgaze.run.settings import GeneratorConfig, parse_activity
 from synthgaze.scenes.placement import facing_yaw
 from synthgaze.scenes.spec import load_scene_spec

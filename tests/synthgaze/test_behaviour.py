@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from synthgaze.people import behaviour, kinematics
-from synthgaze.people.mannequin import Mannequin, mannequin_for
+from synthgaze.people.bodies import mannequin_for
+from synthgaze.people.mannequin import Mannequin
 
 J = kinematics.JOINT_INDEX
 

@@ -230,9 +230,9 @@ def test_check_passes_on_generated_data_and_fails_on_a_corrupted_copy(tmp_path, 
     assert "depth near the eye pixel" in report and "and the extras JSON disagree" in report
 
 
-def test_check_on_png16_and_gfie_like_folder(tmp_path, tiny_dataset, capsys):
+def test_check_on_png16_and_gfie_like_folder(tmp_path, tiny_exact_dataset, capsys):
     gfie = tmp_path / "gfie"
-    shutil.copytree(tiny_dataset, gfie, ignore=shutil.ignore_patterns("extras", "mask", "manifest.json"))
+    shutil.copytree(tiny_exact_dataset, gfie, ignore=shutil.ignore_patterns("extras", "mask", "manifest.json"))
     for f in (gfie / "depth").rglob("*.npy"):  # png16 depth instead of npy
         atomic.atomic_write(f.with_suffix(".png"), frame_files.encode_depth(np.load(f), "png16"))
         f.unlink()

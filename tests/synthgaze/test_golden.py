@@ -6,7 +6,9 @@ runs); this one checks that it reproduces what the generator made when the file 
 recorded, so that a refactoring which changes a single random draw, its order or a
 formula shows up here. It pins the renderer-free stages (the sampler's frames: layout,
 objects and their meshes, people, targets, lights, every factor; the sensor models on a
-fixed input), which are plain NumPy/OpenCV arithmetic. The rendered pixels depend on the
+fixed input), which are plain NumPy/OpenCV arithmetic. The frames are sampled with
+``persons.bodies: capsule``, the bodies of format 3, so that the file recorded before the
+skinned bodies still pins them (the switch keeps the old bodies' every draw). The rendered pixels depend on the
 OpenGL driver and are not pinned here; ``test_runner`` checks their determinism.
 ``frames`` pins the ``v3`` behaviour (format 3's, recorded before format 4 and unchanged
 since: the switch reproduces it), ``frames_balanced`` the ``balanced`` default of format 4;
@@ -96,7 +98,7 @@ def sample_records(behaviour: str = "v3") -> list[dict[str, Any]]:
     for family, index, split, scene_id, frame_id, attempt, persons, w, h in CASES:
         slot = Slot(index, split, index, scene_id // 3, scene_id, frame_id)
         spec = load_scene_spec(family)
-        spec = replace(spec, persons=replace(spec.persons, behaviour=behaviour))
+        spec = replace(spec, persons=replace(spec.persons, behaviour=behaviour, bodies="capsule"))
         frame = sample_frame(spec, slot, SEED, attempt, persons, Intrinsics.kinect(w, h))
         out.append(frame_record(frame))
     return out

@@ -7,8 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from gfie.skeleton import COCO17
-from synthgaze.people import kinematics
-from synthgaze.people.mannequin import Mannequin, mannequin_for
+from synthgaze.people import bodies, kinematics
+from synthgaze.people.bodies import mannequin_for
+from synthgaze.people.mannequin import Mannequin
 from synthgaze.scenes.meshes import rot_z
 
 J = kinematics.JOINT_INDEX
@@ -47,7 +48,7 @@ def test_rest_pose_known_heights(model: Mannequin) -> None:
     # every rest rotation is the identity: frames are world-aligned
     assert np.allclose(T[:, :3, :3], np.eye(3))
     # the body's height is its nominal stature within a few cm (hair on top)
-    top = max(v[:, 2].max() for _, v, _, _ in kinematics.posed_parts(model, T, pose.eye_rotations))
+    top = max(v[:, 2].max() for _, v, _, _ in bodies.posed_parts(model, T, pose.eye_rotations))
     assert model.body.height - 0.02 < top < model.body.height + 0.06
 
 

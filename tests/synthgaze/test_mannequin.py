@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from synthgaze.people import kinematics
-from synthgaze.people.mannequin import Mannequin, mannequin_for, sample_body
+from synthgaze.people import bodies, kinematics
+from synthgaze.people.bodies import mannequin_for
+from synthgaze.people.mannequin import Mannequin, sample_body
 
 
 @pytest.fixture(scope="module")
 def model() -> Mannequin:
-    return mannequin_for(0, 3)
+    return mannequin_for(0, 3, "capsule")  # the rigid capsule parts built here (skinned: test_body_mesh)
 
 
 def first_hit(triangles: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -35,7 +36,7 @@ def first_hit(triangles: np.ndarray, origin: np.ndarray, direction: np.ndarray) 
 
 def test_meshes_are_closed_outward_and_modest(model: Mannequin) -> None:
     T = kinematics.forward_kinematics(model, kinematics.Pose.rest(np.zeros(3)))
-    parts = kinematics.posed_parts(model, T, np.tile(np.eye(3), (2, 1, 1)))
+    parts = bodies.posed_parts(model, T, np.tile(np.eye(3), (2, 1, 1)))
     assert [p[0] for p in parts] == [name for name, _ in kinematics.PARTS]
     for name, v, f, c in parts:
         assert v.shape[1] == 3 and f.shape[1] == 3 and c.shape == (len(f), 4) and c.dtype == np.uint8
@@ -55,7 +56,7 @@ def test_the_face_shows_eyes_with_dark_pupils_that_turn(model: Mannequin) -> Non
     # turn the left eye 30 degrees to the person's left: its pupil moves there
     R = kinematics.yaw_pitch_rotation(np.deg2rad(30), 0.0)
     T = kinematics.forward_kinematics(model, kinematics.Pose.rest(np.zeros(3)))
-    head = kinematics.posed_parts(model, T, np.stack([R, np.eye(3)]))[0]
+    head = bodies.posed_parts(model, T, np.stack([R, np.eye(3)]))[0]
     assert head[0] == "head"
     n_static = len(model.parts[0].vertices)
     left_eye = head[1][n_static : n_static + len(ev)]
