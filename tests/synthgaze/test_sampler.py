@@ -12,7 +12,7 @@ import trimesh
 
 from gfie.camera import Intrinsics, project, world_to_camera
 from gfie.skeleton import COCO17
-from synthgaze.make import sampler
+from synthgaze.make import persons, sampler
 from synthgaze.people.kinematics import PARTS
 from synthgaze.scenes.frame import Frame
 from synthgaze.scenes.layout import IMAGE_MARGIN_PX, MIN_EYE_DEPTH, scene_layout
@@ -131,7 +131,7 @@ def test_every_target_is_valid(frames: list[tuple[str, Frame]]) -> None:
             dist = np.linalg.norm(person.target - person.eye)
             assert np.allclose(person.gaze, (person.target - person.eye) / dist, atol=1e-12), where
             near = person.factors["target_kind"] == "held" or person.activity == "touching"
-            assert dist >= (sampler.MIN_HELD_DISTANCE if near else sampler.MIN_TARGET_DISTANCE), where
+            assert dist >= (persons.MIN_HELD_DISTANCE if near else persons.MIN_TARGET_DISTANCE), where
 
 
 def test_every_person_is_valid(frames: list[tuple[str, Frame]]) -> None:
@@ -157,7 +157,7 @@ def test_every_person_is_valid(frames: list[tuple[str, Frame]]) -> None:
             assert np.allclose(np.min(person.head_points, 0), lo, atol=0.02)
         for i in range(len(roots)):
             for j in range(i):
-                assert np.linalg.norm(roots[i] - roots[j]) >= 2 * sampler.PERSON_RADIUS, f"{name} frame {f.index}"
+                assert np.linalg.norm(roots[i] - roots[j]) >= 2 * persons.PERSON_RADIUS, f"{name} frame {f.index}"
 
 
 def test_frame_contents(frames: list[tuple[str, Frame]]) -> None:
