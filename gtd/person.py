@@ -74,9 +74,14 @@ SHOULDER_WIDTH_M, SHOULDER_SD_M = 0.36, 0.1  # shoulders: the body's turn, a loo
 # against cos_away (-1 facing the camera, +1 facing away), linear between these knots (the
 # median on synthgaze's valid split, detector-like key points; 0 where the face is seen: the
 # eye is on that surface). The head fit's scales and weights were chosen there too: within
-# 5 cm of the label for 90.6 % of its persons, against 43.6 % for the surface alone at the
-# eyes' midpoint (bench/bench_eye.py).
+# 5 cm of the label for 90.6 % of its persons (91.1 % with EYES_MIDPOINT_MIN_CONF below),
+# against 43.6 % for the surface alone at the eyes' midpoint (bench/bench_eye.py).
 EYE_WINDOW_M = 0.04
+# The 2D eye is the midpoint of the two eyes only when both look seen (confidence at least
+# this); otherwise the head model's eye, fitted to every face key point: an eye the detector
+# cannot see is placed less well than the face around it says (synthgaze's valid split: 91.1 %
+# within 5 cm, median 1.82 cm, against 90.6 % / 1.94 cm for the midpoint of any two valid eyes).
+EYES_MIDPOINT_MIN_CONF = 0.75
 EYE_BEHIND_COS = np.linspace(-1.0, 1.0, 9)
 EYE_BEHIND_SURFACE_M = np.array([0.0, 0.0, 0.020, 0.038, 0.048, 0.064, 0.084, 0.118, 0.137])
 
@@ -224,8 +229,9 @@ def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.nda
        rejected ("no valid depth at the head"), with the depth-free head box.
     4. The head model fitted to the valid face key points at ``fx / Z0`` px per metre
        (:func:`head_pose`; depth-free: ``s0 / HEAD_BOX_WIDTH_M``) gives the 2D eye ``eye_uv``
-       (with both eyes valid: their midpoint) and ``cos_away``, how far the face is turned
-       away from the camera. ``eye_uv_source`` names the best key points it had: ``"eyes"``
+       (with both eyes valid and both confidences at least :data:`EYES_MIDPOINT_MIN_CONF`:
+       their midpoint) and ``cos_away``, how far the face is turned away from the camera.
+       ``eye_uv_source`` names the best key points it had: ``"eyes"``
        (one or both), else ``"nose"``, else ``"ears"``.
     5. Eye depth ``Z``: the nearest surface in a window around ``eye_uv`` (radius
        ``max(2, round(EYE_WINDOW_M fx / Z0))``; ``Z0`` if too few of its pixels are valid)
@@ -267,7 +273,8 @@ def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.nda
 
     def eye_2d(px_per_m: float) -> tuple[np.ndarray, float]:
         uv, cos_away = head_pose(kp, valid, px_per_m)
-        return (kp[eyes, :2].mean(axis=0) if len(eyes) == 2 else uv), cos_away
+        both = len(eyes) == 2 and kp[eyes, 2].min() >= EYES_MIDPOINT_MIN_CONF
+        return (kp[eyes, :2].mean(axis=0) if both else uv), cos_away
 
     def finish(box: np.ndarray) -> np.ndarray:
         margin = 0.05 * max(box[2] - box[0], box[3] - box[1])

@@ -18,8 +18,10 @@ from gtd.data import DataConfig, GFIEDataset, decode_rgb, decode_scale
 from gtd.evaluate import evaluate_model
 from gtd.person import (
     EYE_BEHIND_SURFACE_M,
+    EYES_MIDPOINT_MIN_CONF,
     HEAD_BOX_HEIGHT_M,
     HEAD_BOX_WIDTH_M,
+    RIGHT_EYE,
     PersonEstimate,
     estimate_person,
 )
@@ -165,6 +167,14 @@ def test_eye_position_fallbacks_and_the_validity_rule():
     assert np.isclose(e.eye_uv[0], 73) and 30 <= e.eye_uv[1] < 32
     e = estimate_person(face(eyes=(None, None), nose=None), plane(), K, 0.3)
     assert e.eye_uv_source == "ears" and np.allclose(e.eye_uv, [73, 31])
+    # two valid eyes, one of them doubtful (below EYES_MIDPOINT_MIN_CONF) and 3 px off: the
+    # head model's eye, which the rest of the face places, not the two eyes' midpoint (71.5, 30)
+    kp = face()
+    kp[RIGHT_EYE] = (67.0, 30.0, 0.5)
+    e = estimate_person(kp, plane(), K, 0.3)
+    assert e.eye_uv_source == "eyes" and np.linalg.norm(e.eye_uv - [73, 30]) < 1.0
+    kp[RIGHT_EYE, 2] = EYES_MIDPOINT_MIN_CONF  # both eyes seen: their midpoint
+    assert np.allclose(estimate_person(kp, plane(), K, 0.3).eye_uv, [71.5, 30])
     e = estimate_person(face(conf=0.29), plane(), K, 0.3)  # below the one validity threshold
     assert e.reason.startswith("no face key point") and e.head_box is None
     assert estimate_person(face(conf=0.3), plane(), K, 0.3).reason is None
