@@ -217,9 +217,10 @@ ANCHOR_STRIDES = (8, 16, 32, 32, 32)
 NUM_ANCHORS = 2254
 ROI_SCALE = 1.25  # pose_detection_to_roi: scale_x = scale_y = 1.25, square_long
 # A person box (no detection) -> the side of its upright square ROI, in units of the box's
-# longer side: MediaPipe's margin, 1.25. On the default dataset's test split (head-box prior
-# boxes) 1.25 against 1.0: found 96.8 % / 93.1 %, PCK@0.05 0.673 / 0.645, shoulder flips
-# 21.1 % / 23.0 %.
+# longer side: MediaPipe's margin, 1.25. Chosen on the default dataset's valid split with
+# BlazePose's own detector (`gtd pose --compare --det-kind blazepose`; the head boxes it does
+# not match take this ROI), 1.0 / 1.25 / 1.5: found 95.0 / 96.1 / 95.6 %, PCK@0.05 0.684 /
+# 0.680 / 0.631, shoulder flips 20.7 / 21.4 / 24.4 % (found x PCK 0.650 / 0.653 / 0.603).
 BOX_ROI_SCALE = 1.25
 
 
