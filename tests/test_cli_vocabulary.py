@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import gtd.models  # torchvision before any render in this process (see tests/conftest.py)
+import gtd.train  # noqa: F401
 from gfie import command
 from gtd import cli as gtd_cli
 from synthgaze import cli as synth_cli
