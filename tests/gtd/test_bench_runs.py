@@ -35,3 +35,40 @@ def test_markdown_table_shows_intervals_and_counts():
     assert row.startswith("| m | 40 / 5 | 0.800 [0.700, 0.900] | 20.0 | - |")
     old = {"dist_3d": 1.0, "angle_deg": 2.0, "auc": 0.9, "dist_2d": 0.1, "n": 7}  # an older summary
     assert "| 7 | 1.000 | 2.0 | 0.900 | 0.100 | - |" in markdown_table([old], [])
+
+
+def _factor_study():
+    import importlib
+
+    return importlib.import_module("factor_study")
+
+
+def test_factor_study_checks_its_arguments(capsys):
+    fs = _factor_study()
+    a = fs.parse_args(["--out", "x", "--factors", "capsule,blazepose,capsule", "--seeds", "1,0,1"])
+    assert a.factor_list == ["baseline", "capsule", "blazepose"] and a.seed_list == [1, 0]
+    for bad, msg in ((["--factors", "wings"], "unknown factor(s) wings"), (["--seeds", "a"], "--seeds"),
+                     (["--seeds", ","], "at least one seed"), (["--epochs", "0"], "--epochs must be >= 1"),
+                     (["--finetune-epochs", "-1"], "--finetune-epochs must be >= 0")):
+        with pytest.raises(SystemExit):
+            fs.parse_args(["--out", "x", *bad])
+        assert msg in capsys.readouterr().err
+
+
+def test_factor_study_table_gives_differences_to_the_baseline():
+    fs = _factor_study()
+    planted = {"baseline": 1.0, "capsule": 1.25}
+    rows = []
+    for regime, shift in (("zero-shot", 0.0), ("fine-tuned", -0.5)):
+        for f, d3 in planted.items():
+            run = {**_run(d3 + shift, d3 + shift - 0.1, d3 + shift + 0.1), "gaze_angle_deg": 30.0, "auc": 0.8}
+            rows.append({**aggregate([run]), "factor": f, "switch": fs.FACTORS[f][1], "regime": regime})
+    md = fs.table(rows, [0])
+    lines = md.splitlines()
+    assert "Δ 3D / gaze angle / AUC" in lines[0] and "Rows / layouts" in lines[0]
+    assert lines[2].startswith("| baseline | format 4 defaults | zero-shot | (ref.) / (ref.) / (ref.) | 40 / 5 | "
+                               "1.000 [0.900, 1.100]")
+    assert "| capsule | --bodies capsule | zero-shot | +0.250 / +0.0 / +0.000 | 40 / 5 | 1.250 [1.150, 1.350]" in md
+    assert "| capsule | --bodies capsule | fine-tuned | +0.250 / +0.0 / +0.000 | 40 / 5 | 0.750 [0.650, 0.850]" in md
+    assert "one seed was run" in md
+    assert "one seed" not in fs.table(rows, [0, 1])

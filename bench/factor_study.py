@@ -1,0 +1,264 @@
+"""What each generator factor is worth for transfer to one fixed hard target.
+
+    python bench/factor_study.py --out runs/factor_study
+
+1. **The hard target** is generated once (``--target-frames`` frames, seed ``--target-seed``):
+   another scene family and camera than the sources' (``bench/scenes/living_room_high_camera.yaml``,
+   a living room filmed from near the ceiling; the sources are offices filmed from a tripod),
+   idle-heavy behaviour (``--activity idle=0.8`` and 0.05 of each of four others), five frames
+   per scene layout (many layouts, so the layout bootstrap has something to resample), and the
+   key points of a real estimator (``gtd pose --estimator blazepose``). The study trains on it
+   only in its fine-tune rows (its train split, ``--finetune-rows`` rows).
+2. **One source per factor**, each generated with ONE switch changed from the format 4 defaults
+   (``--scene office``, ``--frames`` frames, seed ``--source-seed``; every source has the same
+   frames, people and targets, only the switch differs):
+
+   ========== ===========================================================================
+   baseline    the format 4 defaults (skinned bodies, balanced behaviour, measured key-point
+               confidence model, Kinect depth noise, 640x360)
+   capsule     ``--bodies capsule`` (format 3's rigid bodies)
+   v3          ``--behaviour v3`` (format 3's behaviour)
+   oracle      ``--keypoints-model oracle`` (format 3's key-point noise model)
+   nonoise     ``--depth-noise none`` (the exact depth render)
+   lowres      ``--resolution 320x180``
+   blazepose   the baseline's frames with BlazePose's key points (``gtd pose``): the key-point
+               source
+   ========== ===========================================================================
+
+3. For each source and seed: the gaze stage of the ``cpu`` recipe pretrained with one fixed
+   budget (``--max-train`` rows, ``--epochs``, the same for every row), then scored on the
+   target's test split **zero-shot** as the gaze's field-of-view cone (``gtd evaluate
+   --predictor cone:RUN/model.pt``) and **after a small fine-tune** (``gtd train --stage gaze
+   --init-from RUN/model.pt`` on ``--finetune-rows`` target train rows for ``--finetune-epochs``),
+   scored the same way. Every cell has evaluate's 95 % interval (cluster bootstrap over the test
+   layouts) and each row its difference to the baseline (mean over seeds).
+
+Writes OUT/factor_study.json (every figure, per seed, and every command) and
+OUT/factor_study.md (the table). Rerunning resumes: generated sets, finished runs and scores are
+kept.
+
+**Budget and its weakness.** The defaults (350 source frames, 300 training rows, 2 epochs; 150
+target rows, 1 fine-tune epoch; one seed) are sized to run the whole study in about 20 minutes
+on 2 CPU cores. The models are weak at that budget: read the contrasts between rows, with their
+intervals, not the absolute figures, and a difference inside the intervals as no finding. One
+seed measures neither the training noise nor a factor's effect across seeds; ``--seeds 0,1,2``
+and larger ``--frames``/``--max-train``/``--epochs`` give a firmer study at several times the cost.
+The full pipeline (heatmap stage) is not trained here; the cone turns the gaze into a heatmap.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _runs import GTD, Runner, aggregate, cell, markdown_table, write_json
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGET_SCENE = ROOT / "bench" / "scenes" / "living_room_high_camera.yaml"
+TARGET_ACTIVITY = "idle=0.8,pointing=0.05,touching=0.05,reaching=0.05,holding=0.05"
+SOURCE_SCENE = "office"
+# factor -> (the generator's one switch, whether BlazePose replaces the key points)
+FACTORS: dict[str, tuple[list[str], str]] = {
+    "baseline": ([], "format 4 defaults"),
+    "capsule": (["--bodies", "capsule"], "--bodies capsule"),
+    "v3": (["--behaviour", "v3"], "--behaviour v3"),
+    "oracle": (["--keypoints-model", "oracle"], "--keypoints-model oracle"),
+    "nonoise": (["--depth-noise", "none"], "--depth-noise none"),
+    "lowres": (["--resolution", "320x180"], "--resolution 320x180"),
+    "blazepose": ([], "key points from BlazePose (gtd pose)"),
+}
+DIFF_KEYS = (("dist_3d", ".3f"), ("gaze_angle_deg", ".1f"), ("auc", ".3f"))
+LEGEND = ("Each cell: the mean (± the sd across seeds when several ran) and in brackets evaluate's 95 % "
+          "interval of a cluster bootstrap over the target's test layouts (1000 resamples; averaged over "
+          "the seeds, bound by bound). Δ: the row's mean minus the baseline's (3D distance m, gaze-module "
+          "angle deg, AUC). Rows / layouts: target test rows scored and the scene layouts they come from.")
+
+
+def synthgaze_cmd() -> list[str]:
+    exe = Path(sys.executable).with_name("synthgaze")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "synthgaze"]
+
+
+def generate(r: Runner, out: Path, n: int, seed: int, args: list[str], name: str) -> None:
+    """Generate a synthgaze set once (a finished set, marked by OUT/.done, is kept)."""
+    if (out / ".done").exists():
+        r.commands.append({"name": name, "cached": str(out)})
+        return
+    r.run([*synthgaze_cmd(), "generate", "-q", "--n", str(n), "--out", str(out), "--seed", str(seed),
+           "--overwrite", *args], name)
+    (out / ".done").write_text("")
+
+
+def pose(r: Runner, root: Path, name: str, threads: int) -> None:
+    if (root / ".pose_done").exists():
+        r.commands.append({"name": name, "cached": str(root)})
+        return
+    r.run([*GTD, "pose", "--root", str(root), "--estimator", "blazepose", "--overwrite",
+           *(["--threads", str(threads)] if threads else [])], name)
+    (root / ".pose_done").write_text("")
+
+
+def diff_cells(row: dict[str, Any], base: dict[str, Any] | None) -> dict[str, str]:
+    out = {}
+    for k, fmt in DIFF_KEYS:
+        if base is None or k not in row or k not in base:
+            out[f"d_{k}"] = "-"
+        elif row is base:
+            out[f"d_{k}"] = "(ref.)"
+        else:
+            out[f"d_{k}"] = format(row[k] - base[k], "+" + fmt)
+    return out
+
+
+def table(rows: list[dict[str, Any]], seeds: list[int]) -> str:
+    """The study's Markdown table: zero-shot and fine-tuned rows of every factor, each with
+    its metrics, intervals, counts and its difference to the baseline's row of the same regime."""
+    out_rows = []
+    for regime in ("zero-shot", "fine-tuned"):
+        sub = [x for x in rows if x["regime"] == regime]
+        base = next((x for x in sub if x["factor"] == "baseline"), None)
+        for x in sub:
+            d = diff_cells(x, base)
+            out_rows.append({**x, "delta": " / ".join(d[f"d_{k}"] for k, _ in DIFF_KEYS)})
+    md = markdown_table(out_rows, [("factor", "Factor"), ("switch", "Switch"), ("regime", "On the target"),
+                                   ("delta", "Δ 3D / gaze angle / AUC")])
+    note = (f"Seeds: {', '.join(map(str, seeds))}"
+            + (" (one seed was run: no spread across seeds is measured)." if len(seeds) == 1 else "."))
+    return md + "\n\n" + LEGEND + "\n\n" + note
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, help="work folder (generated sets, runs, scores, the table)")
+    ap.add_argument("--frames", type=int, default=350, help="frames of each source set (default 350)")
+    ap.add_argument("--target-frames", type=int, default=700, help="frames of the hard target (default 700)")
+    ap.add_argument("--max-train", type=int, default=300, help="source rows each pretraining uses (default 300)")
+    ap.add_argument("--epochs", type=int, default=2, help="pretraining epochs (default 2)")
+    ap.add_argument("--max-steps", type=int, default=0, help="cap on pretraining optimiser steps (0 = none)")
+    ap.add_argument("--finetune-rows", type=int, default=150, help="target train rows of the fine-tune (default 150)")
+    ap.add_argument("--finetune-epochs", type=int, default=1, help="fine-tune epochs (default 1; 0 = no fine-tune rows)")
+    ap.add_argument("--max-val", type=int, default=50, help="validation rows per epoch (default 50)")
+    ap.add_argument("--seeds", default="0", help="training seeds, comma-separated (default 0)")
+    ap.add_argument("--factors", default=",".join(FACTORS),
+                    help=f"factors to run, comma-separated (default all: {','.join(FACTORS)}); "
+                         "the baseline is always run")
+    ap.add_argument("--source-seed", type=int, default=0, help="generator seed of every source (default 0)")
+    ap.add_argument("--target-seed", type=int, default=1000, help="generator seed of the target (default 1000)")
+    ap.add_argument("--workers", type=int, default=2, help="generator worker processes (default 2)")
+    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
+    ap.add_argument("--json", default="", metavar="FILE", help="also write every figure here (default: OUT/factor_study.json)")
+    a = ap.parse_args(argv)
+    try:
+        a.seed_list = list(dict.fromkeys(int(x) for x in a.seeds.split(",") if x.strip()))
+    except ValueError:
+        ap.error(f"--seeds: {a.seeds!r} is not a comma-separated list of integers")
+    if not a.seed_list or min(a.seed_list) < 0:
+        ap.error("--seeds: give at least one seed, each >= 0")
+    names = [x.strip() for x in a.factors.split(",") if x.strip()]
+    bad = [x for x in names if x not in FACTORS]
+    if bad:
+        ap.error(f"--factors: unknown factor(s) {', '.join(bad)}; choose from {', '.join(FACTORS)}")
+    a.factor_list = ["baseline", *[f for f in dict.fromkeys(names) if f != "baseline"]]
+    for flag, v, lo in (("--frames", a.frames, 1), ("--target-frames", a.target_frames, 1),
+                        ("--max-train", a.max_train, 1), ("--epochs", a.epochs, 1),
+                        ("--max-steps", a.max_steps, 0), ("--finetune-rows", a.finetune_rows, 1),
+                        ("--finetune-epochs", a.finetune_epochs, 0), ("--max-val", a.max_val, 1),
+                        ("--workers", a.workers, 1), ("--threads", a.threads, 0)):
+        if v < lo:
+            ap.error(f"{flag} must be >= {lo}, got {v}")
+    return a
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    out = Path(a.out)
+    r = Runner(out)
+    data = out / "data"
+    io = ["--threads", str(a.threads), "--num-workers", "1"]
+    gen_common = ["--workers", str(a.workers)]
+
+    # 1. the hard target
+    target = data / "target"
+    generate(r, target, a.target_frames, a.target_seed,
+             ["--scene", str(TARGET_SCENE), "--activity", TARGET_ACTIVITY, "--frames-per-scene", "5", *gen_common],
+             "generate_target")
+    pose(r, target, "pose_target", a.threads)
+
+    # 2. the sources
+    sources: dict[str, Path] = {}
+    for f in a.factor_list:
+        if f == "blazepose":
+            continue
+        sources[f] = data / f
+        generate(r, sources[f], a.frames, a.source_seed, ["--scene", SOURCE_SCENE, *FACTORS[f][0], *gen_common],
+                 f"generate_{f}")
+    if "blazepose" in a.factor_list:
+        bp = data / "blazepose"
+        if not (bp / ".pose_done").exists():
+            if bp.exists():
+                shutil.rmtree(bp)
+            shutil.copytree(sources["baseline"], bp)
+        pose(r, bp, "pose_blazepose", a.threads)
+        sources["blazepose"] = bp
+
+    # 3. pretrain, zero-shot, fine-tune, score
+    per_seed: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for f in a.factor_list:
+        per_seed[f] = {"zero-shot": [], "fine-tuned": []}
+        for s in a.seed_list:
+            pre = r.train(f"pretrain_{f}_seed{s}",
+                          ["--root", str(sources[f]), "--stage", "gaze", "--preset", "cpu",
+                           "--max-train", str(a.max_train), "--max-val", str(a.max_val), "--epochs", str(a.epochs),
+                           "--seed", str(s), *(["--max-steps", str(a.max_steps)] if a.max_steps else []), *io])
+            per_seed[f]["zero-shot"].append(r.evaluate(f"eval_zero_{f}_seed{s}", str(target), f"cone:{pre}"))
+            if a.finetune_epochs:
+                ft = r.train(f"finetune_{f}_seed{s}",
+                             ["--root", str(target), "--stage", "gaze", "--preset", "cpu", "--init-from", str(pre),
+                              "--max-train", str(a.finetune_rows), "--max-val", str(a.max_val),
+                              "--epochs", str(a.finetune_epochs), "--seed", str(s), *io])
+                per_seed[f]["fine-tuned"].append(r.evaluate(f"eval_ft_{f}_seed{s}", str(target), f"cone:{ft}"))
+    refs = {"cone": r.evaluate("eval_cone_true", str(target), "cone"),
+            "center": r.evaluate("eval_center", str(target), "center")}
+
+    rows = []
+    for regime in ("zero-shot", "fine-tuned"):
+        for f in a.factor_list:
+            runs = per_seed[f][regime]
+            if runs:
+                rows.append({**aggregate(runs), "factor": f, "switch": FACTORS[f][1], "regime": regime,
+                             "runs": runs, "seed_ids": a.seed_list})
+    for regime in ("zero-shot", "fine-tuned"):
+        base = next((x for x in rows if x["regime"] == regime and x["factor"] == "baseline"), None)
+        for x in rows:
+            if x["regime"] == regime and base is not None and x is not base:
+                x["delta_to_baseline"] = {k: x[k] - base[k] for k, _ in DIFF_KEYS if k in x and k in base}
+    md = table(rows, a.seed_list)
+    md += ("\n\nReferences on the same test rows: the true gaze's cone "
+           + f"{cell(refs['cone']['dist_3d'], None, refs['cone'].get('dist_3d_ci'), '.3f')} m, "
+           + f"AUC {cell(refs['cone']['auc'], None, refs['cone'].get('auc_ci'), '.3f')}; Center "
+           + f"{cell(refs['center']['dist_3d'], None, refs['center'].get('dist_3d_ci'), '.3f')} m, "
+           + f"AUC {cell(refs['center']['auc'], None, refs['center'].get('auc_ci'), '.3f')}.")
+    print(md)
+    budget = {k: getattr(a, k) for k in ("frames", "target_frames", "max_train", "epochs", "max_steps",
+                                         "finetune_rows", "finetune_epochs", "max_val", "source_seed", "target_seed")}
+    obj = {"args": {k: v for k, v in vars(a).items()}, "budget": budget, "seeds": a.seed_list,
+           "one_seed": len(a.seed_list) == 1, "target": {"scene": TARGET_SCENE.name, "activity": TARGET_ACTIVITY,
+                                                          "keypoints": "blazepose", "frames_per_scene": 5},
+           "source_scene": SOURCE_SCENE, "rows": rows, "references": refs, "table": md, **r.info()}
+    write_json(out / "factor_study.json", obj)
+    if a.json:
+        write_json(Path(a.json), obj)
+    (out / "factor_study.md").write_text(md + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        raise SystemExit(main())
+    except subprocess.SubprocessError as e:
+        raise SystemExit(f"factor_study.py: {e}") from None
