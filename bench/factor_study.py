@@ -26,7 +26,7 @@
    ========== ===========================================================================
 
 3. For each source and seed: the gaze stage of the ``cpu`` recipe pretrained with one fixed
-   budget (``--max-train`` rows, ``--epochs``, the same for every row), then scored on the
+   budget (``--max-train`` rows, ``--epochs``, ``--batch-size``, the same for every row), then scored on the
    target's test split **zero-shot** as the gaze's field-of-view cone (``gtd evaluate
    --predictor cone:RUN/model.pt``) and **after a small fine-tune** (``gtd train --stage gaze
    --init-from RUN/model.pt`` on ``--finetune-rows`` target train rows for ``--finetune-epochs``),
@@ -37,13 +37,15 @@ Writes OUT/factor_study.json (every figure, per seed, and every command) and
 OUT/factor_study.md (the table). Rerunning resumes: generated sets, finished runs and scores are
 kept.
 
-**Budget and its weakness.** The defaults (350 source frames, 300 training rows, 2 epochs; 150
-target rows, 1 fine-tune epoch; one seed) are sized to run the whole study in about 20 minutes
-on 2 CPU cores. The models are weak at that budget: read the contrasts between rows, with their
-intervals, not the absolute figures, and a difference inside the intervals as no finding. One
-seed measures neither the training noise nor a factor's effect across seeds; ``--seeds 0,1,2``
-and larger ``--frames``/``--max-train``/``--epochs`` give a firmer study at several times the cost.
-The full pipeline (heatmap stage) is not trained here; the cone turns the gaze into a heatmap.
+**Budget and its weakness.** The defaults (350 source frames, 300 training rows, 4 epochs at
+batch 16: about 75 optimiser steps; 150 target rows, 2 fine-tune epochs: about 20 steps; one
+seed) run the whole study in about 10 minutes on 2 CPU cores (generation about 3 minutes, each
+factor about a minute). The models are weak at that budget (the gaze module is far from
+converged): read the contrasts between rows, with their intervals, not the absolute figures, and
+a difference inside the intervals as no finding. One seed measures neither the training noise
+nor a factor's effect across seeds; ``--seeds 0,1,2`` and larger ``--frames``/``--max-train``/
+``--epochs`` give a firmer study at several times the cost. The full pipeline (heatmap stage) is
+not trained here; the cone turns the gaze into a heatmap.
 """
 
 from __future__ import annotations
@@ -138,10 +140,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--frames", type=int, default=350, help="frames of each source set (default 350)")
     ap.add_argument("--target-frames", type=int, default=700, help="frames of the hard target (default 700)")
     ap.add_argument("--max-train", type=int, default=300, help="source rows each pretraining uses (default 300)")
-    ap.add_argument("--epochs", type=int, default=2, help="pretraining epochs (default 2)")
+    ap.add_argument("--epochs", type=int, default=4, help="pretraining epochs (default 4)")
+    ap.add_argument("--batch-size", type=int, default=16,
+                    help="batch of the pretraining and the fine-tune (default 16: the preset's 128 would give "
+                         "a handful of steps at this size)")
     ap.add_argument("--max-steps", type=int, default=0, help="cap on pretraining optimiser steps (0 = none)")
     ap.add_argument("--finetune-rows", type=int, default=150, help="target train rows of the fine-tune (default 150)")
-    ap.add_argument("--finetune-epochs", type=int, default=1, help="fine-tune epochs (default 1; 0 = no fine-tune rows)")
+    ap.add_argument("--finetune-epochs", type=int, default=2, help="fine-tune epochs (default 2; 0 = no fine-tune rows)")
     ap.add_argument("--max-val", type=int, default=50, help="validation rows per epoch (default 50)")
     ap.add_argument("--seeds", default="0", help="training seeds, comma-separated (default 0)")
     ap.add_argument("--factors", default=",".join(FACTORS),
@@ -165,7 +170,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error(f"--factors: unknown factor(s) {', '.join(bad)}; choose from {', '.join(FACTORS)}")
     a.factor_list = ["baseline", *[f for f in dict.fromkeys(names) if f != "baseline"]]
     for flag, v, lo in (("--frames", a.frames, 1), ("--target-frames", a.target_frames, 1),
-                        ("--max-train", a.max_train, 1), ("--epochs", a.epochs, 1),
+                        ("--max-train", a.max_train, 1), ("--epochs", a.epochs, 1), ("--batch-size", a.batch_size, 1),
                         ("--max-steps", a.max_steps, 0), ("--finetune-rows", a.finetune_rows, 1),
                         ("--finetune-epochs", a.finetune_epochs, 0), ("--max-val", a.max_val, 1),
                         ("--workers", a.workers, 1), ("--threads", a.threads, 0)):
@@ -179,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     r = Runner(out)
     data = out / "data"
-    io = ["--threads", str(a.threads), "--num-workers", "1"]
+    io = ["--threads", str(a.threads), "--num-workers", "1", "--batch-size", str(a.batch_size)]
     gen_common = ["--workers", str(a.workers)]
 
     # 1. the hard target
@@ -245,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
            + f"AUC {cell(refs['center']['auc'], None, refs['center'].get('auc_ci'), '.3f')}.")
     print(md)
     budget = {k: getattr(a, k) for k in ("frames", "target_frames", "max_train", "epochs", "max_steps",
-                                         "finetune_rows", "finetune_epochs", "max_val", "source_seed", "target_seed")}
+                                         "batch_size", "finetune_rows", "finetune_epochs", "max_val", "source_seed", "target_seed")}
     obj = {"args": {k: v for k, v in vars(a).items()}, "budget": budget, "seeds": a.seed_list,
            "one_seed": len(a.seed_list) == 1, "target": {"scene": TARGET_SCENE.name, "activity": TARGET_ACTIVITY,
                                                           "keypoints": "blazepose", "frames_per_scene": 5},
