@@ -39,8 +39,8 @@ kept.
 
 **Budget and its weakness.** The defaults (350 source frames, 300 training rows, 4 epochs at
 batch 16: about 75 optimiser steps; 150 target rows, 2 fine-tune epochs: about 20 steps; one
-seed) run the whole study in about 10 minutes on 2 CPU cores (generation about 3 minutes, each
-factor about a minute). The models are weak at that budget (the gaze module is far from
+seed) run the whole study in about 14 minutes on 2 CPU cores (generation and BlazePose about
+3.5 minutes, each factor about 1.5 minutes). The models are weak at that budget (the gaze module is far from
 converged): read the contrasts between rows, with their intervals, not the absolute figures, and
 a difference inside the intervals as no finding. One seed measures neither the training noise
 nor a factor's effect across seeds; ``--seeds 0,1,2`` and larger ``--frames``/``--max-train``/
