@@ -130,6 +130,21 @@ def _summary(err: list[np.ndarray], norm: list[np.ndarray], valid: list[np.ndarr
     return out
 
 
+def accumulate(acc: tuple[list, ...], cand: np.ndarray, exact: np.ndarray, norm: np.ndarray) -> None:
+    """Append one person's figures to ``acc`` (the six lists :func:`_summary` takes): the pixel
+    error of ``cand`` (17, 3) against ``exact`` (NaN where unlabelled), ``norm`` (the person's
+    size, NaN where unlabelled), validity, confidence (0 where not found), exact visibility
+    and left/right flips."""
+    labelled = exact[:, 2] >= 1
+    err = np.linalg.norm(cand[:, :2] - exact[:, :2], axis=1)
+    acc[0].append(np.where(labelled, err, np.nan))
+    acc[1].append(norm)
+    acc[2].append(keypoint_valid(cand))
+    acc[3].append(np.where(np.isfinite(cand[:, 0]), cand[:, 2], 0.0))
+    acc[4].append(exact[:, 2])
+    acc[5].append(pair_flips(cand, exact))
+
+
 def compare_pose(root: str | os.PathLike, pose: RTMPose, detector: PersonDetector | None = None,
                  split: str | None = None, max_frames: int = 0, progress: bool = True) -> dict[str, Any]:
     """Score the estimator against synthgaze's exact ``keypoints_2d``; writes nothing.
@@ -182,13 +197,7 @@ def compare_pose(root: str | os.PathLike, pose: RTMPose, detector: PersonDetecto
                 others.append(("synthgaze_detector_like",
                                person_keypoints(extras, slot, KEYPOINT_KEYS["detected"], where=str(p))))
             for name, cand in others:
-                err = np.linalg.norm(cand[:, :2] - exact[:, :2], axis=1)
-                acc[name][0].append(np.where(labelled, err, np.nan))
-                acc[name][1].append(norm)
-                acc[name][2].append(keypoint_valid(cand))
-                acc[name][3].append(np.where(np.isfinite(cand[:, 0]), cand[:, 2], 0.0))
-                acc[name][4].append(exact[:, 2])
-                acc[name][5].append(pair_flips(cand, exact))
+                accumulate(acc[name], cand, exact, norm)
     if n_persons == 0:
         raise DatasetError(f"no person of {root} ({', '.join(splits)}) has exact key points inside the frame")
     return {

@@ -19,8 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from gfie.readers import read_mask
-from gtd.geometry import keypoint_valid
-from gtd.pose_compare import _person_size, _summary, compare_text, pair_flips
+from gtd.pose_compare import _person_size, _summary, accumulate, compare_text
 from synthgaze.make.labels import _person_scale
 from synthgaze.sensor.keypoint_noise import load_table, measured_keypoints
 from synthgaze.sensor.models import detect_keypoints
@@ -60,13 +59,7 @@ def main() -> int:
                 sim = detect_keypoints(exact[:, :2], exact[:, 2].astype(int),
                                        _person_scale(exact[:, :2], person["head_box"]), (w, h), rng)
             for name, cand in (("estimator", est), ("measured", sim)):
-                err = np.linalg.norm(cand[:, :2] - exact[:, :2], axis=1)
-                acc[name][0].append(np.where(labelled, err, np.nan))
-                acc[name][1].append(norm)
-                acc[name][2].append(keypoint_valid(cand))
-                acc[name][3].append(np.where(np.isfinite(cand[:, 0]), cand[:, 2], 0.0))
-                acc[name][4].append(exact[:, 2])
-                acc[name][5].append(pair_flips(cand, exact))
+                accumulate(acc[name], cand, exact, norm)
     report = {"root": str(a.root), "splits": [a.split], "frames": frames, "persons": persons,
               "pck_threshold": 0.05, "estimator": _summary(*acc["estimator"]),
               "synthgaze_detector_like": _summary(*acc["measured"])}
