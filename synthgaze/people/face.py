@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from synthgaze.people.mannequin import Body
+from synthgaze.people.mannequin import Body, head_samples
 from synthgaze.scenes.meshes import MeshParts, box, ellipsoid, revolve, rgba8, rot_x
 
 
@@ -161,20 +161,6 @@ def build_face_head(
         mp.add(ev2 + ctr, ef2, ec)
         ear_pts.append(ctr + [sx * 0.011 * hs, 0.0, 0.0])
     _hair(body, c, (ax, ay, az), ze, mp)
-    landmarks = {
-        "nose": tip,
-        "left_eye": eye_centers[0] + [0.0, re, 0.0],
-        "right_eye": eye_centers[1] + [0.0, re, 0.0],
-        "left_ear": ear_pts[0],
-        "right_ear": ear_pts[1],
-        "bridge": bridge,
-        "head_center": c.copy(),
-    }
-    v_all, _, _ = mp.arrays()
-    head_points = v_all[:: max(1, len(v_all) // 400)].copy()
-    rel = head_v - c
-    face_sel = (
-        (rel[:, 1] > 0.55 * ay) & (rel[:, 2] < (ze - c[2]) + 0.035 * hs) & (rel[:, 2] > (zm - c[2]) - 0.02)
-    )
-    face_points = np.concatenate([head_v[face_sel], nose_v, mouth_v, eye_centers + [0.0, re, 0.0]])
+    landmarks, head_points, face_points = head_samples(mp, c, tip, bridge, eye_centers, re, ear_pts, head_v, nose_v,
+                                                       mouth_v, ay, ze, zm, hs)
     return landmarks, head_points, face_points, eyeball, eye_centers

@@ -277,6 +277,31 @@ def _add_hair(body: Body, hs: float, c: np.ndarray, axes: tuple[float, float, fl
         mp.add(bv + c + [0.0, -0.95 * ay, 0.55 * az], bf, body.hair)
 
 
+def head_samples(mp: MeshParts, c: np.ndarray, tip: np.ndarray, bridge: np.ndarray, eye_centers: np.ndarray,
+                 re: float, ear_pts: list[np.ndarray], head_v: np.ndarray, nose_v: np.ndarray, mouth_v: np.ndarray,
+                 ay: float, ze: float, zm: float, hs: float) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """A built head's landmarks, its sampled surface points (about 400 of ``mp``'s vertices)
+    and its face points (the skull's vertices in front of the face, the nose, the mouth and the
+    eyes' surface points), the same for every kind of head (head frame, metres)."""
+    landmarks = {
+        "nose": tip,
+        "left_eye": eye_centers[0] + [0.0, re, 0.0],
+        "right_eye": eye_centers[1] + [0.0, re, 0.0],
+        "left_ear": ear_pts[0],
+        "right_ear": ear_pts[1],
+        "bridge": bridge,
+        "head_center": c.copy(),
+    }
+    v_all, _, _ = mp.arrays()
+    head_points = v_all[:: max(1, len(v_all) // 400)].copy()
+    rel = head_v - c
+    face_sel = (
+        (rel[:, 1] > 0.55 * ay) & (rel[:, 2] < (ze - c[2]) + 0.035 * hs) & (rel[:, 2] > (zm - c[2]) - 0.02)
+    )
+    face_points = np.concatenate([head_v[face_sel], nose_v, mouth_v, eye_centers + [0.0, re, 0.0]])
+    return landmarks, head_points, face_points
+
+
 def _build_head(
     body: Body, hs: float, mp: MeshParts
 ) -> tuple[
@@ -345,22 +370,8 @@ def _build_head(
         ear_pts.append(ctr + [sx * 0.011 * hs, 0.0, 0.0])
     if body.hair_style != "bald":
         _add_hair(body, hs, c, (ax, ay, az), mp)
-    landmarks = {
-        "nose": tip,
-        "left_eye": eye_centers[0] + [0.0, re, 0.0],
-        "right_eye": eye_centers[1] + [0.0, re, 0.0],
-        "left_ear": ear_pts[0],
-        "right_ear": ear_pts[1],
-        "bridge": bridge,
-        "head_center": c.copy(),
-    }
-    v_all, _, _ = mp.arrays()
-    head_points = v_all[:: max(1, len(v_all) // 400)].copy()
-    rel = head_v - c
-    face_sel = (
-        (rel[:, 1] > 0.55 * ay) & (rel[:, 2] < (ze - c[2]) + 0.035 * hs) & (rel[:, 2] > (zm - c[2]) - 0.02)
-    )
-    face_points = np.concatenate([head_v[face_sel], nose_v, mv, eye_centers + [0.0, re, 0.0]])
+    landmarks, head_points, face_points = head_samples(mp, c, tip, bridge, eye_centers, re, ear_pts, head_v, nose_v,
+                                                       mv, ay, ze, zm, hs)
     return landmarks, head_points, face_points, eyeball, eye_centers
 
 
