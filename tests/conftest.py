@@ -4,10 +4,10 @@
 seed 0, 1-2 persons, one worker): all three splits, two train layouts, npy depth, the
 Kinect depth model. Tests must not modify it (copy it first).
 
-It renders in the test process: a test module that imports torchvision (``gtd.models``,
-``gtd.train``) must do so at import time, before the first render. With a torch build that
-ships triton, importing triton after Mesa's llvmpipe has been loaded crashes the process
-(both bring their own LLVM).
+It renders in the test process. With a torch build that ships triton, importing triton after
+Mesa's llvmpipe has been loaded crashes the process (both bring their own LLVM), so this file
+imports torchvision (and with it triton) before any test runs: a test that trains in-process
+after another has rendered is then safe whatever the order the tests run in.
 """
 
 from __future__ import annotations
@@ -19,6 +19,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+
+try:  # before the first render: see the module docstring
+    import torchvision  # noqa: F401
+except ImportError:  # the generator's own tests need no torch
+    pass
 
 TINY_ARGS = ("--n", "40", "--seed", "0", "--persons", "1-2", "--resolution", "160x90")
 
