@@ -49,41 +49,45 @@ NEAR_BAND_M = 0.1
 # surface the depth sees by an amount that depends on how far the face is turned away from the
 # camera (0 facing it, a head's depth facing away: the camera sees the back of the head). The
 # turn comes from a head model fitted to the face key points (:func:`head_pose`): their
-# positions (weak perspective at the surface's depth), their confidences read as visibility,
-# and the shoulders. Head model: COCO's nose, left eye, right eye, left ear, right ear and the
-# eye point, metres, [to the person's left, forward, up] from the ears' midpoint (synthgaze's
-# mannequins, the median over its valid split's 3D key points).
+# positions (weak perspective at the surface's depth), the left/right order of the eye pair, the
+# ear pair and the shoulders, each of which a pose estimator may read swapped. Head model: COCO's
+# nose, left eye, right eye, left ear, right ear and the eye point, metres, [to the person's
+# left, forward, up] from the ears' midpoint (synthgaze's mannequins, the median over its valid
+# split's 3D key points; the same for the capsule heads of format 3 and the skinned faces of 4).
 HEAD_MODEL_M = np.array([[0.0, 0.1156, -0.0484], [0.0306, 0.1094, 0.0], [-0.0306, 0.1094, 0.0],
                          [0.0841, 0.0, 0.0], [-0.0841, 0.0, 0.0]])
 HEAD_MODEL_EYE_M = np.array([0.0, 0.1087, 0.0])
 HEAD_YAW_STEPS = 72  # hypotheses: every 5 deg of yaw ...
 HEAD_PITCH_DEG = np.linspace(-30.0, 30.0, 9)  # ... times these pitches, prior N(0, HEAD_PITCH_SD_DEG)
 HEAD_PITCH_SD_DEG = 15.0
-HEAD_FIT_SD_M = 0.2  # key-point residuals' scale: metres at the face times COCO's sigma / conf
-COCO_FACE_SIGMAS = np.array([0.026, 0.025, 0.025, 0.035, 0.035])  # COCO's OKS constants
-# Visibility: key point j is seen when its outward normal n_j (nose: forward; eyes: forward
-# turned 35 deg to their side; ears: to their side) has n_j . (towards the camera) > t_j; the
-# likelihood of the confidences c_j is prod (c_j q_j + (1 - c_j)(1 - q_j))^VIS_WEIGHT with
-# q_j = sigmoid((n_j . towards - t_j) / VIS_SOFTNESS) (fitted to synthgaze's visibility flags).
-EYE_NORMAL_TURN_DEG = 35.0
-VIS_THRESHOLDS = np.array([0.8, -0.3, -0.3, 0.2, 0.2])
-VIS_SOFTNESS = 0.15
-VIS_WEIGHT = 3.0
-SHOULDER_WIDTH_M, SHOULDER_SD_M = 0.36, 0.1  # shoulders: the body's turn, a loose prior on the head's
+# The key points' residuals cost a Cauchy loss of this scale (metres at the face), the
+# translation fitted per hypothesis by this many reweighting rounds: a detector's face key
+# point is a few centimetres off (synthgaze's detector-like ones: 3 % of the person's size,
+# median) and now and then far off, and one such point should not carry the fit.
+HEAD_FIT_SCALE_M = 0.04
+HEAD_FIT_ITERATIONS = 3
+# Prior chances that the estimator reads a pair left for right: the eye pair, the ear pair (each
+# on its own) and the shoulders (the whole person seen facing the other way; then the face
+# pairs' order says little). The measured detector-like key points swap the shoulders of 12 to
+# 29 % of the persons and, of the others, the eyes of 12 to 40 % and the ears of 8 to 45 %,
+# by how far apart the pair lies.
+EYE_SWAP_PRIOR = 0.1
+EAR_SWAP_PRIOR = 0.15
+SHOULDER_SWAP_PRIOR = 0.15
+SHOULDER_WIDTH_M, SHOULDER_SD_M = 0.36, 0.4  # shoulders: the body's turn, a loose prior on the head's
 # The eye's depth behind the surface read at the 2D eye (window radius EYE_WINDOW_M at the face)
-# against cos_away (-1 facing the camera, +1 facing away), linear between these knots (the
-# median on synthgaze's valid split, detector-like key points; 0 where the face is seen: the
-# eye is on that surface). The head fit's scales and weights were chosen there too: within
-# 5 cm of the label for 90.6 % of its persons (91.1 % with EYES_MIDPOINT_MIN_CONF below),
-# against 43.6 % for the surface alone at the eyes' midpoint (bench/bench_eye.py).
+# against cos_away (-1 facing the camera, +1 facing away), linear between these knots: the
+# median on synthgaze's valid split (format 4, skinned heads with hair, detector-like key
+# points, by the label's cos_away; 0 where the face is seen, measured -0.3 and +0.7 cm: the eye
+# is on that surface). The eye depth adds the posterior median of this offset over
+# the head model's hypotheses: where the key points leave the face's front and back both likely,
+# the depth takes one of them rather than the middle, which is wrong for both. The head fit's
+# scales and priors were chosen on that split too (bench/bench_eye.py): within 5 cm of the
+# label for 66.9 % of its persons, against 54.8 % before (format 3's capsule heads and table,
+# the eyes' midpoint and the confidences read as visibility, a firm shoulder prior).
 EYE_WINDOW_M = 0.04
-# The 2D eye is the midpoint of the two eyes only when both look seen (confidence at least
-# this); otherwise the head model's eye, fitted to every face key point: an eye the detector
-# cannot see is placed less well than the face around it says (synthgaze's valid split: 91.1 %
-# within 5 cm, median 1.82 cm, against 90.6 % / 1.94 cm for the midpoint of any two valid eyes).
-EYES_MIDPOINT_MIN_CONF = 0.75
 EYE_BEHIND_COS = np.linspace(-1.0, 1.0, 9)
-EYE_BEHIND_SURFACE_M = np.array([0.0, 0.0, 0.020, 0.038, 0.048, 0.064, 0.084, 0.118, 0.137])
+EYE_BEHIND_SURFACE_M = np.array([0.0, 0.0, 0.021, 0.042, 0.052, 0.064, 0.087, 0.126, 0.163])
 
 
 @dataclass(frozen=True)
@@ -144,10 +148,10 @@ def _window_depth(depth: np.ndarray, points: np.ndarray, radius: int) -> float |
     return nearest_surface(good)
 
 
-def _head_hypotheses() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _head_hypotheses() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per (yaw, pitch) hypothesis: the head model's points and eye in camera axes (x right,
     y down, z away; yaw 0 pitch 0 faces the camera upright), (H, 5, 3) and (H, 3); cos_away
-    (H,); the visibility margins ``n_j . towards - t_j`` (H, 5); the shoulders' x direction (H,)."""
+    (H,); the shoulders' x direction (H,)."""
     yaw = np.linspace(-np.pi, np.pi, HEAD_YAW_STEPS, endpoint=False)
     y, p = (a.ravel() for a in np.meshgrid(yaw, np.deg2rad(HEAD_PITCH_DEG), indexing="ij"))
     n = y.size
@@ -163,45 +167,85 @@ def _head_hypotheses() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, 
     pts = (HEAD_MODEL_M[None, :, 0, None] * left[:, None] + HEAD_MODEL_M[None, :, 1, None] * fwd[:, None]
            + HEAD_MODEL_M[None, :, 2, None] * up[:, None])
     eye = HEAD_MODEL_EYE_M[0] * left + HEAD_MODEL_EYE_M[1] * fwd + HEAD_MODEL_EYE_M[2] * up
-    t = math.radians(EYE_NORMAL_TURN_DEG)
-    f_t, l_t = -fwd[:, 2], -left[:, 2]  # components towards the camera
-    toward = np.stack([f_t, math.cos(t) * f_t + math.sin(t) * l_t, math.cos(t) * f_t - math.sin(t) * l_t, l_t, -l_t], 1)
-    return pts, eye, fwd[:, 2], toward - VIS_THRESHOLDS, left[:, 0]
+    return pts, eye, fwd[:, 2], left[:, 0]
 
 
 _HEAD = _head_hypotheses()
 _HEAD_LOG_PRIOR = -0.5 * (np.repeat(HEAD_PITCH_DEG[None], HEAD_YAW_STEPS, 0).ravel() / HEAD_PITCH_SD_DEG) ** 2
 
 
-def head_pose(keypoints: np.ndarray, valid: np.ndarray, px_per_m: float) -> tuple[np.ndarray, float]:
-    """The 2D eye (px) and cos_away (-1: the face towards the camera, +1: away) of a head model
-    fitted to the valid face key points (at least one), the posterior means over yaw and pitch
-    hypotheses (:data:`HEAD_MODEL_M`, weak perspective at ``px_per_m``; the translation
-    fitted per hypothesis by weighted least squares, weights ``(conf / COCO sigma)^2``; the
-    confidences read as visibility; the shoulders as a loose prior on the turn).
-    With one face key point the orientation stays the prior's."""
-    pts, eye, cos_away, margin, shoulder_x = _HEAD
+def _log_swap(swapped: bool, prior: float) -> float:
+    return math.log(prior) if swapped else math.log1p(-prior)
+
+
+def face_readings(valid: np.ndarray) -> list[tuple[list[int], float]]:
+    """The left/right readings :func:`head_pose` weighs: the face key points' order (nose, left
+    eye, right eye, left ear, right ear) with the eye pair and the ear pair each as given or
+    swapped (a pair swaps only when both of its points are valid), and each reading's prior log
+    weight (:data:`EYE_SWAP_PRIOR`, :data:`EAR_SWAP_PRIOR`)."""
+    eyes_both, ears_both = bool(valid[LEFT_EYE] and valid[RIGHT_EYE]), bool(valid[LEFT_EAR] and valid[RIGHT_EAR])
+    out = []
+    for eyes_swapped in (False, True) if eyes_both else (False,):
+        for ears_swapped in (False, True) if ears_both else (False,):
+            order = [NOSE] + ([RIGHT_EYE, LEFT_EYE] if eyes_swapped else [LEFT_EYE, RIGHT_EYE])
+            order += [RIGHT_EAR, LEFT_EAR] if ears_swapped else [LEFT_EAR, RIGHT_EAR]
+            logw = ((_log_swap(eyes_swapped, EYE_SWAP_PRIOR) if eyes_both else 0.0)
+                    + (_log_swap(ears_swapped, EAR_SWAP_PRIOR) if ears_both else 0.0))
+            out.append((order, logw))
+    return out
+
+
+def head_pose(keypoints: np.ndarray, valid: np.ndarray, px_per_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 2D eye (px) of a head model fitted to the valid face key points (at least one) and the
+    posterior weights (H,) of its yaw-pitch hypotheses (:data:`HEAD_MODEL_M`, weak perspective at
+    ``px_per_m``), marginal over the left/right readings of the face (:func:`face_readings`).
+
+    Per hypothesis and reading the translation is fitted by iteratively reweighted least
+    squares under a Cauchy loss of scale :data:`HEAD_FIT_SCALE_M`; the shoulders, as given or
+    swapped (:data:`SHOULDER_SWAP_PRIOR`), are a loose prior on the turn. The 2D eye is the
+    posterior mean of the hypotheses' eyes. With one face key point the orientation stays the
+    prior's."""
+    pts, eye, _, shoulder_x = _HEAD
     kp = np.asarray(keypoints, dtype=np.float64)
-    js = [j for j in range(5) if valid[j]]
-    w = kp[js, 2] ** 2 / COCO_FACE_SIGMAS[js] ** 2
-    r = kp[None, js, :2] - px_per_m * pts[:, js, :2]  # (H, J, 2)
-    t = (r * w[None, :, None]).sum(1) / w.sum()
-    cost = (w[None, :, None] * (r - t[:, None]) ** 2).sum((1, 2)) / px_per_m ** 2
-    logp = _HEAD_LOG_PRIOR - 0.5 * cost / HEAD_FIT_SD_M ** 2
-    conf = np.clip(np.nan_to_num(kp[:5, 2]), 0.02, 0.98)
-    q = 1.0 / (1.0 + np.exp(-margin / VIS_SOFTNESS))
-    logp = logp + VIS_WEIGHT * np.log(conf * q + (1.0 - conf) * (1.0 - q)).sum(1)
+    shoulders = 0.0
     if valid[LEFT_SHOULDER] and valid[RIGHT_SHOULDER]:
         du = (kp[LEFT_SHOULDER, 0] - kp[RIGHT_SHOULDER, 0]) / px_per_m
-        logp = logp - 0.5 * ((du - SHOULDER_WIDTH_M * shoulder_x) / SHOULDER_SD_M) ** 2
+        straight = -0.5 * ((du - SHOULDER_WIDTH_M * shoulder_x) / SHOULDER_SD_M) ** 2
+        crossed = -0.5 * ((du + SHOULDER_WIDTH_M * shoulder_x) / SHOULDER_SD_M) ** 2
+        shoulders = np.logaddexp(_log_swap(False, SHOULDER_SWAP_PRIOR) + straight,
+                                 _log_swap(True, SHOULDER_SWAP_PRIOR) + crossed)
+    c2 = HEAD_FIT_SCALE_M ** 2
+    logps, uvs = [], []
+    for order, logw in face_readings(valid):
+        js = [j for j in range(5) if valid[order[j]]]
+        obs = kp[[order[j] for j in js], :2] / px_per_m  # metres at the face
+        r = obs[None] - pts[:, js, :2]  # (H, J, 2)
+        w = np.ones(r.shape[:2])
+        for _ in range(HEAD_FIT_ITERATIONS + 1):
+            t = (r * w[..., None]).sum(1) / w.sum(1)[:, None]
+            e2 = ((r - t[:, None]) ** 2).sum(2)
+            w = 1.0 / (1.0 + e2 / c2)
+        logps.append(_HEAD_LOG_PRIOR + logw - np.log1p(e2 / c2).sum(1) + shoulders)
+        uvs.append(px_per_m * (t + eye[:, :2]))
+    logp = np.stack(logps)  # (readings, H)
     p = np.exp(logp - logp.max())
     p /= p.sum()
-    return p @ (t + px_per_m * eye[:, :2]), float(p @ cos_away)
+    return np.einsum("rh,rhk->k", p, np.stack(uvs)), p.sum(0)
 
 
-def eye_behind_surface(cos_away: float) -> float:
+def eye_behind_surface(cos_away: float | np.ndarray) -> float | np.ndarray:
     """Metres from the surface read at the 2D eye to the eye, along the depth (:data:`EYE_BEHIND_SURFACE_M`)."""
-    return float(np.interp(cos_away, EYE_BEHIND_COS, EYE_BEHIND_SURFACE_M))
+    out = np.interp(cos_away, EYE_BEHIND_COS, EYE_BEHIND_SURFACE_M)
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def eye_behind_posterior(weights: np.ndarray) -> float:
+    """The posterior median of :func:`eye_behind_surface` over the head model's hypotheses
+    (``weights`` from :func:`head_pose`)."""
+    off = eye_behind_surface(_HEAD[2])
+    order = np.argsort(off, kind="stable")
+    cum = np.cumsum(np.asarray(weights, dtype=np.float64)[order])
+    return float(off[order][min(int(np.searchsorted(cum, 0.5 * cum[-1])), len(off) - 1)])
 
 
 def _box(center: tuple[float, float], width: float, height: float) -> np.ndarray:
@@ -229,14 +273,15 @@ def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.nda
        rejected ("no valid depth at the head"), with the depth-free head box.
     4. The head model fitted to the valid face key points at ``fx / Z0`` px per metre
        (:func:`head_pose`; depth-free: ``s0 / HEAD_BOX_WIDTH_M``) gives the 2D eye ``eye_uv``
-       (with both eyes valid and both confidences at least :data:`EYES_MIDPOINT_MIN_CONF`:
-       their midpoint) and ``cos_away``, how far the face is turned away from the camera.
+       and the posterior over how far the face is turned away from the camera, with the eye
+       and ear pairs and the shoulders each possibly read left for right.
        ``eye_uv_source`` names the best key points it had: ``"eyes"``
        (one or both), else ``"nose"``, else ``"ears"``.
     5. Eye depth ``Z``: the nearest surface in a window around ``eye_uv`` (radius
        ``max(2, round(EYE_WINDOW_M fx / Z0))``; ``Z0`` if too few of its pixels are valid)
-       plus :func:`eye_behind_surface` of ``cos_away`` (0 facing the camera, 0.135 m facing
-       away: the camera sees the back of the head and the eye is on the face).
+       plus the posterior median of :func:`eye_behind_surface` (:func:`eye_behind_posterior`;
+       0 facing the camera, 0.163 m facing away: the camera sees the back of the head and the
+       eye is on the face).
     6. Head box: ``HEAD_BOX_WIDTH_M x HEAD_BOX_HEIGHT_M`` projected at ``Z``
        (``0.22 fx / Z`` by ``0.25 fy / Z`` px); depth-free: ``s0 x s0``. Centred on the middle
        of the valid face key points' column range and on the eye row, grown to hold every
@@ -272,9 +317,8 @@ def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.nda
     s0 = max(s0, 2.0)
 
     def eye_2d(px_per_m: float) -> tuple[np.ndarray, float]:
-        uv, cos_away = head_pose(kp, valid, px_per_m)
-        both = len(eyes) == 2 and kp[eyes, 2].min() >= EYES_MIDPOINT_MIN_CONF
-        return (kp[eyes, :2].mean(axis=0) if both else uv), cos_away
+        uv, weights = head_pose(kp, valid, px_per_m)
+        return uv, eye_behind_posterior(weights)
 
     def finish(box: np.ndarray) -> np.ndarray:
         margin = 0.05 * max(box[2] - box[0], box[3] - box[1])
@@ -305,9 +349,9 @@ def estimate_person(keypoints: np.ndarray, depth: np.ndarray, intrinsics: np.nda
     if z is None:
         return PersonEstimate(kp, free, "face_spread", eye_uv, uv_source, None, None, face_score,
                               "no valid depth at the head", person_box, source_index)
-    eye_uv, cos_away = eye_2d(fx / z)
+    eye_uv, behind = eye_2d(fx / z)
     z_eye = _window_depth(depth, eye_uv[None], max(DEPTH_WINDOW_MIN, round(EYE_WINDOW_M * fx / z)))
-    z = (z if z_eye is None else z_eye) + eye_behind_surface(cos_away)
+    z = (z if z_eye is None else z_eye) + behind
     center = (0.5 * (pts[:, 0].min() + pts[:, 0].max()), float(eye_uv[1]))
     head_box = finish(_box(center, HEAD_BOX_WIDTH_M * fx / z, HEAD_BOX_HEIGHT_M * fy / z))
     eye_xyz = np.array([(eye_uv[0] - cx) * z / fx, (eye_uv[1] - cy) * z / fy, z])

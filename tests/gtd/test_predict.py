@@ -20,7 +20,6 @@ from gtd.data import DataConfig, GFIEDataset, decode_rgb, decode_scale
 from gtd.evaluate import evaluate_model
 from gtd.person import (
     EYE_BEHIND_SURFACE_M,
-    EYES_MIDPOINT_MIN_CONF,
     HEAD_BOX_HEIGHT_M,
     HEAD_BOX_WIDTH_M,
     RIGHT_EYE,
@@ -65,17 +64,27 @@ def plane(z=2.0):
     return np.full((90, 160), z, np.float32)
 
 
+def front_eye_xyz():
+    """The 3D eye of :func:`face` on a plane at 2 m: x -0.14 m (u 73), the eye row between the
+    eyes' (v 30) and the ears' (31)."""
+    e = estimate_person(face(), plane(2.0), K, 0.3)
+    assert e.eye_xyz[0] == pytest.approx(-0.14) and -0.30 <= e.eye_xyz[1] < -0.28 and e.eye_xyz[2] == 2.0
+    return e.eye_xyz
+
+
 # --------------------------------------------------------------------------- eye and head box
 
 
 def test_eye_on_a_plane_of_known_depth():
     e = estimate_person(face(), plane(2.0), K, 0.3)
     assert e.reason is None and e.eye_uv_source == "eyes" and e.eye_depth_source == "eyes"
-    assert np.allclose(e.eye_uv, [73, 30])
-    assert np.allclose(e.eye_xyz, [(73 - 80) * 2 / 100, (30 - 45) * 2 / 100, 2.0])
-    # the head box: 0.22 x 0.25 m at 2 m (11 x 12.5 px) about (73, 30), grown to hold the ears
+    # the head model's eye, between the eyes and pulled a little towards the ears' row (31)
+    assert e.eye_uv[0] == pytest.approx(73) and 30 <= e.eye_uv[1] < 31
+    u, v = e.eye_uv
+    assert np.allclose(e.eye_xyz, [(u - 80) * 2 / 100, (v - 45) * 2 / 100, 2.0])
+    # the head box: 0.22 x 0.25 m at 2 m (11 x 12.5 px) about the eye, grown to hold the ears
     x0, y0, x1, y1 = e.head_box
-    assert np.isclose(y1 - y0, HEAD_BOX_HEIGHT_M * 100 / 2) and np.isclose((y0 + y1) / 2, 30)
+    assert np.isclose(y1 - y0, HEAD_BOX_HEIGHT_M * 100 / 2) and np.isclose((y0 + y1) / 2, v)
     assert x1 - x0 > HEAD_BOX_WIDTH_M * 100 / 2 and x0 < 66 and x1 > 80
 
 
@@ -110,7 +119,8 @@ def test_eye_depth_fallbacks_nose_ears_head_box_then_rejection():
         window(d, u, 30)[:] = np.nan  # the eyes' windows
     d[35:39, 69:78] = 3.0  # the part of the nose's window below them
     e = estimate_person(face(), d, K, 0.3)
-    assert e.eye_depth_source == "nose" and e.eye_xyz[2] == pytest.approx(3.0) and np.allclose(e.eye_uv, [73, 30])
+    assert e.eye_depth_source == "nose" and e.eye_xyz[2] == pytest.approx(3.0)
+    assert e.eye_uv[0] == pytest.approx(73) and 30 <= e.eye_uv[1] < 31.5
     window(d, 73, 34)[:] = np.nan
     d[27:36, 62:66] = d[27:36, 81:85] = 1.5  # the parts of the ears' windows beside the eyes'
     e = estimate_person(face(), d, K, 0.3)
@@ -142,13 +152,19 @@ def head(yaw_deg, face_conf, shoulder_conf=0.9, s=300.0, center=(200.0, 150.0)):
     return kp
 
 
+def head_scene():
+    """A wall at 4 m and the head's visible side at 2 m, 0.1 m radius about (200, 150); intrinsics
+    of 600 px per metre at 1 m (300 at the head, as :func:`head` draws it)."""
+    d = np.full((300, 400), 4.0, np.float32)
+    yy, xx = np.mgrid[0:300, 0:400]
+    d[(xx - 200) ** 2 + (yy - 150) ** 2 <= 30 ** 2] = 2.0
+    return d, np.array([600.0, 600.0, 200.0, 150.0])
+
+
 def test_eye_depth_behind_the_back_of_the_head():
     """The label is on the face: seen from behind, the depth at the 2D eye is the back of the
     head and the eye lies a head's depth behind it; seen from the front it is the face itself."""
-    d = np.full((300, 400), 4.0, np.float32)  # a wall
-    yy, xx = np.mgrid[0:300, 0:400]
-    d[(xx - 200) ** 2 + (yy - 150) ** 2 <= 30 ** 2] = 2.0  # the head's visible side, 0.1 m radius
-    k = np.array([600.0, 600.0, 200.0, 150.0])
+    d, k = head_scene()
     front = estimate_person(head(0, 0.9), d, k, 0.3)
     assert np.allclose(front.eye_uv, [200, 150], atol=0.5) and front.eye_xyz[2] == pytest.approx(2.0)
     back = estimate_person(head(180, 0.4), d, k, 0.3)  # eyes and nose hidden: low confidence
@@ -157,6 +173,45 @@ def test_eye_depth_behind_the_back_of_the_head():
     assert 2.10 < back.eye_xyz[2] < 2.0 + EYE_BEHIND_SURFACE_M[-1] + 1e-9
     side = estimate_person(head(90, 0.9), d, k, 0.3)  # profile: between the two
     assert front.eye_xyz[2] < side.eye_xyz[2] < back.eye_xyz[2]
+
+
+def test_a_pair_read_left_for_right_does_not_turn_the_face_away():
+    """A pose estimator swaps left and right now and then: the eye pair alone, or the shoulders
+    alone, swapped on a face towards the camera leave it towards the camera (the eye on the
+    surface); every pair swapped is the same key points as a head seen from behind."""
+    d, k = head_scene()
+    for pairs in (((1, 2),), ((3, 4),), ((5, 6),)):
+        kp = head(0, 0.9)
+        for a, b in pairs:
+            kp[[a, b]] = kp[[b, a]]
+        e = estimate_person(kp, d, k, 0.3)
+        assert np.allclose(e.eye_uv, [200, 150], atol=0.5) and e.eye_xyz[2] == pytest.approx(2.0), pairs
+    kp = head(0, 0.9)
+    for a, b in ((1, 2), (3, 4), (5, 6)):
+        kp[[a, b]] = kp[[b, a]]
+    back = estimate_person(head(180, 0.9), d, k, 0.3)
+    assert estimate_person(kp, d, k, 0.3).eye_xyz[2] == pytest.approx(back.eye_xyz[2], abs=1e-6)
+    assert back.eye_xyz[2] == pytest.approx(2.0 + EYE_BEHIND_SURFACE_M[-1], abs=0.01)
+
+
+def test_face_readings_and_the_posterior_median_behind_the_surface():
+    from gtd.person import _HEAD, eye_behind_posterior, face_readings
+
+    valid = np.ones(17, bool)
+    readings = face_readings(valid)
+    assert [o for o, _ in readings] == [[0, 1, 2, 3, 4], [0, 1, 2, 4, 3], [0, 2, 1, 3, 4], [0, 2, 1, 4, 3]]
+    assert sum(np.exp(w) for _, w in readings) == pytest.approx(1.0)
+    valid[RIGHT_EYE] = False  # a pair with one point: never swapped
+    assert [o for o, _ in face_readings(valid)] == [[0, 1, 2, 3, 4], [0, 1, 2, 4, 3]]
+    cos = _HEAD[2]
+    front, back = int(np.argmin(cos)), int(np.argmax(cos))
+    assert cos[front] == pytest.approx(-1.0) and cos[back] == pytest.approx(1.0)
+    w = np.zeros(cos.size)
+    w[front], w[back] = 0.6, 0.4  # the median takes the likelier side, not the mean's 6.5 cm
+    assert eye_behind_posterior(w) == 0.0
+    w[front], w[back] = 0.4, 0.6
+    assert eye_behind_posterior(w) == pytest.approx(EYE_BEHIND_SURFACE_M[-1])
+    assert eye_behind_posterior(3 * w) == pytest.approx(EYE_BEHIND_SURFACE_M[-1])  # unnormalised
 
 
 def test_eye_position_fallbacks_and_the_validity_rule():
@@ -169,14 +224,12 @@ def test_eye_position_fallbacks_and_the_validity_rule():
     assert np.isclose(e.eye_uv[0], 73) and 30 <= e.eye_uv[1] < 32
     e = estimate_person(face(eyes=(None, None), nose=None), plane(), K, 0.3)
     assert e.eye_uv_source == "ears" and np.allclose(e.eye_uv, [73, 31])
-    # two valid eyes, one of them doubtful (below EYES_MIDPOINT_MIN_CONF) and 3 px off: the
-    # head model's eye, which the rest of the face places, not the two eyes' midpoint (71.5, 30)
+    # one eye 3 px off (a detector's misplaced point): the head model's eye, which the rest of
+    # the face places, stays near (73, 30), not at the two eyes' midpoint (71.5, 30)
     kp = face()
-    kp[RIGHT_EYE] = (67.0, 30.0, 0.5)
+    kp[RIGHT_EYE] = (67.0, 30.0, 0.9)
     e = estimate_person(kp, plane(), K, 0.3)
-    assert e.eye_uv_source == "eyes" and np.linalg.norm(e.eye_uv - [73, 30]) < 1.0
-    kp[RIGHT_EYE, 2] = EYES_MIDPOINT_MIN_CONF  # both eyes seen: their midpoint
-    assert np.allclose(estimate_person(kp, plane(), K, 0.3).eye_uv, [71.5, 30])
+    assert e.eye_uv_source == "eyes" and np.linalg.norm(e.eye_uv - [73, 30.5]) < 1.0
     e = estimate_person(face(conf=0.29), plane(), K, 0.3)  # below the one validity threshold
     assert e.reason.startswith("no face key point") and e.head_box is None
     assert estimate_person(face(conf=0.3), plane(), K, 0.3).reason is None
@@ -265,7 +318,7 @@ def test_predict_on_pairs_writes_json_and_blurred_pictures(runs, pairs, tmp_path
     assert counts["frames"] == counts["written"] == 2 and counts["persons"] == 1 and counts["rejected"] == 1
     a = json.loads((out / "a.json").read_text())
     (p,), (r,) = a["persons"], a["rejected"]
-    assert np.allclose(p["eye_xyz"], [-0.14, -0.3, 2.0]) and p["eye_depth_source"] == "eyes"
+    assert np.allclose(p["eye_xyz"], front_eye_xyz(), atol=1e-4) and p["eye_depth_source"] == "eyes"
     assert np.isclose(np.linalg.norm(p["gaze"]), 1, atol=1e-3) and 0 <= p["confidence"] <= 1
     assert len(p["target_xyz"]) == 3 and len(p["target_uv"]) == 2 and len(p["keypoints"]) == 17
     assert r["rejected"] == "no valid depth at the head" and r["head_box"] is not None
@@ -398,7 +451,7 @@ def test_integer_npy_depth_is_millimetres_times_depth_scale(runs, pairs, tmp_pat
     assert code == 0, err
     a = json.loads((out / "a.json").read_text())
     (p,), (r,) = a["persons"], a["rejected"]  # as with float metres: the hole still rejects the second
-    assert np.allclose(p["eye_xyz"], [-0.14, -0.3, 2.0]) and r["rejected"] == "no valid depth at the head"
+    assert np.allclose(p["eye_xyz"], front_eye_xyz(), atol=1e-4) and r["rejected"] == "no valid depth at the head"
     out2 = tmp_path / "out2"
     code, _stdout, err = _run(["predict", "--predictor", runs["full"], "--input", pairs, "--keypoints-from", pairs,
                                "--intrinsics", "100,100,80,45", "--out", out2, "--depth-scale", "0.002"], capsys)
