@@ -18,12 +18,18 @@ estimate on a synthgaze split and swaps its parts, one at a time, for the exact 
   depth of its own pixel (the label's distance behind the surface the camera sees there).
 
 Each row: the share of persons within 5 cm (of all persons; a rejected one counts as
-beyond), the median and the 90th percentile (cm, over the persons accepted). It also prints
+beyond), the median and the 90th percentile (cm, over the persons accepted). The persons
+beyond 5 cm in row a are counted by cause (:func:`beyond_causes`: rejected, by the reason;
+the 2D eye, the depth, both, or neither alone, by rows c and d). It also prints
 the depth error (estimate - label) by how far the face is turned away from the camera
 (``cos_away``: the cosine between the face's direction, from the ears' to the eyes' midpoint
 of the 3D key points, and the viewing ray; -1 facing the camera, +1 facing away).
 
     python bench/bench_eye.py --root data/synthgaze --split test --exact-depth --out eye.json
+
+BlazePose's key points: the same command on a copy whose extras hold them (``gtd pose
+--estimator blazepose --overwrite`` writes them as ``keypoints_2d_detected``), e.g.
+``--root data/synthgaze_bp``.
 """
 
 from __future__ import annotations
@@ -112,6 +118,29 @@ def cos_away(p: dict) -> float:
     return float(f @ eye / (np.linalg.norm(f) * np.linalg.norm(eye)))
 
 
+def beyond_causes(errs: dict[str, list[float | None]], reasons: list[str | None]) -> dict:
+    """The persons beyond 5 cm in row a, by cause: rejected (by the reason), the 2D eye alone
+    beyond 5 cm (row c) but not the depth alone (row d), the depth alone but not the 2D eye,
+    both, or neither (each within 5 cm alone, beyond together)."""
+    by: dict[str, int] = {}
+    beyond = 0
+    for i, e in enumerate(errs["a_predict"]):
+        if e is not None and e < 5.0:
+            continue
+        beyond += 1
+        if e is None:
+            cause = f"rejected: {reasons[i]}"
+        else:
+            c, d = errs["c_2d_eye_alone"][i], errs["d_depth_rule_written"][i]
+            far_c, far_d = c is None or c >= 5.0, d is None or d >= 5.0
+            cause = {(True, False): "the 2D eye (row c beyond 5 cm, row d within)",
+                     (False, True): "the depth (row d beyond 5 cm, row c within)",
+                     (True, True): "both (rows c and d beyond 5 cm)",
+                     (False, False): "neither alone (rows c and d within 5 cm)"}[(far_c, far_d)]
+        by[cause] = by.get(cause, 0) + 1
+    return {"beyond": beyond, "by_cause": dict(sorted(by.items(), key=lambda kv: -kv[1]))}
+
+
 def summary(errs: list[float | None]) -> dict:
     n = len(errs)
     ok = np.array([e for e in errs if e is not None], dtype=np.float64)
@@ -160,6 +189,7 @@ def run(a: argparse.Namespace) -> int:
     errs: dict[str, list[float | None]] = {k: [] for k in ROWS}
     dz_by_cos: list[tuple[float, float | None, float | None]] = []
     missing_key = 0
+    reasons: list[str | None] = []
     for ef in files:
         ex = read_extras(ef)
         k = np.asarray(ex["intrinsics"], dtype=np.float64)
@@ -175,11 +205,13 @@ def run(a: argparse.Namespace) -> int:
                 missing_key += 1
                 for r in ROWS:
                     errs[r].append(None)
+                reasons.append(f"no {key}")
                 continue
             lab, luv = np.asarray(p["eye_xyz"], dtype=np.float64), np.asarray(p["eye_uv"], dtype=np.float64)
             kp = person_keypoints(ex, i, key, where=str(ef))
             est = estimate_person(kp, depth, k, a.min_conf)
             est_x = estimate_person(person_keypoints(ex, i, "keypoints_2d", where=str(ef)), depth, k, a.min_conf)
+            reasons.append(est.reason)
 
             def cm(xyz: np.ndarray | None, lab: np.ndarray = lab) -> float | None:
                 return None if xyz is None else 100.0 * float(np.linalg.norm(xyz - lab))
@@ -203,6 +235,7 @@ def run(a: argparse.Namespace) -> int:
             dz_by_cos.append((cos_away(p), dz, dz_e))
 
     rows = {r: summary(v) for r, v in errs.items() if v}
+    causes = beyond_causes(errs, reasons)
     cosv = np.array([c for c, _, _ in dz_by_cos])
     by_cos = []
     for lo, hi in itertools.pairwise(COS_BINS):
@@ -216,7 +249,7 @@ def run(a: argparse.Namespace) -> int:
                        "depth_error_exact_median_cm": float(np.median(dzes)) if dzes else None})
     result = {"root": str(root), "split": a.split, "keypoints_key": key, "min_conf": a.min_conf,
               "frames": len(files), "persons": len(dz_by_cos) + missing_key, "persons_without_key": missing_key,
-              "rows": rows, "depth_error_by_cos_away": by_cos, "persons_facing_away": int((cosv > 0).sum())}
+              "rows": rows, "beyond_5cm_causes": causes, "depth_error_by_cos_away": by_cos, "persons_facing_away": int((cosv > 0).sum())}
     if exact_depth is not None:
         result["exact_depth_check"] = {"frames": exact_depth.checked, "mismatched": exact_depth.mismatched}
         exact_depth.renderer.close()
@@ -229,6 +262,9 @@ def run(a: argparse.Namespace) -> int:
         if s["accepted"]:
             print(f"| {ROWS[r]} | {100 * s['within_5cm']:.1f} % | {s['median_cm']:.1f} | {s['p90_cm']:.1f} | "
                   f"{s['accepted']}/{s['persons']} |")
+    print(f"\npersons beyond 5 cm (row a), by cause: {causes['beyond']} of {result['persons']}")
+    for c, n in causes["by_cause"].items():
+        print(f"- {c}: {n}")
     print("\ndepth error (estimate - label) by the face's turn away from the camera:")
     print("| cos_away | persons | median (cm) | p10, p90 (cm) | median on exact depth (cm) |")
     print("|---|---|---|---|---|")

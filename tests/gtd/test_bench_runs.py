@@ -72,3 +72,18 @@ def test_factor_study_table_gives_differences_to_the_baseline():
     assert "| capsule | --bodies capsule | fine-tuned | +0.250 / +0.0 / +0.000 | 40 / 5 | 0.750 [0.650, 0.850]" in md
     assert "one seed was run" in md
     assert "one seed" not in fs.table(rows, [0, 1])
+
+
+def test_bench_eye_counts_the_persons_beyond_5_cm_by_cause():
+    import bench_eye
+
+    errs = {"a_predict": [1.0, None, 7.0, 8.0, 9.0, 6.0],
+            "c_2d_eye_alone": [1.0, None, 6.0, 1.0, 6.0, 2.0],
+            "d_depth_rule_written": [0.5, None, 1.0, 7.0, 8.0, 3.0]}
+    out = bench_eye.beyond_causes(errs, [None, "no valid depth at the head", None, None, None, None])
+    assert out["beyond"] == 5
+    assert out["by_cause"] == {"rejected: no valid depth at the head": 1,
+                               "the 2D eye (row c beyond 5 cm, row d within)": 1,
+                               "the depth (row d beyond 5 cm, row c within)": 1,
+                               "both (rows c and d beyond 5 cm)": 1,
+                               "neither alone (rows c and d within 5 cm)": 1}
