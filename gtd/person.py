@@ -49,8 +49,9 @@ NEAR_BAND_M = 0.1
 # surface the depth sees by an amount that depends on how far the face is turned away from the
 # camera (0 facing it, a head's depth facing away: the camera sees the back of the head). The
 # turn comes from a head model fitted to the face key points (:func:`head_pose`): their
-# positions (weak perspective at the surface's depth), the left/right order of the eye pair, the
-# ear pair and the shoulders, each of which a pose estimator may read swapped. Head model: COCO's
+# positions (weak perspective at the surface's depth), whether each is there at all, and the
+# left/right order of the eye pair, the ear pair and the shoulders, each of which a pose
+# estimator may read swapped. Head model: COCO's
 # nose, left eye, right eye, left ear, right ear and the eye point, metres, [to the person's
 # left, forward, up] from the ears' midpoint (synthgaze's mannequins, the median over its valid
 # split's 3D key points; the same for the capsule heads of format 3 and the skinned faces of 4).
@@ -74,6 +75,19 @@ HEAD_FIT_ITERATIONS = 3
 EYE_SWAP_PRIOR = 0.1
 EAR_SWAP_PRIOR = 0.15
 SHOULDER_SWAP_PRIOR = 0.15
+# Visibility: face key point j is seen when its outward normal n_j (nose: forward; eyes:
+# forward turned 35 deg to their side; ears: to their side) has n_j . (towards the camera) > t_j
+# (soft: sigmoid((n_j . towards - t_j) / VIS_SOFTNESS), fitted to synthgaze's visibility
+# flags). A confidence tells little more than whether the point is there: what the likelihood
+# reads is only whether it is below LOW_CONF (or missing), which BlazePose does for 4 % of the
+# joints it could see and 16 % of the hidden ones (synthgaze/data/keypoint_noise.json, measured
+# on format 4's renders; above it the confidences of seen and hidden joints are alike). Reading
+# the confidences as the chance of being seen (the rule before) costs 23 points on format 4's
+# valid split with the rest as here; this reading gains 0.9 there and 2.6 on format 3's.
+EYE_NORMAL_TURN_DEG = 35.0
+VIS_THRESHOLDS = np.array([0.8, -0.3, -0.3, 0.2, 0.2])
+VIS_SOFTNESS = 0.15
+LOW_CONF, LOW_CONF_SEEN, LOW_CONF_HIDDEN = 0.3, 0.04, 0.16
 SHOULDER_WIDTH_M, SHOULDER_SD_M = 0.36, 0.4  # shoulders: the body's turn, a loose prior on the head's
 # The eye's depth behind the surface read at the 2D eye (window radius EYE_WINDOW_M at the face)
 # against cos_away (-1 facing the camera, +1 facing away), linear between these knots: the
@@ -83,8 +97,8 @@ SHOULDER_WIDTH_M, SHOULDER_SD_M = 0.36, 0.4  # shoulders: the body's turn, a loo
 # the head model's hypotheses: where the key points leave the face's front and back both likely,
 # the depth takes one of them rather than the middle, which is wrong for both. The head fit's
 # scales and priors were chosen on that split too (bench/bench_eye.py): within 5 cm of the
-# label for 66.9 % of its persons, against 54.8 % before (format 3's capsule heads and table,
-# the eyes' midpoint and the confidences read as visibility, a firm shoulder prior).
+# label for 67.8 % of its persons, against 54.8 % before (format 3's capsule heads and table,
+# the eyes' midpoint, the confidences read as the chance of being seen, a firm shoulder prior).
 EYE_WINDOW_M = 0.04
 EYE_BEHIND_COS = np.linspace(-1.0, 1.0, 9)
 EYE_BEHIND_SURFACE_M = np.array([0.0, 0.0, 0.021, 0.042, 0.052, 0.064, 0.087, 0.126, 0.163])
@@ -148,10 +162,10 @@ def _window_depth(depth: np.ndarray, points: np.ndarray, radius: int) -> float |
     return nearest_surface(good)
 
 
-def _head_hypotheses() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _head_hypotheses() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per (yaw, pitch) hypothesis: the head model's points and eye in camera axes (x right,
     y down, z away; yaw 0 pitch 0 faces the camera upright), (H, 5, 3) and (H, 3); cos_away
-    (H,); the shoulders' x direction (H,)."""
+    (H,); the shoulders' x direction (H,); how likely each face key point is seen (H, 5)."""
     yaw = np.linspace(-np.pi, np.pi, HEAD_YAW_STEPS, endpoint=False)
     y, p = (a.ravel() for a in np.meshgrid(yaw, np.deg2rad(HEAD_PITCH_DEG), indexing="ij"))
     n = y.size
@@ -167,7 +181,11 @@ def _head_hypotheses() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     pts = (HEAD_MODEL_M[None, :, 0, None] * left[:, None] + HEAD_MODEL_M[None, :, 1, None] * fwd[:, None]
            + HEAD_MODEL_M[None, :, 2, None] * up[:, None])
     eye = HEAD_MODEL_EYE_M[0] * left + HEAD_MODEL_EYE_M[1] * fwd + HEAD_MODEL_EYE_M[2] * up
-    return pts, eye, fwd[:, 2], left[:, 0]
+    t = math.radians(EYE_NORMAL_TURN_DEG)
+    f_t, l_t = -fwd[:, 2], -left[:, 2]  # components towards the camera
+    toward = np.stack([f_t, math.cos(t) * f_t + math.sin(t) * l_t, math.cos(t) * f_t - math.sin(t) * l_t, l_t, -l_t], 1)
+    seen = 1.0 / (1.0 + np.exp(-(toward - VIS_THRESHOLDS) / VIS_SOFTNESS))
+    return pts, eye, fwd[:, 2], left[:, 0], seen
 
 
 _HEAD = _head_hypotheses()
@@ -201,11 +219,13 @@ def head_pose(keypoints: np.ndarray, valid: np.ndarray, px_per_m: float) -> tupl
     ``px_per_m``), marginal over the left/right readings of the face (:func:`face_readings`).
 
     Per hypothesis and reading the translation is fitted by iteratively reweighted least
-    squares under a Cauchy loss of scale :data:`HEAD_FIT_SCALE_M`; the shoulders, as given or
-    swapped (:data:`SHOULDER_SWAP_PRIOR`), are a loose prior on the turn. The 2D eye is the
+    squares under a Cauchy loss of scale :data:`HEAD_FIT_SCALE_M`; each face key point's
+    confidence below :data:`LOW_CONF` or not is read against how likely the hypothesis shows it
+    (:data:`VIS_THRESHOLDS`); the shoulders, as given or swapped (:data:`SHOULDER_SWAP_PRIOR`),
+    are a loose prior on the turn. The 2D eye is the
     posterior mean of the hypotheses' eyes. With one face key point the orientation stays the
     prior's."""
-    pts, eye, _, shoulder_x = _HEAD
+    pts, eye, _, shoulder_x, seen = _HEAD
     kp = np.asarray(keypoints, dtype=np.float64)
     shoulders = 0.0
     if valid[LEFT_SHOULDER] and valid[RIGHT_SHOULDER]:
@@ -225,7 +245,10 @@ def head_pose(keypoints: np.ndarray, valid: np.ndarray, px_per_m: float) -> tupl
             t = (r * w[..., None]).sum(1) / w.sum(1)[:, None]
             e2 = ((r - t[:, None]) ** 2).sum(2)
             w = 1.0 / (1.0 + e2 / c2)
-        logps.append(_HEAD_LOG_PRIOR + logw - np.log1p(e2 / c2).sum(1) + shoulders)
+        low = np.nan_to_num(kp[order, 2]) < LOW_CONF  # (5,): below it or missing
+        lik = (seen * np.where(low, LOW_CONF_SEEN, 1.0 - LOW_CONF_SEEN)
+               + (1.0 - seen) * np.where(low, LOW_CONF_HIDDEN, 1.0 - LOW_CONF_HIDDEN))
+        logps.append(_HEAD_LOG_PRIOR + logw - np.log1p(e2 / c2).sum(1) + shoulders + np.log(lik).sum(1))
         uvs.append(px_per_m * (t + eye[:, :2]))
     logp = np.stack(logps)  # (readings, H)
     p = np.exp(logp - logp.max())

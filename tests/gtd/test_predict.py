@@ -194,6 +194,18 @@ def test_a_pair_read_left_for_right_does_not_turn_the_face_away():
     assert back.eye_xyz[2] == pytest.approx(2.0 + EYE_BEHIND_SURFACE_M[-1], abs=0.01)
 
 
+def test_a_face_without_its_nose_and_eyes_is_likelier_seen_from_behind():
+    """Nose and eyes below the validity threshold (missing) are likelier hidden: with the same
+    ears and shoulders, the eye is placed behind the head rather than on the surface seen."""
+    d, k = head_scene()
+    kp = head(0, 0.9)
+    front = estimate_person(kp, d, k, 0.3)
+    kp[:3, 2] = 0.1
+    hidden = estimate_person(kp, d, k, 0.3)
+    assert front.eye_xyz[2] == pytest.approx(2.0) and hidden.eye_uv_source == "ears"
+    assert hidden.eye_xyz[2] > 2.0 + 0.5 * EYE_BEHIND_SURFACE_M[-1]
+
+
 def test_face_readings_and_the_posterior_median_behind_the_surface():
     from gtd.person import _HEAD, eye_behind_posterior, face_readings
 
