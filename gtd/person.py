@@ -51,10 +51,10 @@ NEAR_BAND_M = 0.1
 # turn comes from a head model fitted to the face key points (:func:`head_pose`): their
 # positions (weak perspective at the surface's depth), whether each is there at all, and the
 # left/right order of the eye pair, the ear pair and the shoulders, each of which a pose
-# estimator may read swapped. Head model: COCO's
-# nose, left eye, right eye, left ear, right ear and the eye point, metres, [to the person's
-# left, forward, up] from the ears' midpoint (synthgaze's mannequins, the median over its valid
-# split's 3D key points; the same for the capsule heads of format 3 and the skinned faces of 4).
+# estimator may read swapped. Head model: COCO's nose, left eye, right eye, left ear, right ear
+# and the eye point, metres, [to the person's left, forward, up] from the ears' midpoint
+# (synthgaze's mannequins, the median over its valid split's 3D key points; the same for the
+# capsule heads of format 3 and the skinned faces of format 4).
 HEAD_MODEL_M = np.array([[0.0, 0.1156, -0.0484], [0.0306, 0.1094, 0.0], [-0.0306, 0.1094, 0.0],
                          [0.0841, 0.0, 0.0], [-0.0841, 0.0, 0.0]])
 HEAD_MODEL_EYE_M = np.array([0.0, 0.1087, 0.0])
@@ -93,9 +93,9 @@ SHOULDER_WIDTH_M, SHOULDER_SD_M = 0.36, 0.4  # shoulders: the body's turn, a loo
 # against cos_away (-1 facing the camera, +1 facing away), linear between these knots: the
 # median on synthgaze's valid split (format 4, skinned heads with hair, detector-like key
 # points, by the label's cos_away; 0 where the face is seen, measured -0.3 and +0.7 cm: the eye
-# is on that surface). The eye depth adds the posterior median of this offset over
-# the head model's hypotheses: where the key points leave the face's front and back both likely,
-# the depth takes one of them rather than the middle, which is wrong for both. The head fit's
+# is on that surface). The eye depth adds the posterior median of this offset over the head
+# model's hypotheses: where the key points leave the face's front and back both likely, the
+# depth takes one of them rather than the middle, which is wrong for both. The head fit's
 # scales and priors were chosen on that split too (bench/bench_eye.py): within 5 cm of the
 # label for 67.8 % of its persons, against 54.8 % before (format 3's capsule heads and table,
 # the eyes' midpoint, the confidences read as the chance of being seen, a firm shoulder prior).
@@ -222,9 +222,8 @@ def head_pose(keypoints: np.ndarray, valid: np.ndarray, px_per_m: float) -> tupl
     squares under a Cauchy loss of scale :data:`HEAD_FIT_SCALE_M`; each face key point's
     confidence below :data:`LOW_CONF` or not is read against how likely the hypothesis shows it
     (:data:`VIS_THRESHOLDS`); the shoulders, as given or swapped (:data:`SHOULDER_SWAP_PRIOR`),
-    are a loose prior on the turn. The 2D eye is the
-    posterior mean of the hypotheses' eyes. With one face key point the orientation stays the
-    prior's."""
+    are a loose prior on the turn. The 2D eye is the posterior mean of the hypotheses' eyes.
+    With one face key point the orientation comes from the others' absence and the shoulders."""
     pts, eye, _, shoulder_x, seen = _HEAD
     kp = np.asarray(keypoints, dtype=np.float64)
     shoulders = 0.0
