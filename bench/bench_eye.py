@@ -15,7 +15,9 @@ estimate on a synthgaze split and swaps its parts, one at a time, for the exact 
   applied to it with the frame's own random stream gives the written depth); d - e is what
   the sensor's noise costs, e what the rule's choice of surface does;
 - **f. exact surface at the label** (``--exact-depth``): the label's 2D eye at the rendered
-  depth of its own pixel (the label's distance behind the surface the camera sees there).
+  depth of its own pixel (the label's distance behind the surface the camera sees there);
+- **g. the label's turn**: as a, with the offset behind the surface taken at the label's own
+  ``cos_away`` (below) instead of the head model's posterior: what a misread turn costs.
 
 Each row: the share of persons within 5 cm (of all persons; a rejected one counts as
 beyond), the median and the 90th percentile (cm, over the persons accepted). The persons
@@ -39,6 +41,7 @@ import itertools
 import json
 import sys
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
@@ -47,6 +50,7 @@ from gfie.depth import read_depth
 from gfie.errors import DatasetError
 from gfie.extras import KEYPOINT_KEYS, person_keypoints, read_extras
 from gfie.layout import frame_file
+from gtd import person
 from gtd.geometry import KEYPOINT_MIN_CONF
 from gtd.person import estimate_person
 
@@ -57,6 +61,7 @@ ROWS = {
     "d_depth_rule_written": "d. depth rule alone, written depth (label's 2D eye)",
     "e_depth_rule_exact": "e. depth rule alone, exact depth (label's 2D eye)",
     "f_surface_at_label": "f. exact surface at the label's pixel",
+    "g_label_turn": "g. predict with the label's turn (offset behind the surface)",
 }
 COS_BINS = (-1.0, -0.6, -0.2, 0.2, 0.6, 1.0)
 
@@ -217,6 +222,9 @@ def run(a: argparse.Namespace) -> int:
                 return None if xyz is None else 100.0 * float(np.linalg.norm(xyz - lab))
 
             errs["a_predict"].append(cm(est.eye_xyz))
+            turn = person.eye_behind_surface(cos_away(p))
+            with mock.patch.object(person, "eye_behind_posterior", lambda _w, t=turn: t):
+                errs["g_label_turn"].append(cm(estimate_person(kp, depth, k, a.min_conf).eye_xyz))
             errs["b_exact_keypoints"].append(cm(est_x.eye_xyz))
             errs["c_2d_eye_alone"].append(cm(unproject(est.eye_uv, lab[2], k)) if est.eye_uv is not None else None)
             errs["d_depth_rule_written"].append(cm(unproject(luv, est.eye_xyz[2], k)) if est.eye_xyz is not None
