@@ -32,6 +32,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 from scipy.interpolate import PchipInterpolator
 
 from synthgaze.people.kinematics import JOINT_INDEX, N_JOINTS, PARTS, Pose, forward_kinematics
@@ -42,7 +43,7 @@ BODY_KINDS = ("skinned", "capsule")  # the values of synthgaze.scenes.spec.Perso
 INFLUENCES = 3  # bone weights per vertex
 _J = JOINT_INDEX
 _PART_OF_JOINT = {JOINT_INDEX[joint]: name for name, joint in PARTS}
-_SEGMENTS = {"trunk": 20, "arm": 12, "leg": 14}
+_SEGMENTS = {"trunk": 22, "arm": 12, "leg": 14}  # 22: one trunk segment faces straight forward (the shirt's front)
 
 
 @dataclass(frozen=True)
@@ -249,7 +250,30 @@ def _trunk(body: Body, L: dict, R: dict, P: np.ndarray, step: float, out: _Build
     cols[fz < belt_z + 0.035] = rgba8(_belt(body))
     cols[fz < belt_z] = rgba8(body.bottom)
     cols[fz > neckline] = rgba8(body.skin)
+    _shirt_front(body, cells, fz, belt_z + 0.035, neckline, cols)
     out.add(v, f, cols, w)
+
+
+def _inner_colour(top: tuple[float, ...]) -> tuple[float, float, float]:
+    """The shirt seen in the open front of ``top``: light under a dark top, dark under a light one."""
+    lum = 0.3 * top[0] + 0.59 * top[1] + 0.11 * top[2]
+    return (0.9, 0.9, 0.87) if lum < 0.45 else (0.13, 0.13, 0.15)
+
+
+def _shirt_front(body: Body, cells: np.ndarray, fz: np.ndarray, low: float, neckline: float,
+                 cols: np.ndarray) -> None:
+    """Give the trunk's clothing a front that its back lacks (in place, ``cols`` (F, 4) of the
+    trunk's faces by ``cells`` and ring height ``fz``): the top is open down the front, from
+    the belt (``low``) to a V-neck of skin below the ``neckline``, showing a shirt of a
+    contrasting shade; seen from behind the top stays whole."""
+    seg = cells[:, 1]
+    n = _SEGMENTS["trunk"]
+    front = n // 4  # the segment centred on +y (needs n = 2 mod 4)
+    d = np.abs(seg - front)
+    s = body.height / 1.72
+    vee = (d <= 1) & (fz > neckline - (0.07 - 0.035 * d) * s)
+    cols[(d == 0) & (fz > low) & ~vee] = rgba8(_inner_colour(body.top))
+    cols[vee] = rgba8(body.skin)
 
 
 def _belt(body: Body) -> tuple[float, float, float]:
@@ -335,15 +359,37 @@ def _leg(body: Body, L: dict, R: dict, P: np.ndarray, side: str, out: _Builder) 
     w *= (1.0 - top)[:, None]
     w[:, _J["pelvis"]] += top
     out.add(v, f, np.tile(rgba8(body.bottom), (len(f), 1)), w)
-    # shoe (ankle frame), as the capsule bodies' foot
+    out.rigid(_shoe(body, L), aj, P[aj])
+
+
+def _shoe(body: Body, L: dict) -> MeshParts:
+    """A shoe in the ankle's frame (y forward, z up, the floor at ``-ankle_height``), over the
+    capsule bodies' foot box: a heel as high as the ankle, the upper sloping down over the
+    instep to a lower, narrower, rounded toe in a lighter toe cap, on a dark sole; its toes
+    say which way the person faces."""
     s = body.height / 1.72
-    fl = L["foot_length"]
+    fl, ah = L["foot_length"], L["ankle_height"]
+    y0 = -0.14 * fl - 0.05 * s  # heel
+    y1 = y0 + fl  # toe
+    w = 0.045 * s
+    zf = -ah + 0.012  # top of the sole
+    prof = (  # (y, half-width, top height) along the foot
+        (y0, 0.8 * w, 0.012), (y0 + 0.06 * fl, w, 0.012), (y0 + 0.35 * fl, w, 0.0),
+        (y0 + 0.65 * fl, 1.05 * w, -0.45 * ah), (y1 - 0.12 * fl, 0.95 * w, -0.62 * ah),
+        (y1 - 0.02 * fl, 0.6 * w, -0.7 * ah), (y1, 0.3 * w, -0.8 * ah),
+    )
+    pts = [(sx * hw, y, z) for y, hw, top in prof for sx in (-1.0, 1.0) for z in (zf, top)]
+    hull = trimesh.convex.convex_hull(np.array(pts))
+    hv, hf = np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int64)
+    cen = hv[hf].mean(axis=1)
+    cols = np.tile(rgba8(body.shoes), (len(hf), 1))
+    toe = tuple(min(1.0, 0.12 + 1.25 * c) for c in body.shoes)
+    cols[cen[:, 1] > y1 - 0.3 * fl] = rgba8(toe)
     shoe = MeshParts()
-    shoe.add(*box((0.09 * s, fl, L["ankle_height"] + 0.012), (0.0, 0.36 * fl - 0.05 * s, -0.5 * L["ankle_height"] + 0.006)),
-             body.shoes)
+    shoe.add(hv, hf, cols)
     sole = tuple(0.5 * c for c in body.shoes)
-    shoe.add(*box((0.094 * s, fl + 0.004, 0.012), (0.0, 0.36 * fl - 0.05 * s, -L["ankle_height"] + 0.006)), sole)
-    out.rigid(shoe, aj, P[aj])
+    shoe.add(*box((2.1 * w, fl + 0.004, 0.012), (0.0, 0.5 * (y0 + y1), -ah + 0.006)), sole)
+    return shoe
 
 
 def _top_influences(w: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -93,7 +93,7 @@ def test_the_switch_is_a_spec_field_recorded_in_the_run_identity(tmp_path) -> No
     from synthgaze.run.settings import GeneratorConfig
     from synthgaze.scenes.spec import SpecError, load_scene_spec, resolve_specs
 
-    assert FORMAT_VERSION == 4
+    assert FORMAT_VERSION == 5
     assert load_scene_spec("office").persons.bodies == "skinned"
     specs = GeneratorConfig(n=4, bodies="capsule").apply_to_specs(resolve_specs("office"))
     assert specs["office"].persons.bodies == "capsule"
@@ -110,3 +110,55 @@ def test_the_switch_is_a_spec_field_recorded_in_the_run_identity(tmp_path) -> No
     assert load_scene_spec(str(good)).persons.bodies == "capsule"
     with pytest.raises(ValueError, match="bodies"):
         GeneratorConfig(n=4, bodies="wooden").validate()
+
+
+def _rest_faces(model, part_names=None):
+    """(centroids (F, 3), colours (F, 4)) of the rest-pose skin's faces, model space."""
+    skin = model.skin
+    cen, cols = [], []
+    for p in skin.parts:
+        if part_names is None or p.name in part_names:
+            cen.append(skin.vertices[p.vertex_ids[p.faces]].mean(axis=1))
+            cols.append(p.face_colors)
+    return np.concatenate(cen), np.concatenate(cols)
+
+
+@pytest.mark.parametrize("person_id", [0, 3, 4])  # plain tops: green, dark green, white
+def test_the_shirt_has_a_front_its_back_lacks(person_id: int) -> None:
+    from synthgaze.people.body_mesh import _inner_colour
+
+    model = mannequin_for(0, person_id, "skinned")
+    body = model.body
+    J = JOINT_INDEX
+    P = model.skin.rest_joints
+    cen, cols = _rest_faces(model, {"torso", "abdomen"})
+    mid = (cen[:, 2] > 0.5 * P[J["chest"], 2]) & (cen[:, 2] < P[J["chest"], 2] + 0.1) & (np.abs(cen[:, 0]) < 0.015)
+    front, back = mid & (cen[:, 1] > 0.05), mid & (cen[:, 1] < -0.05)
+    assert front.sum() >= 2 and back.sum() >= 2
+    inner, top = rgba8(_inner_colour(body.top)), rgba8(body.top)
+    assert (cols[front] == inner).all() and (cols[back] == top).all()
+    lum = lambda c: 0.3 * c[0] + 0.59 * c[1] + 0.11 * c[2]
+    assert abs(lum(_inner_colour(body.top)) - lum(body.top)) > 0.3  # the opening stands out
+    # a V-neck of skin at the front, below the height where the back's collar ends
+    cen, cols = _rest_faces(model, {"torso", "abdomen", "neck"})
+    skin = np.all(cols == rgba8(body.skin), axis=1)
+    front_skin = skin & (cen[:, 1] > 0.05) & (np.abs(cen[:, 0]) < 0.05)
+    back_skin = skin & (cen[:, 1] < -0.05) & (np.abs(cen[:, 0]) < 0.05)
+    assert cen[front_skin, 2].min() < cen[back_skin, 2].min() - 0.03
+
+
+@pytest.mark.parametrize("person_id", [0, 7])
+def test_shoes_point_forward_with_a_lower_toe(person_id: int) -> None:
+    model = mannequin_for(0, person_id, "skinned")
+    J = JOINT_INDEX
+    ankle = model.skin.rest_joints[J["ankle_left"]]
+    skin = model.skin
+    part = next(p for p in skin.parts if p.name == "foot_left")
+    v = skin.vertices[part.vertex_ids] - ankle
+    shoe = v[v[:, 2] < -0.5 * model.lengths["ankle_height"]]
+    assert shoe[:, 1].max() > 1.8 * -shoe[:, 1].min()  # the toes reach far forward, the heel a little back
+    top = v[v[:, 2] > -0.5 * model.lengths["ankle_height"]]
+    toe = v[(v[:, 1] > 0.9 * v[:, 1].max()) & (v[:, 2] > 0.014 - model.lengths["ankle_height"])]  # above the sole
+    assert toe[:, 2].max() < top[:, 2].max() - 0.02  # the toe is lower than the heel's top
+    assert np.ptp(toe[:, 0]) < 0.9 * np.ptp(v[:, 0])  # and narrower
+

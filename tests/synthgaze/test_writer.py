@@ -192,7 +192,7 @@ def test_write_aggregates_orders_and_counts(tmp_path):
     assert (tmp_path / "test_annotation.txt").read_text().strip() == ",".join(layout.ANNOTATION_COLUMNS)
     assert np.load(tmp_path / "CameraKinect.npy").tolist() == k.tolist()
     m = json.loads((tmp_path / "manifest.json").read_text())
-    assert m["format_version"] == FORMAT_VERSION == 4 and m["counts"] == counts and m["config"] == {"seed": 0}
+    assert m["format_version"] == FORMAT_VERSION == 5 and m["counts"] == counts and m["config"] == {"seed": 0}
 
 
 def _identity(**kw) -> dict:
