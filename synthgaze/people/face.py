@@ -85,9 +85,9 @@ def build_face_head(
     cen = _centroids(head_v, hf)
     k = np.ones(len(hf))
     for sx in (-1.0, 1.0):
-        d = np.hypot((cen[:, 0] - sx * ex) / (1.9 * re), (cen[:, 2] - ze) / (1.35 * re))
+        d = np.hypot((cen[:, 0] - sx * ex) / (2.1 * re), (cen[:, 2] - ze) / (1.5 * re))
         front = cen[:, 1] > c[1]
-        k = np.where(front & (d < 1.0), np.minimum(k, 0.62 + 0.3 * d**2), k)
+        k = np.where(front & (d < 1.0), np.minimum(k, 0.45 + 0.45 * d**2), k)
     chin = (cen[:, 2] < zm - 0.01) & (cen[:, 1] > c[1])
     k = np.where(chin, np.minimum(k, 0.9), k)
     under = cen[:, 2] < c[2] - 0.8 * az
@@ -107,7 +107,7 @@ def build_face_head(
     eyeball = (ev, ef, ecol)
     bridge = np.array([0.0, y_surface(0.0, ze), ze])
     # upper lids: thin dark arcs above each eyeball (behind its front, so the landmark stays clear)
-    lid = _shade(skin, 0.45)
+    lid = _shade(skin, 0.3)
     for sx in (-1.0, 1.0):
         lv, lf = box((2.3 * re, 0.006, 0.0035 * hs), (sx * ex, eye_centers[0, 1] + 0.55 * re, ze + 1.05 * re))
         mp.add(lv, lf, lid)
@@ -129,20 +129,20 @@ def build_face_head(
     nf = np.asarray(hull.faces, dtype=np.int64)
     nn = np.asarray(hull.face_normals)
     ncol = np.tile(rgba8(_shade(skin, 0.95)), (len(nf), 1))
-    ncol[nn[:, 2] < -0.5] = rgba8(_shade(skin, 0.55))  # nostrils' side
+    ncol[nn[:, 2] < -0.5] = rgba8(_shade(skin, 0.4))  # nostrils' side
     mp.add(nose_v, nf, ncol)
     # lips: upper darker, lower lighter, with a dark line between
     lips = tuple(np.clip(np.array(skin) * np.array([0.78, 0.5, 0.5]), 0, 1))
     ym = y_surface(0.0, zm)
     mv, mf = box((0.05 * hs, 0.012, 0.008 * hs), (0.0, ym - 0.003, zm + 0.005 * hs))
-    mp.add(mv, mf, _shade(lips, 0.85))
+    mp.add(mv, mf, _shade(lips, 0.7))
     lv, lf = box((0.046 * hs, 0.012, 0.009 * hs), (0.0, ym - 0.004, zm - 0.0045 * hs))
     mp.add(lv, lf, lips)
     cv, cf = box((0.042 * hs, 0.012, 0.0018 * hs), (0.0, ym - 0.0015, zm + 0.0005 * hs))
-    mp.add(cv, cf, _shade(skin, 0.3))
+    mp.add(cv, cf, _shade(skin, 0.2))
     mouth_v = np.concatenate([mv, lv])
     # brows: heavier, following the skull's front, in a darker shade of the hair
-    brow = _shade(body.hair if body.hair_style != "bald" else (0.2, 0.15, 0.1), 0.55)
+    brow = _shade(body.hair if body.hair_style != "bald" else (0.2, 0.15, 0.1), 0.35)
     zb = ze + 0.024 * hs
     for sx in (-1.0, 1.0):
         for dx, dz in ((-0.009, 0.0), (0.009, 0.002)):  # inner half, outer half a little higher

@@ -162,3 +162,23 @@ def test_shoes_point_forward_with_a_lower_toe(person_id: int) -> None:
     assert toe[:, 2].max() < top[:, 2].max() - 0.02  # the toe is lower than the heel's top
     assert np.ptp(toe[:, 0]) < 0.9 * np.ptp(v[:, 0])  # and narrower
 
+
+
+@pytest.mark.parametrize("person_id", [0, 4, 9])
+def test_the_face_features_stand_out_from_the_skin(person_id: int) -> None:
+    """Dark eye sockets round each eyeball and dark brows above them: the face reads at a few
+    pixels a feature."""
+    model = mannequin_for(0, person_id, "skinned")
+    J = JOINT_INDEX
+    cen, cols = _rest_faces(model, {"head"})
+    rel = cen - model.skin.rest_joints[J["head"]]
+    skin = np.asarray(rgba8(model.body.skin)[:3], dtype=float)
+    lum = cols[:, :3].astype(float) @ [0.3, 0.59, 0.11]
+    skin_lum = skin @ [0.3, 0.59, 0.11]
+    re = 0.0125 * model.body.head_scale
+    for eye in model.eye_centers:
+        near = (np.linalg.norm(rel - eye, axis=1) < 2.0 * re) & (rel[:, 1] > eye[1] - re)
+        assert near.any() and lum[near].min() < 0.55 * skin_lum
+        brow = (np.abs(rel[:, 0] - eye[0]) < 1.5 * re) & (rel[:, 2] > eye[2] + 1.2 * re) & (rel[:, 2] < eye[2] + 3.5 * re)
+        brow &= rel[:, 1] > eye[1] - 2 * re
+        assert brow.any() and lum[brow].min() < 0.5 * skin_lum
