@@ -46,9 +46,9 @@ FILES_KEY = "files"
 # unfiltered mask PNGs, with extras JSON that record their frame's files (sizes, SHA-256) and are sealed;
 # 4 = skinned mannequin bodies, the balanced behaviour and the measured detector-like key points by
 # default (each switchable back to format 3's: --bodies capsule --behaviour v3 --keypoints-model
-# oracle; docs/bodies.md, docs/behaviour.md); 5 = skinned bodies with a front and a back (an open
-# shirt front, shoes with toes, a back of the head without skin; docs/bodies.md) and the key-point
-# table measured on them.
+# oracle; docs/bodies.md, docs/behaviour.md); 5 = skinned bodies with a front and a back (a shirt
+# open down the front, shoes with toes) and faces in stronger contrast (docs/bodies.md), and the
+# key-point table measured on them.
 FORMAT_VERSION = 5
 SEALED_FORMAT = 3  # the first format whose extras record and seal their frame's files (2 was never released)
 
