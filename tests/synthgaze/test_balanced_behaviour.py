@@ -140,7 +140,7 @@ def test_incidental_poses_keep_the_hands_near_the_body(variant: str) -> None:
 def test_the_switches_reach_the_manifest_identity() -> None:
     from synthgaze.scenes.spec import resolve_specs
 
-    assert FORMAT_VERSION == 4
+    assert FORMAT_VERSION == 5
     base = GeneratorConfig(n=4, scene="office")
     old = GeneratorConfig(n=4, scene="office", behaviour="v3", keypoints_model="oracle")
     idle = GeneratorConfig(n=4, scene="office", activity=parse_activity("idle=1"))
