@@ -221,7 +221,9 @@ def test_check_passes_on_generated_data_and_fails_on_a_corrupted_copy(tmp_path, 
     header = lines[0].split(",")
     z = header.index("eye_Z")
     row = lines[1].split(",")
-    row[z] = str(float(row[z]) + 1.5)  # the eye now floats 1.5 m behind the head
+    # the eye now floats 1 m in front of the head: nothing the window around the eye pixel sees
+    # is that near (1.5 m behind it, the check's range can meet the wall behind a head in profile)
+    row[z] = str(float(row[z]) - 1.0)
     lines[1] = ",".join(row)
     ann.write_text("\n".join(lines) + "\n")
     assert cli.main(["check", str(bad), "-q"], prog="synthgaze") == 1
