@@ -314,3 +314,64 @@ def summarize_with_ci(rows: list[dict[str, Any]], group_key: str = "scene_id",
         out[f"{key}_ci"] = None if ci is None else [ci[0], ci[1]]
     out.update(ci_level=level, ci_resamples=n_boot, ci_seed=seed, ci_by=group_key)
     return out
+
+
+def paired_cluster_bootstrap(a: np.ndarray, b: np.ndarray, groups: np.ndarray, n_boot: int = CI_RESAMPLES,
+                             seed: int = CI_SEED, level: float = CI_LEVEL) -> dict[str, Any]:
+    """The difference ``mean(a) - mean(b)`` of two predictors scored on the SAME rows, with paired
+    cluster-bootstrap intervals over ``groups``, per training seed and across the seeds.
+
+    Pairing: a resample draws the layouts once and takes both predictors' mean on it, so the
+    difference's spread holds only what differs between them on those rows, not how hard the
+    drawn layouts are. Since both means weigh the rows alike, that is the cluster bootstrap of
+    the per-row differences ``a - b`` (:func:`cluster_bootstrap_means`, the same draws as
+    ``gtd evaluate``'s intervals for the same ``seed``); every seed's replicate ``r`` uses the
+    same layout draw.
+
+    Across seeds: each replicate also draws the seeds uniformly with replacement (generator
+    ``SeedSequence(seed, spawn_key=(1,))``) and averages the drawn seeds' paired differences on its
+    layout draw, so the interval reflects the layouts drawn and the seed-to-seed spread together
+    (with one seed it is the seed's paired interval).
+
+    Args:
+        a, b: (S, N) or (N,) float: per training seed (row), each test row's metric of the two
+            predictors, the rows in the same order for both and every seed.
+        groups: (N,) the rows' layout labels. n_boot, seed, level: as :func:`cluster_bootstrap_ci`.
+
+    Returns:
+        ``diff`` (the mean over seeds of the per-seed differences), ``ci`` ([lo, hi] or None with
+        fewer than two layouts), ``excludes_0`` (whether ``ci`` lies strictly on one side of 0;
+        False without an interval), ``per_seed``: one ``{"diff", "ci", "excludes_0"}`` per seed,
+        and ``n_seeds``, ``n_rows``, ``n_layouts``, ``level``.
+    """
+    a2, b2 = np.atleast_2d(np.asarray(a, dtype=np.float64)), np.atleast_2d(np.asarray(b, dtype=np.float64))
+    g = np.asarray(groups).reshape(-1)
+    if a2.ndim != 2 or a2.shape != b2.shape:
+        raise ValueError(f"a and b must have the same (S, N) or (N,) shape, got {np.shape(a)} and {np.shape(b)}")
+    if a2.shape[1] != g.size:
+        raise ValueError(f"a and b have {a2.shape[1]} rows per seed but groups has {g.size}")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level}")
+    d = a2 - b2  # (S, N)
+    q = [(1.0 - level) / 2.0, (1.0 + level) / 2.0]
+
+    def _ci(means: np.ndarray | None) -> tuple[list[float] | None, bool]:
+        if means is None:
+            return None, False
+        lo, hi = (float(x) for x in np.quantile(means, q))
+        return [lo, hi], bool(lo > 0.0 or hi < 0.0)
+
+    reps = [cluster_bootstrap_means(ds, g, n_boot, seed) for ds in d]  # S x (n_boot,) or None
+    per_seed = []
+    for ds, m in zip(d, reps):
+        ci, excl = _ci(m)
+        per_seed.append({"diff": float(ds.mean()), "ci": ci, "excludes_0": excl})
+    if reps[0] is None:
+        ci, excl = None, False
+    else:
+        r = np.stack(reps)  # (S, n_boot)
+        s = r.shape[0]
+        pick = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,))).integers(0, s, size=(n_boot, s))
+        ci, excl = _ci(r[pick, np.arange(n_boot)[:, None]].mean(axis=1))
+    return {"diff": float(d.mean(axis=1).mean()), "ci": ci, "excludes_0": excl, "per_seed": per_seed,
+            "n_seeds": int(d.shape[0]), "n_rows": int(g.size), "n_layouts": len(np.unique(g)), "level": level}

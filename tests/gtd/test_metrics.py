@@ -234,3 +234,66 @@ def test_bootstrap_bad_input(values, groups, kw, msg):
         metrics.cluster_bootstrap_means(np.array(values), np.array(groups), **kw)
     with pytest.raises(ValueError, match="level"):
         metrics.cluster_bootstrap_ci(np.ones(3), np.arange(3), level=1.0)
+
+
+# -- paired differences of two predictors on the same rows ------------------------------
+
+
+def _layout_rows(seed: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    groups = np.repeat(np.arange(10), rng.integers(2, 7, size=10))
+    values = rng.normal(size=groups.size) + 2.0 * groups  # layouts differ a lot: wide unpaired intervals
+    return values, groups
+
+
+def test_paired_identical_predictors_differ_by_zero():
+    values, groups = _layout_rows()
+    p = metrics.paired_cluster_bootstrap(np.stack([values, values]), np.stack([values, values]), groups, n_boot=300)
+    assert p["diff"] == 0.0 and p["ci"] == [0.0, 0.0] and not p["excludes_0"]
+    assert [s["ci"] for s in p["per_seed"]] == [[0.0, 0.0], [0.0, 0.0]]
+    assert p["n_seeds"] == 2 and p["n_rows"] == groups.size and p["n_layouts"] == 10
+
+
+def test_paired_constant_shift_is_that_shift_however_hard_the_layouts():
+    values, groups = _layout_rows()
+    p = metrics.paired_cluster_bootstrap(values + 0.25, values, groups, n_boot=300)
+    assert p["diff"] == pytest.approx(0.25) and p["ci"] == pytest.approx([0.25, 0.25]) and p["excludes_0"]
+    assert p["per_seed"][0]["ci"] == pytest.approx([0.25, 0.25]) and p["n_seeds"] == 1
+    # unpaired, each mean's own interval is many times wider than the shift
+    lo, hi = metrics.cluster_bootstrap_ci(values, groups, n_boot=300)
+    assert hi - lo > 10 * 0.25
+    assert metrics.paired_cluster_bootstrap(values - 0.25, values, groups, n_boot=300)["excludes_0"]
+
+
+def test_paired_per_seed_interval_is_the_bootstrap_of_the_row_differences():
+    values, groups = _layout_rows()
+    rng = np.random.default_rng(5)
+    other = values + rng.normal(0.1, 0.5, size=values.size)
+    p = metrics.paired_cluster_bootstrap(other, values, groups, n_boot=400, seed=3)
+    ci = metrics.cluster_bootstrap_ci(other - values, groups, n_boot=400, seed=3)
+    assert p["per_seed"][0]["ci"] == pytest.approx(list(ci)) and p["ci"] == pytest.approx(list(ci))
+    assert p["diff"] == pytest.approx(other.mean() - values.mean())
+
+
+def test_paired_across_seeds_reflects_the_seed_spread():
+    # seeds shift by 0, 0.2, 0.4 on every row: no layout spread, only the seeds'
+    values, groups = _layout_rows()
+    b = np.stack([values] * 3)
+    a = b + np.array([[0.0], [0.2], [0.4]])
+    p = metrics.paired_cluster_bootstrap(a, b, groups, n_boot=2000)
+    assert p["diff"] == pytest.approx(0.2)
+    assert [s["diff"] for s in p["per_seed"]] == pytest.approx([0.0, 0.2, 0.4])
+    assert p["per_seed"][1]["ci"] == pytest.approx([0.2, 0.2]) and not p["per_seed"][0]["excludes_0"]
+    lo, hi = p["ci"]
+    assert 0.0 <= lo < 0.1 and 0.3 < hi <= 0.4  # the means of three seeds drawn with replacement
+    assert not metrics.paired_cluster_bootstrap(a - 0.2, b, groups, n_boot=2000)["excludes_0"]
+
+
+def test_paired_bad_input_and_one_layout():
+    values, groups = _layout_rows()
+    one = metrics.paired_cluster_bootstrap(values + 1.0, values, np.zeros(values.size, int))
+    assert one["ci"] is None and not one["excludes_0"] and one["diff"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="same"):
+        metrics.paired_cluster_bootstrap(values, values[:-1], groups[:-1])
+    with pytest.raises(ValueError, match="groups"):
+        metrics.paired_cluster_bootstrap(values, values, groups[:-1])
