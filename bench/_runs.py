@@ -4,6 +4,7 @@ a table can be reproduced by hand from its JSON."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import platform
@@ -55,23 +56,46 @@ class Runner:
         return out / "model.pt"
 
     def evaluate(self, name: str, root: str, predictor: str, split: str = "test",
-                 extra: list[str] | None = None) -> dict[str, Any]:
-        """``gtd evaluate``; returns the summary JSON, cached in FOLDER/name.json (scored again when the
-        predictor's checkpoint is newer than it)."""
+                 extra: list[str] | None = None, per_sample: bool = False) -> dict[str, Any]:
+        """``gtd evaluate``; returns the summary JSON, cached in FOLDER/name.json (scored again, replacing
+        it, when the predictor's checkpoint is newer than it). ``per_sample``: also keep every row's
+        metrics in FOLDER/name.csv (``--per-sample``; a cached summary without it is scored again);
+        read them with :func:`read_rows`."""
         path = self.folder / f"{name}.json"
+        rows = self.folder / f"{name}.csv"
         ckpt = Path(predictor.split(":", 1)[-1])
-        if path.exists() and (not ckpt.exists() or ckpt.stat().st_mtime <= path.stat().st_mtime):
+        if (path.exists() and (not per_sample or rows.exists())
+                and (not ckpt.exists() or ckpt.stat().st_mtime <= path.stat().st_mtime)):
             cached = json.loads(path.read_text())
             if "n_layouts" in cached:  # (a summary of an older release, without intervals, is scored again)
                 self.commands.append({"name": name, "cached": str(path)})
                 return cached  # scored after the checkpoint was last written
         self.run([*GTD, "evaluate", "--root", root, "--split", split, "--predictor", predictor,
-                  "--out", str(path), *(extra or [])], name)
+                  "--out", str(path), *(["--per-sample", str(rows)] if per_sample else []),
+                  *(["--overwrite"] if path.exists() or rows.exists() else []), *(extra or [])], name)
         return json.loads(path.read_text())
 
     def info(self) -> dict[str, Any]:
         return {"hardware": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
                 "python": platform.python_version(), "commands": self.commands}
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """The per-row metrics of ``gtd evaluate --per-sample`` (a CSV): one dict per row, numbers as
+    floats (``index`` and ``scene_id`` as ints), empty cells left out."""
+    out = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            row: dict[str, Any] = {}
+            for k, v in r.items():
+                if v in ("", None):
+                    continue
+                try:
+                    row[k] = int(v) if k in ("index", "scene_id", "frame_id", "person_index") else float(v)
+                except ValueError:
+                    row[k] = v
+            out.append(row)
+    return out
 
 
 def write_json(path: Path, obj: Any) -> None:

@@ -220,13 +220,13 @@ def main(argv: list[str] | None = None) -> int:
                           ["--root", str(sources[f]), "--stage", "gaze", "--preset", "cpu",
                            "--max-train", str(a.max_train), "--max-val", str(a.max_val), "--epochs", str(a.epochs),
                            "--seed", str(s), *(["--max-steps", str(a.max_steps)] if a.max_steps else []), *io])
-            per_seed[f]["zero-shot"].append(r.evaluate(f"eval_zero_{f}_seed{s}", str(target), f"cone:{pre}"))
+            per_seed[f]["zero-shot"].append(r.evaluate(f"eval_zero_{f}_seed{s}", str(target), f"cone:{pre}", per_sample=True))
             if a.finetune_epochs:
                 ft = r.train(f"finetune_{f}_seed{s}",
                              ["--root", str(target), "--stage", "gaze", "--preset", "cpu", "--init-from", str(pre),
                               "--max-train", str(a.finetune_rows), "--max-val", str(a.max_val),
                               "--epochs", str(a.finetune_epochs), "--seed", str(s), *io])
-                per_seed[f]["fine-tuned"].append(r.evaluate(f"eval_ft_{f}_seed{s}", str(target), f"cone:{ft}"))
+                per_seed[f]["fine-tuned"].append(r.evaluate(f"eval_ft_{f}_seed{s}", str(target), f"cone:{ft}", per_sample=True))
     refs = {"cone": r.evaluate("eval_cone_true", str(target), "cone"),
             "center": r.evaluate("eval_center", str(target), "center")}
 
