@@ -57,8 +57,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _runs import GTD, Runner, aggregate, cell, markdown_table, write_json
+from _runs import GTD, Runner, aggregate, cell, markdown_table, read_rows, write_json
+
+from gtd.metrics import paired_cluster_bootstrap
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_SCENE = ROOT / "bench" / "scenes" / "living_room_high_camera.yaml"
@@ -75,6 +79,17 @@ FACTORS: dict[str, tuple[list[str], str]] = {
     "blazepose": ([], "key points from BlazePose (gtd pose)"),
 }
 DIFF_KEYS = (("dist_3d", ".3f"), ("gaze_angle_deg", ".1f"), ("auc", ".3f"))
+PAIRED_KEYS = (*DIFF_KEYS, ("angle_deg", ".1f"))  # paired to the baseline (the table shows DIFF_KEYS)
+PAIRED_LEGEND = (
+    "Paired differences to the baseline of the same regime (the row minus the baseline; 3D distance m, "
+    "gaze-module angle deg, AUC; lower is better but for the AUC). Both models are scored on the same "
+    "target test rows, so one bootstrap resample draws the test layouts once and takes both models' mean "
+    "on it (gtd.metrics.paired_cluster_bootstrap: 1000 resamples, the layout draws of evaluate's "
+    "intervals). Δ [95 %]: the mean over the seeds of the per-seed differences, its interval from "
+    "resamples that draw the layouts and the seeds (with replacement) together, so that it holds the "
+    "seed-to-seed spread too. Per seed: each seed's difference (pretrained, and fine-tuned, with that "
+    "seed for both rows), * where its own paired interval excludes 0. Excludes 0: the metrics whose "
+    "interval across seeds lies on one side of 0, and whether the factor is better or worse there.")
 LEGEND = ("Each cell: the mean (± the sd across seeds when several ran) and in brackets evaluate's 95 % "
           "interval of a cluster bootstrap over the target's test layouts (1000 resamples; averaged over "
           "the seeds, bound by bound). Δ: the row's mean minus the baseline's (3D distance m, gaze-module "
@@ -117,6 +132,91 @@ def diff_cells(row: dict[str, Any], base: dict[str, Any] | None) -> dict[str, st
     return out
 
 
+def paired_to_baseline(runs: dict[str, list[list[dict[str, Any]]]],
+                       keys: tuple[str, ...] = tuple(k for k, _ in PAIRED_KEYS),
+                       n_boot: int = 1000, seed: int = 0) -> dict[str, dict[str, dict[str, Any]]]:
+    """Each factor's paired difference to the baseline on the same test rows, per metric.
+
+    ``runs``: factor -> one list of per-row metric dicts per seed (``gtd evaluate --per-sample``
+    rows: ``index``, ``scene_id`` and the metrics), the seeds in the same order for every factor
+    (seed ``s`` of a factor is paired with seed ``s`` of the baseline). Rows are matched by
+    ``index``; every run must hold the same rows of the same layouts (ValueError otherwise).
+    Returns factor -> metric -> :func:`gtd.metrics.paired_cluster_bootstrap` (the baseline and the
+    metrics that some row lacks are left out)."""
+    if "baseline" not in runs:
+        raise ValueError("paired_to_baseline needs the baseline's runs")
+    base = runs["baseline"]
+
+    def ordered(rows: list[dict[str, Any]], what: str) -> list[dict[str, Any]]:
+        by = {int(r["index"]): r for r in rows}
+        if len(by) != len(rows):
+            raise ValueError(f"{what}: a test row is scored twice")
+        return [by[i] for i in sorted(by)]
+
+    ref = ordered(base[0], "baseline (seed #1)")
+    index = [int(r["index"]) for r in ref]
+    groups = [r["scene_id"] for r in ref]
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for f, seeds in runs.items():
+        if f == "baseline":
+            continue
+        if len(seeds) != len(base):
+            raise ValueError(f"{f}: {len(seeds)} seeds, the baseline {len(base)}")
+        pairs = []
+        for k, (mine, theirs) in enumerate(zip(seeds, base)):
+            mine, theirs = ordered(mine, f"{f} (seed #{k + 1})"), ordered(theirs, f"baseline (seed #{k + 1})")
+            for rows in (mine, theirs):
+                if [int(r["index"]) for r in rows] != index or [r["scene_id"] for r in rows] != groups:
+                    raise ValueError(f"{f} (seed #{k + 1}): not the baseline's test rows; pairing needs the same rows")
+            pairs.append((mine, theirs))
+        out[f] = {}
+        for key in keys:
+            if not all(key in r for mine, theirs in pairs for r in (*mine, *theirs)):
+                continue
+            a = np.array([[float(r[key]) for r in mine] for mine, _ in pairs])
+            b = np.array([[float(r[key]) for r in theirs] for _, theirs in pairs])
+            out[f][key] = paired_cluster_bootstrap(a, b, np.array(groups), n_boot=n_boot, seed=seed)
+    return out
+
+
+def paired_cells(p: dict[str, Any] | None, fmt: str) -> tuple[str, str]:
+    """(``Δ [lo, hi]``, the per-seed differences) of a :func:`gtd.metrics.paired_cluster_bootstrap`."""
+    if p is None:
+        return "-", "-"
+    f = "+" + fmt
+    d = format(p["diff"], f)
+    if p["ci"] is not None:
+        d += f" [{format(p['ci'][0], f)}, {format(p['ci'][1], f)}]"
+    seeds = " / ".join(format(s["diff"], f) + ("*" if s["excludes_0"] else "") for s in p["per_seed"])
+    return d, seeds
+
+
+HIGHER_IS_BETTER = ("auc",)
+LABELS = {"dist_3d": "3D", "gaze_angle_deg": "gaze angle", "auc": "AUC", "angle_deg": "angle"}
+
+
+def paired_table(rows: list[dict[str, Any]]) -> str:
+    """The paired differences of the rows that have them (``row["paired"]``: metric -> a
+    :func:`gtd.metrics.paired_cluster_bootstrap`) as a Markdown table; "" when none has them."""
+    rows = [x for x in rows if x.get("paired")]
+    if not rows:
+        return ""
+    head = ["Factor", "On the target"]
+    for k, _ in DIFF_KEYS:
+        head += [f"Δ {LABELS[k]} [paired 95 %]", "per seed"]
+    head.append("Excludes 0")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for x in rows:
+        cells = [x["factor"], x["regime"]]
+        for k, fmt in DIFF_KEYS:
+            cells += paired_cells(x["paired"].get(k), fmt)
+        excl = [LABELS[k] + (" better" if (x["paired"][k]["diff"] > 0) == (k in HIGHER_IS_BETTER) else " worse")
+                for k, _ in DIFF_KEYS if k in x["paired"] and x["paired"][k]["excludes_0"]]
+        cells.append(", ".join(excl) or "none")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\n" + PAIRED_LEGEND
+
+
 def table(rows: list[dict[str, Any]], seeds: list[int]) -> str:
     """The study's Markdown table: zero-shot and fine-tuned rows of every factor, each with
     its metrics, intervals, counts and its difference to the baseline's row of the same regime."""
@@ -131,7 +231,8 @@ def table(rows: list[dict[str, Any]], seeds: list[int]) -> str:
                                    ("delta", "Δ 3D / gaze angle / AUC")])
     note = (f"Seeds: {', '.join(map(str, seeds))}"
             + (" (one seed was run: no spread across seeds is measured)." if len(seeds) == 1 else "."))
-    return md + "\n\n" + LEGEND + "\n\n" + note
+    paired = paired_table(rows)
+    return md + "\n\n" + LEGEND + ("\n\n" + paired if paired else "") + "\n\n" + note
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -213,20 +314,24 @@ def main(argv: list[str] | None = None) -> int:
 
     # 3. pretrain, zero-shot, fine-tune, score
     per_seed: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    per_row: dict[str, dict[str, list[list[dict[str, Any]]]]] = {"zero-shot": {}, "fine-tuned": {}}
     for f in a.factor_list:
         per_seed[f] = {"zero-shot": [], "fine-tuned": []}
+        per_row["zero-shot"][f], per_row["fine-tuned"][f] = [], []
         for s in a.seed_list:
             pre = r.train(f"pretrain_{f}_seed{s}",
                           ["--root", str(sources[f]), "--stage", "gaze", "--preset", "cpu",
                            "--max-train", str(a.max_train), "--max-val", str(a.max_val), "--epochs", str(a.epochs),
                            "--seed", str(s), *(["--max-steps", str(a.max_steps)] if a.max_steps else []), *io])
             per_seed[f]["zero-shot"].append(r.evaluate(f"eval_zero_{f}_seed{s}", str(target), f"cone:{pre}", per_sample=True))
+            per_row["zero-shot"][f].append(read_rows(out / f"eval_zero_{f}_seed{s}.csv"))
             if a.finetune_epochs:
                 ft = r.train(f"finetune_{f}_seed{s}",
                              ["--root", str(target), "--stage", "gaze", "--preset", "cpu", "--init-from", str(pre),
                               "--max-train", str(a.finetune_rows), "--max-val", str(a.max_val),
                               "--epochs", str(a.finetune_epochs), "--seed", str(s), *io])
                 per_seed[f]["fine-tuned"].append(r.evaluate(f"eval_ft_{f}_seed{s}", str(target), f"cone:{ft}", per_sample=True))
+                per_row["fine-tuned"][f].append(read_rows(out / f"eval_ft_{f}_seed{s}.csv"))
     refs = {"cone": r.evaluate("eval_cone_true", str(target), "cone"),
             "center": r.evaluate("eval_center", str(target), "center")}
 
@@ -242,6 +347,12 @@ def main(argv: list[str] | None = None) -> int:
         for x in rows:
             if x["regime"] == regime and base is not None and x is not base:
                 x["delta_to_baseline"] = {k: x[k] - base[k] for k, _ in DIFF_KEYS if k in x and k in base}
+    for regime in ("zero-shot", "fine-tuned"):
+        if any(per_row[regime].values()):
+            paired = paired_to_baseline(per_row[regime])
+            for x in rows:
+                if x["regime"] == regime and x["factor"] in paired:
+                    x["paired"] = paired[x["factor"]]
     md = table(rows, a.seed_list)
     md += ("\n\nReferences on the same test rows: the true gaze's cone "
            + f"{cell(refs['cone']['dist_3d'], None, refs['cone'].get('dist_3d_ci'), '.3f')} m, "

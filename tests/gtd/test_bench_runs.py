@@ -72,3 +72,51 @@ def test_factor_study_table_gives_differences_to_the_baseline():
     assert "| capsule | --bodies capsule | fine-tuned | +0.250 / +0.0 / +0.000 | 40 / 5 | 0.750 [0.650, 0.850]" in md
     assert "one seed was run" in md
     assert "one seed" not in fs.table(rows, [0, 1])
+
+
+def _rows(values: list[float], shift: float = 0.0, order=None) -> list[dict]:
+    """Per-row evaluate rows of 12 test rows from 4 layouts; ``shift`` added to every metric."""
+    rows = [{"index": i, "scene_id": 10 + i // 3, "dist_3d": v + shift, "gaze_angle_deg": 10 * v + shift,
+             "auc": 0.5 + shift, "angle_deg": 10 * v + shift} for i, v in enumerate(values)]
+    return [rows[i] for i in order] if order is not None else rows
+
+
+def test_factor_study_pairs_every_factor_with_the_baseline_row_by_row():
+    fs = _factor_study()
+    v = [float(x) for x in np.random.default_rng(0).normal(size=12) + np.repeat([0.0, 3.0, 6.0, 9.0], 3)]
+    rev = list(range(12))[::-1]
+    runs = {"baseline": [_rows(v), _rows(v, 0.1)],
+            "capsule": [_rows(v, order=rev), _rows(v, 0.1)],  # the same as the baseline, rows in another order
+            "v3": [_rows(v, 0.2), _rows(v, 0.4)]}  # +0.2 with the first seed, +0.3 with the second
+    p = fs.paired_to_baseline(runs, n_boot=200)
+    assert set(p) == {"capsule", "v3"} and set(p["v3"]) == {"dist_3d", "gaze_angle_deg", "auc", "angle_deg"}
+    same = p["capsule"]["dist_3d"]
+    assert same["diff"] == 0.0 and same["ci"] == [0.0, 0.0] and not same["excludes_0"] and same["n_layouts"] == 4
+    d = p["v3"]["dist_3d"]
+    assert d["diff"] == pytest.approx(0.25) and [s["diff"] for s in d["per_seed"]] == pytest.approx([0.2, 0.3])
+    assert d["per_seed"][0]["ci"] == pytest.approx([0.2, 0.2]) and d["excludes_0"]
+    assert 0.2 - 1e-9 <= d["ci"][0] <= d["ci"][1] <= 0.3 + 1e-9
+    with pytest.raises(ValueError, match="not the baseline's test rows"):
+        fs.paired_to_baseline({"baseline": [_rows(v)], "v3": [_rows(v)[:-1]]})
+    with pytest.raises(ValueError, match="seeds"):
+        fs.paired_to_baseline({"baseline": [_rows(v)], "v3": [_rows(v), _rows(v)]})
+
+
+def test_factor_study_table_shows_the_paired_differences():
+    fs = _factor_study()
+    v = [float(x) for x in np.repeat([0.0, 3.0, 6.0, 9.0], 3)]
+    runs = {"baseline": [_rows(v), _rows(v)], "capsule": [_rows(v, -0.1), _rows(v, -0.1)],
+            "v3": [_rows(v), _rows(v)]}
+    paired = fs.paired_to_baseline(runs, n_boot=100)
+    rows = []
+    for f in runs:
+        run = {**_run(1.0, 0.9, 1.1), "gaze_angle_deg": 30.0, "auc": 0.8}
+        rows.append({**aggregate([run, run]), "factor": f, "switch": fs.FACTORS[f][1], "regime": "zero-shot",
+                     **({"paired": paired[f]} if f in paired else {})})
+    md = fs.table(rows, [0, 1])
+    assert "| Factor | On the target | Δ 3D [paired 95 %] | per seed | Δ gaze angle [paired 95 %] | per seed |" in md
+    assert ("| capsule | zero-shot | -0.100 [-0.100, -0.100] | -0.100* / -0.100* | -0.1 [-0.1, -0.1] | -0.1* / -0.1* "
+            "| -0.100 [-0.100, -0.100] | -0.100* / -0.100* | 3D better, gaze angle better, AUC worse |") in md
+    assert "| v3 | zero-shot | +0.000 [+0.000, +0.000] | +0.000 / +0.000 |" in md and md.count("| none |") == 1
+    assert "paired_cluster_bootstrap" in md and "one seed" not in md
+    assert fs.paired_table([{k: x[k] for k in x if k != "paired"} for x in rows]) == ""
