@@ -32,10 +32,16 @@
    --init-from RUN/model.pt`` on ``--finetune-rows`` target train rows for ``--finetune-epochs``),
    scored the same way. Every cell has evaluate's 95 % interval (cluster bootstrap over the test
    layouts) and each row its difference to the baseline (mean over seeds).
+4. **Paired differences.** Every row is scored on the same target test rows (evaluate's
+   ``--per-sample`` rows are kept beside each summary), so each factor's difference to the
+   baseline gets its own interval (:func:`paired_to_baseline`): a paired cluster bootstrap over
+   the test layouts (one draw of the layouts, both models' mean on it), per seed (seed ``s``
+   against the baseline's seed ``s``) and across the seeds (each resample also draws the seeds),
+   in a second table with the metrics whose interval excludes 0.
 
-Writes OUT/factor_study.json (every figure, per seed, and every command) and
-OUT/factor_study.md (the table). Rerunning resumes: generated sets, finished runs and scores are
-kept.
+Writes OUT/factor_study.json (every figure, per seed, the paired differences and every command)
+and OUT/factor_study.md (the tables). Rerunning resumes: generated sets, finished runs and scores
+are kept.
 
 **Budget and its weakness.** The defaults (350 source frames, 300 training rows, 4 epochs at
 batch 16: about 75 optimiser steps; 150 target rows, 2 fine-tune epochs: about 20 steps; one
