@@ -241,6 +241,22 @@ def table(rows: list[dict[str, Any]], seeds: list[int]) -> str:
     return md + "\n\n" + LEGEND + ("\n\n" + paired if paired else "") + "\n\n" + note
 
 
+class KeptScores(Runner):
+    """A :class:`Runner` that runs nothing (``--table-only``): finished runs and kept scores are
+    used, anything missing is a one-line error."""
+
+    def run(self, cmd: list[str], name: str) -> float:
+        sys.exit(f"factor_study.py: --table-only: {name} is not kept in {self.folder}; run the study "
+                 "without --table-only first")
+
+    def train(self, name: str, args: list[str]) -> Path:
+        model = self.folder / name / "model.pt"
+        if not model.exists():
+            self.run([], name)
+        self.commands.append({"name": name, "cached": str(model)})
+        return model
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="work folder (generated sets, runs, scores, the table)")
@@ -263,6 +279,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--target-seed", type=int, default=1000, help="generator seed of the target (default 1000)")
     ap.add_argument("--workers", type=int, default=2, help="generator worker processes (default 2)")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
+    ap.add_argument("--table-only", action="store_true",
+                    help="run nothing: make the tables from the runs and scores kept in OUT (an error names "
+                         "the first one missing)")
     ap.add_argument("--json", default="", metavar="FILE", help="also write every figure here (default: OUT/factor_study.json)")
     a = ap.parse_args(argv)
     try:
@@ -289,7 +308,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     out = Path(a.out)
-    r = Runner(out)
+    if a.table_only and not out.is_dir():
+        sys.exit(f"factor_study.py: --table-only: {out} is not a folder of the study")
+    r = KeptScores(out) if a.table_only else Runner(out)
     data = out / "data"
     io = ["--threads", str(a.threads), "--num-workers", "1", "--batch-size", str(a.batch_size)]
     gen_common = ["--workers", str(a.workers)]
@@ -311,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
                  f"generate_{f}")
     if "blazepose" in a.factor_list:
         bp = data / "blazepose"
-        if not (bp / ".pose_done").exists():
+        if not (bp / ".pose_done").exists() and not a.table_only:
             if bp.exists():
                 shutil.rmtree(bp)
             shutil.copytree(sources["baseline"], bp)
@@ -371,7 +392,8 @@ def main(argv: list[str] | None = None) -> int:
     obj = {"args": {k: v for k, v in vars(a).items()}, "budget": budget, "seeds": a.seed_list,
            "one_seed": len(a.seed_list) == 1, "target": {"scene": TARGET_SCENE.name, "activity": TARGET_ACTIVITY,
                                                           "keypoints": "blazepose", "frames_per_scene": 5},
-           "source_scene": SOURCE_SCENE, "rows": rows, "references": refs, "table": md, **r.info()}
+           "source_scene": SOURCE_SCENE, "rows": rows, "references": refs, "table": md, **r.info(),
+           "table_only": a.table_only}
     write_json(out / "factor_study.json", obj)
     if a.json:
         write_json(Path(a.json), obj)

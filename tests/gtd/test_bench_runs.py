@@ -120,3 +120,39 @@ def test_factor_study_table_shows_the_paired_differences():
     assert "| v3 | zero-shot | +0.000 [+0.000, +0.000] | +0.000 / +0.000 |" in md and md.count("| none |") == 1
     assert "paired_cluster_bootstrap" in md and "one seed" not in md
     assert fs.paired_table([{k: x[k] for k in x if k != "paired"} for x in rows]) == ""
+
+
+def _keep_score(folder: Path, name: str, rows: list[dict], model: Path | None = None) -> None:
+    import json
+
+    from gfie.atomic import write_csv
+    from gtd.evaluate import summarize
+
+    if model is not None:  # the checkpoint first: a score is kept only when it is newer
+        model.parent.mkdir(parents=True, exist_ok=True)
+        model.write_bytes(b"")
+    (folder / f"{name}.json").write_text(json.dumps(summarize(rows, intervals=True)))
+    write_csv(folder / f"{name}.csv", rows)
+
+
+def test_factor_study_table_only_uses_the_kept_scores(tmp_path, capsys):
+    fs = _factor_study()
+    for d in ("target", "baseline", "capsule"):
+        (tmp_path / "data" / d).mkdir(parents=True)
+        (tmp_path / "data" / d / ".done").write_text("")
+    (tmp_path / "data" / "target" / ".pose_done").write_text("")
+    v = [float(x) for x in np.repeat([0.0, 3.0, 6.0, 9.0], 3)]
+    argv = ["--out", str(tmp_path), "--factors", "capsule", "--seeds", "0", "--finetune-epochs", "0", "--table-only"]
+    _keep_score(tmp_path, "eval_zero_baseline_seed0", _rows(v), tmp_path / "pretrain_baseline_seed0" / "model.pt")
+    with pytest.raises(SystemExit, match="pretrain_capsule_seed0 is not kept"):
+        fs.main(argv)
+    _keep_score(tmp_path, "eval_zero_capsule_seed0", _rows(v, 0.5), tmp_path / "pretrain_capsule_seed0" / "model.pt")
+    for ref in ("eval_cone_true", "eval_center"):
+        _keep_score(tmp_path, ref, _rows(v))
+    assert fs.main(argv) == 0
+    md = (tmp_path / "factor_study.md").read_text()
+    assert "| capsule | zero-shot | +0.500 [+0.500, +0.500] | +0.500* | +0.5 [+0.5, +0.5] | +0.5* |" in md
+    assert "3D worse, gaze angle worse, AUC better |" in md
+    assert not (tmp_path / "log.txt").exists() or (tmp_path / "log.txt").read_text() == ""
+    with pytest.raises(SystemExit, match="not a folder"):
+        fs.main(["--out", str(tmp_path / "none"), "--table-only"])
