@@ -95,7 +95,9 @@ PAIRED_LEGEND = (
     "resamples that draw the layouts and the seeds (with replacement) together, so that it holds the "
     "seed-to-seed spread too. Per seed: each seed's difference (pretrained, and fine-tuned, with that "
     "seed for both rows), * where its own paired interval excludes 0. Excludes 0: the metrics whose "
-    "interval across seeds lies on one side of 0, and whether the factor is better or worse there.")
+    "interval across seeds lies on one side of 0, whether the factor is better or worse there, and in "
+    "brackets how many seeds' own paired intervals exclude 0 on that side. With a few seeds, drawing "
+    "the seeds spans little more than their range: a seed count below all seeds is a weak finding.")
 LEGEND = ("Each cell: the mean (± the sd across seeds when several ran) and in brackets evaluate's 95 % "
           "interval of a cluster bootstrap over the target's test layouts (1000 resamples; averaged over "
           "the seeds, bound by bound). Δ: the row's mean minus the baseline's (3D distance m, gaze-module "
@@ -201,6 +203,14 @@ HIGHER_IS_BETTER = ("auc",)
 LABELS = {"dist_3d": "3D", "gaze_angle_deg": "gaze angle", "auc": "AUC", "angle_deg": "angle"}
 
 
+def excludes_cell(key: str, p: dict[str, Any]) -> str:
+    """``3D better (2/3)``: the metric, the factor's side of 0 (better or worse than the baseline)
+    and how many seeds' own paired intervals exclude 0 on that side."""
+    up = p["diff"] > 0
+    agree = sum(1 for s in p["per_seed"] if s["excludes_0"] and (s["diff"] > 0) == up)
+    return f"{LABELS[key]} {'better' if up == (key in HIGHER_IS_BETTER) else 'worse'} ({agree}/{len(p['per_seed'])})"
+
+
 def paired_table(rows: list[dict[str, Any]]) -> str:
     """The paired differences of the rows that have them (``row["paired"]``: metric -> a
     :func:`gtd.metrics.paired_cluster_bootstrap`) as a Markdown table; "" when none has them."""
@@ -216,8 +226,7 @@ def paired_table(rows: list[dict[str, Any]]) -> str:
         cells = [x["factor"], x["regime"]]
         for k, fmt in DIFF_KEYS:
             cells += paired_cells(x["paired"].get(k), fmt)
-        excl = [LABELS[k] + (" better" if (x["paired"][k]["diff"] > 0) == (k in HIGHER_IS_BETTER) else " worse")
-                for k, _ in DIFF_KEYS if k in x["paired"] and x["paired"][k]["excludes_0"]]
+        excl = [excludes_cell(k, x["paired"][k]) for k, _ in DIFF_KEYS if k in x["paired"] and x["paired"][k]["excludes_0"]]
         cells.append(", ".join(excl) or "none")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n\n" + PAIRED_LEGEND

@@ -116,7 +116,7 @@ def test_factor_study_table_shows_the_paired_differences():
     md = fs.table(rows, [0, 1])
     assert "| Factor | On the target | Δ 3D [paired 95 %] | per seed | Δ gaze angle [paired 95 %] | per seed |" in md
     assert ("| capsule | zero-shot | -0.100 [-0.100, -0.100] | -0.100* / -0.100* | -0.1 [-0.1, -0.1] | -0.1* / -0.1* "
-            "| -0.100 [-0.100, -0.100] | -0.100* / -0.100* | 3D better, gaze angle better, AUC worse |") in md
+            "| -0.100 [-0.100, -0.100] | -0.100* / -0.100* | 3D better (2/2), gaze angle better (2/2), AUC worse (2/2) |") in md
     assert "| v3 | zero-shot | +0.000 [+0.000, +0.000] | +0.000 / +0.000 |" in md and md.count("| none |") == 1
     assert "paired_cluster_bootstrap" in md and "one seed" not in md
     assert fs.paired_table([{k: x[k] for k in x if k != "paired"} for x in rows]) == ""
@@ -152,7 +152,15 @@ def test_factor_study_table_only_uses_the_kept_scores(tmp_path, capsys):
     assert fs.main(argv) == 0
     md = (tmp_path / "factor_study.md").read_text()
     assert "| capsule | zero-shot | +0.500 [+0.500, +0.500] | +0.500* | +0.5 [+0.5, +0.5] | +0.5* |" in md
-    assert "3D worse, gaze angle worse, AUC better |" in md
+    assert "3D worse (1/1), gaze angle worse (1/1), AUC better (1/1) |" in md
     assert not (tmp_path / "log.txt").exists() or (tmp_path / "log.txt").read_text() == ""
     with pytest.raises(SystemExit, match="not a folder"):
         fs.main(["--out", str(tmp_path / "none"), "--table-only"])
+
+
+def test_factor_study_excludes_cell_counts_the_seeds_that_agree():
+    fs = _factor_study()
+    seeds = [{"diff": -0.2, "excludes_0": True}, {"diff": -0.1, "excludes_0": False}, {"diff": 0.3, "excludes_0": True}]
+    assert fs.excludes_cell("dist_3d", {"diff": -0.1, "per_seed": seeds}) == "3D better (1/3)"
+    assert fs.excludes_cell("auc", {"diff": -0.1, "per_seed": seeds}) == "AUC worse (1/3)"
+    assert fs.excludes_cell("gaze_angle_deg", {"diff": 0.2, "per_seed": seeds}) == "gaze angle worse (1/3)"
