@@ -324,29 +324,27 @@ def main(argv: list[str] | None = None) -> int:
     io = ["--threads", str(a.threads), "--num-workers", "1", "--batch-size", str(a.batch_size)]
     gen_common = ["--workers", str(a.workers)]
 
-    # 1. the hard target
+    # 1. the hard target (--table-only: only the scores are read, the generated sets may be gone)
     target = data / "target"
-    generate(r, target, a.target_frames, a.target_seed,
-             ["--scene", str(TARGET_SCENE), "--activity", TARGET_ACTIVITY, "--frames-per-scene", "5", *gen_common],
-             "generate_target")
-    pose(r, target, "pose_target", a.threads)
+    sources: dict[str, Path] = {f: data / f for f in a.factor_list}
+    if not a.table_only:
+        generate(r, target, a.target_frames, a.target_seed,
+                 ["--scene", str(TARGET_SCENE), "--activity", TARGET_ACTIVITY, "--frames-per-scene", "5", *gen_common],
+                 "generate_target")
+        pose(r, target, "pose_target", a.threads)
 
-    # 2. the sources
-    sources: dict[str, Path] = {}
-    for f in a.factor_list:
-        if f == "blazepose":
-            continue
-        sources[f] = data / f
-        generate(r, sources[f], a.frames, a.source_seed, ["--scene", SOURCE_SCENE, *FACTORS[f][0], *gen_common],
-                 f"generate_{f}")
-    if "blazepose" in a.factor_list:
-        bp = data / "blazepose"
-        if not (bp / ".pose_done").exists() and not a.table_only:
-            if bp.exists():
-                shutil.rmtree(bp)
-            shutil.copytree(sources["baseline"], bp)
-        pose(r, bp, "pose_blazepose", a.threads)
-        sources["blazepose"] = bp
+        # 2. the sources
+        for f in a.factor_list:
+            if f != "blazepose":
+                generate(r, sources[f], a.frames, a.source_seed,
+                         ["--scene", SOURCE_SCENE, *FACTORS[f][0], *gen_common], f"generate_{f}")
+        if "blazepose" in a.factor_list:
+            bp = sources["blazepose"]
+            if not (bp / ".pose_done").exists():
+                if bp.exists():
+                    shutil.rmtree(bp)
+                shutil.copytree(sources["baseline"], bp)
+            pose(r, bp, "pose_blazepose", a.threads)
 
     # 3. pretrain, zero-shot, fine-tune, score
     per_seed: dict[str, dict[str, list[dict[str, Any]]]] = {}

@@ -137,10 +137,6 @@ def _keep_score(folder: Path, name: str, rows: list[dict], model: Path | None = 
 
 def test_factor_study_table_only_uses_the_kept_scores(tmp_path, capsys):
     fs = _factor_study()
-    for d in ("target", "baseline", "capsule"):
-        (tmp_path / "data" / d).mkdir(parents=True)
-        (tmp_path / "data" / d / ".done").write_text("")
-    (tmp_path / "data" / "target" / ".pose_done").write_text("")
     v = [float(x) for x in np.repeat([0.0, 3.0, 6.0, 9.0], 3)]
     argv = ["--out", str(tmp_path), "--factors", "capsule", "--seeds", "0", "--finetune-epochs", "0", "--table-only"]
     _keep_score(tmp_path, "eval_zero_baseline_seed0", _rows(v), tmp_path / "pretrain_baseline_seed0" / "model.pt")
