@@ -32,10 +32,16 @@
    --init-from RUN/model.pt`` on ``--finetune-rows`` target train rows for ``--finetune-epochs``),
    scored the same way. Every cell has evaluate's 95 % interval (cluster bootstrap over the test
    layouts) and each row its difference to the baseline (mean over seeds).
+4. **Paired differences.** Every row is scored on the same target test rows (evaluate's
+   ``--per-sample`` rows are kept beside each summary), so each factor's difference to the
+   baseline gets its own interval (:func:`paired_to_baseline`): a paired cluster bootstrap over
+   the test layouts (one draw of the layouts, both models' mean on it), per seed (seed ``s``
+   against the baseline's seed ``s``) and across the seeds (each resample also draws the seeds),
+   in a second table with the metrics whose interval excludes 0.
 
-Writes OUT/factor_study.json (every figure, per seed, and every command) and
-OUT/factor_study.md (the table). Rerunning resumes: generated sets, finished runs and scores are
-kept.
+Writes OUT/factor_study.json (every figure, per seed, the paired differences and every command)
+and OUT/factor_study.md (the tables). Rerunning resumes: generated sets, finished runs and scores
+are kept.
 
 **Budget and its weakness.** The defaults (350 source frames, 300 training rows, 4 epochs at
 batch 16: about 75 optimiser steps; 150 target rows, 2 fine-tune epochs: about 20 steps; one
@@ -57,8 +63,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _runs import GTD, Runner, aggregate, cell, markdown_table, write_json
+from _runs import GTD, Runner, aggregate, cell, markdown_table, read_rows, write_json
+
+from gtd.metrics import paired_cluster_bootstrap
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_SCENE = ROOT / "bench" / "scenes" / "living_room_high_camera.yaml"
@@ -75,6 +85,19 @@ FACTORS: dict[str, tuple[list[str], str]] = {
     "blazepose": ([], "key points from BlazePose (gtd pose)"),
 }
 DIFF_KEYS = (("dist_3d", ".3f"), ("gaze_angle_deg", ".1f"), ("auc", ".3f"))
+PAIRED_KEYS = (*DIFF_KEYS, ("angle_deg", ".1f"))  # paired to the baseline (the table shows DIFF_KEYS)
+PAIRED_LEGEND = (
+    "Paired differences to the baseline of the same regime (the row minus the baseline; 3D distance m, "
+    "gaze-module angle deg, AUC; lower is better but for the AUC). Both models are scored on the same "
+    "target test rows, so one bootstrap resample draws the test layouts once and takes both models' mean "
+    "on it (gtd.metrics.paired_cluster_bootstrap: 1000 resamples, the layout draws of evaluate's "
+    "intervals). Δ [95 %]: the mean over the seeds of the per-seed differences, its interval from "
+    "resamples that draw the layouts and the seeds (with replacement) together, so that it holds the "
+    "seed-to-seed spread too. Per seed: each seed's difference (pretrained, and fine-tuned, with that "
+    "seed for both rows), * where its own paired interval excludes 0. Excludes 0: the metrics whose "
+    "interval across seeds lies on one side of 0, whether the factor is better or worse there, and in "
+    "brackets how many seeds' own paired intervals exclude 0 on that side. With a few seeds, drawing "
+    "the seeds spans little more than their range: a seed count below all seeds is a weak finding.")
 LEGEND = ("Each cell: the mean (± the sd across seeds when several ran) and in brackets evaluate's 95 % "
           "interval of a cluster bootstrap over the target's test layouts (1000 resamples; averaged over "
           "the seeds, bound by bound). Δ: the row's mean minus the baseline's (3D distance m, gaze-module "
@@ -117,6 +140,98 @@ def diff_cells(row: dict[str, Any], base: dict[str, Any] | None) -> dict[str, st
     return out
 
 
+def paired_to_baseline(runs: dict[str, list[list[dict[str, Any]]]],
+                       keys: tuple[str, ...] = tuple(k for k, _ in PAIRED_KEYS),
+                       n_boot: int = 1000, seed: int = 0) -> dict[str, dict[str, dict[str, Any]]]:
+    """Each factor's paired difference to the baseline on the same test rows, per metric.
+
+    ``runs``: factor -> one list of per-row metric dicts per seed (``gtd evaluate --per-sample``
+    rows: ``index``, ``scene_id`` and the metrics), the seeds in the same order for every factor
+    (seed ``s`` of a factor is paired with seed ``s`` of the baseline). Rows are matched by
+    ``index``; every run must hold the same rows of the same layouts (ValueError otherwise).
+    Returns factor -> metric -> :func:`gtd.metrics.paired_cluster_bootstrap` (the baseline and the
+    metrics that some row lacks are left out)."""
+    if "baseline" not in runs:
+        raise ValueError("paired_to_baseline needs the baseline's runs")
+    base = runs["baseline"]
+
+    def ordered(rows: list[dict[str, Any]], what: str) -> list[dict[str, Any]]:
+        by = {int(r["index"]): r for r in rows}
+        if len(by) != len(rows):
+            raise ValueError(f"{what}: a test row is scored twice")
+        return [by[i] for i in sorted(by)]
+
+    ref = ordered(base[0], "baseline (seed #1)")
+    index = [int(r["index"]) for r in ref]
+    groups = [r["scene_id"] for r in ref]
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for f, seeds in runs.items():
+        if f == "baseline":
+            continue
+        if len(seeds) != len(base):
+            raise ValueError(f"{f}: {len(seeds)} seeds, the baseline {len(base)}")
+        pairs = []
+        for k, (mine, theirs) in enumerate(zip(seeds, base)):
+            mine, theirs = ordered(mine, f"{f} (seed #{k + 1})"), ordered(theirs, f"baseline (seed #{k + 1})")
+            for rows in (mine, theirs):
+                if [int(r["index"]) for r in rows] != index or [r["scene_id"] for r in rows] != groups:
+                    raise ValueError(f"{f} (seed #{k + 1}): not the baseline's test rows; pairing needs the same rows")
+            pairs.append((mine, theirs))
+        out[f] = {}
+        for key in keys:
+            if not all(key in r for mine, theirs in pairs for r in (*mine, *theirs)):
+                continue
+            a = np.array([[float(r[key]) for r in mine] for mine, _ in pairs])
+            b = np.array([[float(r[key]) for r in theirs] for _, theirs in pairs])
+            out[f][key] = paired_cluster_bootstrap(a, b, np.array(groups), n_boot=n_boot, seed=seed)
+    return out
+
+
+def paired_cells(p: dict[str, Any] | None, fmt: str) -> tuple[str, str]:
+    """(``Δ [lo, hi]``, the per-seed differences) of a :func:`gtd.metrics.paired_cluster_bootstrap`."""
+    if p is None:
+        return "-", "-"
+    f = "+" + fmt
+    d = format(p["diff"], f)
+    if p["ci"] is not None:
+        d += f" [{format(p['ci'][0], f)}, {format(p['ci'][1], f)}]"
+    seeds = " / ".join(format(s["diff"], f) + ("*" if s["excludes_0"] else "") for s in p["per_seed"])
+    return d, seeds
+
+
+HIGHER_IS_BETTER = ("auc",)
+LABELS = {"dist_3d": "3D", "gaze_angle_deg": "gaze angle", "auc": "AUC", "angle_deg": "angle"}
+
+
+def excludes_cell(key: str, p: dict[str, Any]) -> str:
+    """``3D better (2/3)``: the metric, the factor's side of 0 (better or worse than the baseline)
+    and how many seeds' own paired intervals exclude 0 on that side."""
+    up = p["diff"] > 0
+    agree = sum(1 for s in p["per_seed"] if s["excludes_0"] and (s["diff"] > 0) == up)
+    return f"{LABELS[key]} {'better' if up == (key in HIGHER_IS_BETTER) else 'worse'} ({agree}/{len(p['per_seed'])})"
+
+
+def paired_table(rows: list[dict[str, Any]]) -> str:
+    """The paired differences of the rows that have them (``row["paired"]``: metric -> a
+    :func:`gtd.metrics.paired_cluster_bootstrap`) as a Markdown table; "" when none has them."""
+    rows = [x for x in rows if x.get("paired")]
+    if not rows:
+        return ""
+    head = ["Factor", "On the target"]
+    for k, _ in DIFF_KEYS:
+        head += [f"Δ {LABELS[k]} [paired 95 %]", "per seed"]
+    head.append("Excludes 0")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for x in rows:
+        cells = [x["factor"], x["regime"]]
+        for k, fmt in DIFF_KEYS:
+            cells += paired_cells(x["paired"].get(k), fmt)
+        excl = [excludes_cell(k, x["paired"][k]) for k, _ in DIFF_KEYS if k in x["paired"] and x["paired"][k]["excludes_0"]]
+        cells.append(", ".join(excl) or "none")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\n" + PAIRED_LEGEND
+
+
 def table(rows: list[dict[str, Any]], seeds: list[int]) -> str:
     """The study's Markdown table: zero-shot and fine-tuned rows of every factor, each with
     its metrics, intervals, counts and its difference to the baseline's row of the same regime."""
@@ -131,7 +246,24 @@ def table(rows: list[dict[str, Any]], seeds: list[int]) -> str:
                                    ("delta", "Δ 3D / gaze angle / AUC")])
     note = (f"Seeds: {', '.join(map(str, seeds))}"
             + (" (one seed was run: no spread across seeds is measured)." if len(seeds) == 1 else "."))
-    return md + "\n\n" + LEGEND + "\n\n" + note
+    paired = paired_table(rows)
+    return md + "\n\n" + LEGEND + ("\n\n" + paired if paired else "") + "\n\n" + note
+
+
+class KeptScores(Runner):
+    """A :class:`Runner` that runs nothing (``--table-only``): finished runs and kept scores are
+    used, anything missing is a one-line error."""
+
+    def run(self, cmd: list[str], name: str) -> float:
+        sys.exit(f"factor_study.py: --table-only: {name} is not kept in {self.folder}; run the study "
+                 "without --table-only first")
+
+    def train(self, name: str, args: list[str]) -> Path:
+        model = self.folder / name / "model.pt"
+        if not model.exists():
+            self.run([], name)
+        self.commands.append({"name": name, "cached": str(model)})
+        return model
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -156,6 +288,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--target-seed", type=int, default=1000, help="generator seed of the target (default 1000)")
     ap.add_argument("--workers", type=int, default=2, help="generator worker processes (default 2)")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
+    ap.add_argument("--table-only", action="store_true",
+                    help="run nothing: make the tables from the runs and scores kept in OUT (an error names "
+                         "the first one missing)")
     ap.add_argument("--json", default="", metavar="FILE", help="also write every figure here (default: OUT/factor_study.json)")
     a = ap.parse_args(argv)
     try:
@@ -182,51 +317,55 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     out = Path(a.out)
-    r = Runner(out)
+    if a.table_only and not out.is_dir():
+        sys.exit(f"factor_study.py: --table-only: {out} is not a folder of the study")
+    r = KeptScores(out) if a.table_only else Runner(out)
     data = out / "data"
     io = ["--threads", str(a.threads), "--num-workers", "1", "--batch-size", str(a.batch_size)]
     gen_common = ["--workers", str(a.workers)]
 
-    # 1. the hard target
+    # 1. the hard target (--table-only: only the scores are read, the generated sets may be gone)
     target = data / "target"
-    generate(r, target, a.target_frames, a.target_seed,
-             ["--scene", str(TARGET_SCENE), "--activity", TARGET_ACTIVITY, "--frames-per-scene", "5", *gen_common],
-             "generate_target")
-    pose(r, target, "pose_target", a.threads)
+    sources: dict[str, Path] = {f: data / f for f in a.factor_list}
+    if not a.table_only:
+        generate(r, target, a.target_frames, a.target_seed,
+                 ["--scene", str(TARGET_SCENE), "--activity", TARGET_ACTIVITY, "--frames-per-scene", "5", *gen_common],
+                 "generate_target")
+        pose(r, target, "pose_target", a.threads)
 
-    # 2. the sources
-    sources: dict[str, Path] = {}
-    for f in a.factor_list:
-        if f == "blazepose":
-            continue
-        sources[f] = data / f
-        generate(r, sources[f], a.frames, a.source_seed, ["--scene", SOURCE_SCENE, *FACTORS[f][0], *gen_common],
-                 f"generate_{f}")
-    if "blazepose" in a.factor_list:
-        bp = data / "blazepose"
-        if not (bp / ".pose_done").exists():
-            if bp.exists():
-                shutil.rmtree(bp)
-            shutil.copytree(sources["baseline"], bp)
-        pose(r, bp, "pose_blazepose", a.threads)
-        sources["blazepose"] = bp
+        # 2. the sources
+        for f in a.factor_list:
+            if f != "blazepose":
+                generate(r, sources[f], a.frames, a.source_seed,
+                         ["--scene", SOURCE_SCENE, *FACTORS[f][0], *gen_common], f"generate_{f}")
+        if "blazepose" in a.factor_list:
+            bp = sources["blazepose"]
+            if not (bp / ".pose_done").exists():
+                if bp.exists():
+                    shutil.rmtree(bp)
+                shutil.copytree(sources["baseline"], bp)
+            pose(r, bp, "pose_blazepose", a.threads)
 
     # 3. pretrain, zero-shot, fine-tune, score
     per_seed: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    per_row: dict[str, dict[str, list[list[dict[str, Any]]]]] = {"zero-shot": {}, "fine-tuned": {}}
     for f in a.factor_list:
         per_seed[f] = {"zero-shot": [], "fine-tuned": []}
+        per_row["zero-shot"][f], per_row["fine-tuned"][f] = [], []
         for s in a.seed_list:
             pre = r.train(f"pretrain_{f}_seed{s}",
                           ["--root", str(sources[f]), "--stage", "gaze", "--preset", "cpu",
                            "--max-train", str(a.max_train), "--max-val", str(a.max_val), "--epochs", str(a.epochs),
                            "--seed", str(s), *(["--max-steps", str(a.max_steps)] if a.max_steps else []), *io])
-            per_seed[f]["zero-shot"].append(r.evaluate(f"eval_zero_{f}_seed{s}", str(target), f"cone:{pre}"))
+            per_seed[f]["zero-shot"].append(r.evaluate(f"eval_zero_{f}_seed{s}", str(target), f"cone:{pre}", per_sample=True))
+            per_row["zero-shot"][f].append(read_rows(out / f"eval_zero_{f}_seed{s}.csv"))
             if a.finetune_epochs:
                 ft = r.train(f"finetune_{f}_seed{s}",
                              ["--root", str(target), "--stage", "gaze", "--preset", "cpu", "--init-from", str(pre),
                               "--max-train", str(a.finetune_rows), "--max-val", str(a.max_val),
                               "--epochs", str(a.finetune_epochs), "--seed", str(s), *io])
-                per_seed[f]["fine-tuned"].append(r.evaluate(f"eval_ft_{f}_seed{s}", str(target), f"cone:{ft}"))
+                per_seed[f]["fine-tuned"].append(r.evaluate(f"eval_ft_{f}_seed{s}", str(target), f"cone:{ft}", per_sample=True))
+                per_row["fine-tuned"][f].append(read_rows(out / f"eval_ft_{f}_seed{s}.csv"))
     refs = {"cone": r.evaluate("eval_cone_true", str(target), "cone"),
             "center": r.evaluate("eval_center", str(target), "center")}
 
@@ -242,6 +381,12 @@ def main(argv: list[str] | None = None) -> int:
         for x in rows:
             if x["regime"] == regime and base is not None and x is not base:
                 x["delta_to_baseline"] = {k: x[k] - base[k] for k, _ in DIFF_KEYS if k in x and k in base}
+    for regime in ("zero-shot", "fine-tuned"):
+        if any(per_row[regime].values()):
+            paired = paired_to_baseline(per_row[regime])
+            for x in rows:
+                if x["regime"] == regime and x["factor"] in paired:
+                    x["paired"] = paired[x["factor"]]
     md = table(rows, a.seed_list)
     md += ("\n\nReferences on the same test rows: the true gaze's cone "
            + f"{cell(refs['cone']['dist_3d'], None, refs['cone'].get('dist_3d_ci'), '.3f')} m, "
@@ -254,7 +399,8 @@ def main(argv: list[str] | None = None) -> int:
     obj = {"args": {k: v for k, v in vars(a).items()}, "budget": budget, "seeds": a.seed_list,
            "one_seed": len(a.seed_list) == 1, "target": {"scene": TARGET_SCENE.name, "activity": TARGET_ACTIVITY,
                                                           "keypoints": "blazepose", "frames_per_scene": 5},
-           "source_scene": SOURCE_SCENE, "rows": rows, "references": refs, "table": md, **r.info()}
+           "source_scene": SOURCE_SCENE, "rows": rows, "references": refs, "table": md, **r.info(),
+           "table_only": a.table_only}
     write_json(out / "factor_study.json", obj)
     if a.json:
         write_json(Path(a.json), obj)
