@@ -51,7 +51,7 @@ GENERATE = str(Path(__file__).resolve().parents[1] / "generate.py")
 # What must agree between the mix and the idle set of a frame (the activity and the pose may differ).
 FRAME_KEYS = ("split", "scene_id", "frame_id", "scene_family", "intrinsics")
 LAYOUT_KEYS = ("room_width", "room_depth", "room_height", "camera_height", "camera_tilt_deg", "camera_distance",
-               "camera_yaw_deg", "furniture", "objects", "items", "n_persons", "person_ids")
+               "camera_yaw_deg", "furniture", "objects", "items", "n_persons")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -116,29 +116,35 @@ def _person(p: dict[str, Any]) -> dict[str, Any]:
 
 
 def layout_check(mix: Path, idle: Path) -> dict[str, Any]:
-    """Compare two evaluation sets frame by frame: the frames, layouts, cameras and persons
-    (identity, body, place, target) that agree, and the frames whose activity differs."""
+    """Compare two evaluation sets frame by frame: the frames, layouts and cameras that agree,
+    the frames whose persons (identity, body, place, target) agree too, and the frames whose
+    activity differs (``changed_frames``: their ``[split, scene_id, frame_id]``)."""
     a, b = _frames(mix), _frames(idle)
     common = sorted(set(a) & set(b))
-    same_layout = same_persons = activity_differs = 0
+    same_layout = only_activity = 0
+    same_persons, changed_frames = 0, []
     for k in common:
         fa, fb = a[k], b[k]
         if all(fa.get(x) == fb.get(x) for x in FRAME_KEYS) and all(
                 fa["factors"].get(x) == fb["factors"].get(x) for x in LAYOUT_KEYS):
             same_layout += 1
         pa, pb = [_person(p) for p in fa["persons"]], [_person(p) for p in fb["persons"]]
-        if len(pa) == len(pb) and all(
-                x["person_id"] == y["person_id"] and x["body"] == y["body"] and x["target_object"] == y["target_object"]
-                and np.allclose(x["position"], y["position"], atol=1e-6)
-                and np.allclose(x["target_xyz"], y["target_xyz"], atol=1e-6) for x, y in zip(pa, pb, strict=True)):
-            same_persons += 1
-        if [p.get("activity") for p in fa["persons"]] != [p.get("activity") for p in fb["persons"]]:
-            activity_differs += 1
+        same = len(pa) == len(pb) and all(
+            x["person_id"] == y["person_id"] and x["body"] == y["body"] and x["target_object"] == y["target_object"]
+            and np.allclose(x["position"], y["position"], atol=1e-6)
+            and np.allclose(x["target_xyz"], y["target_xyz"], atol=1e-6) for x, y in zip(pa, pb, strict=True))
+        differs = [p.get("activity") for p in fa["persons"]] != [p.get("activity") for p in fb["persons"]]
+        if differs:
+            changed_frames.append(list(k))
+        same_persons += same
+        only_activity += same and differs
     idle_only = all(p.get("activity") == "idle" for d in b.values() for p in d["persons"])
     return {"frames_mix": len(a), "frames_idle": len(b), "frames_in_both": len(common),
             "same_layout": same_layout, "same_persons_and_targets": same_persons,
-            "activity_differs": activity_differs, "idle_set_all_idle": idle_only,
-            "mix_activities": dict(sorted(_count(p.get("activity") for d in a.values() for p in d["persons"]).items()))}
+            "activity_differs": len(changed_frames), "same_persons_activity_differs": only_activity,
+            "idle_set_all_idle": idle_only,
+            "mix_activities": dict(sorted(_count(p.get("activity") for d in a.values() for p in d["persons"]).items())),
+            "changed_frames": changed_frames}
 
 
 def _count(xs) -> dict[str, int]:
@@ -184,38 +190,63 @@ def paired_change(mix: list[dict[str, Any]], idle: list[dict[str, Any]], key: st
     return {"change": change, "ci": [float(lo), float(hi)], "paired": True}
 
 
+def score(mix: list[dict[str, Any]], idle: list[dict[str, Any]]) -> dict[str, Any]:
+    """The mix's and the idle set's summaries (``gtd evaluate``'s, with intervals) of these rows,
+    and the paired change of every metric of :data:`KEYS`."""
+    def summary(rows):
+        return summarize([{k: v for k, v in x.items() if k != "key"} for x in rows], intervals=True)
+
+    keys = [k for k in KEYS if all(k in x for x in [*mix, *idle])]
+    return {"mix": summary(mix), "idle": summary(idle), "change": {k: paired_change(mix, idle, k) for k in keys}}
+
+
+def over_seeds(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`score` results of several seeds: the summaries aggregated (:func:`aggregate`), each
+    change averaged, its paired interval averaged bound by bound (None when a seed has none)."""
+    return {"mix": aggregate([x["mix"] for x in runs], KEYS), "idle": aggregate([x["idle"] for x in runs], KEYS),
+            "change": {k: {"change": float(np.mean([x["change"][k]["change"] for x in runs])),
+                           "ci": (None if any(x["change"][k]["ci"] is None for x in runs) else
+                                  [float(np.mean([x["change"][k]["ci"][j] for x in runs])) for j in (0, 1)])}
+                       for k in KEYS}}
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:+.1f} %"
 
 
 def table(results: list[dict[str, Any]]) -> str:
-    """Markdown: one line per behaviour and metric. ``results``: per behaviour ``behaviour``,
-    ``seeds`` (ids), ``mix``/``idle`` (:func:`aggregate` rows) and ``change`` (per metric: ``change``,
-    the mean over seeds, and ``ci``, the paired intervals averaged bound by bound, or None)."""
-    head = ("| Trained and scored with | Seeds | Rows / layouts | Metric | default mix | everyone idle "
+    """Markdown: one line per behaviour and metric, then the 3D distance on the frames whose mix
+    person is not idle. ``results``: per behaviour ``behaviour``, ``seeds`` (ids) and ``all`` /
+    ``changed`` (:func:`over_seeds`, on every frame / on those frames)."""
+    head = ("| Trained and scored with | Seeds | Frames | Rows / layouts | Metric | default mix | everyone idle "
             "| idle vs mix [paired 95 %] |")
-    lines = [head, "|---|---|---|---|---|---|---|"]
+    lines = [head, "|---|---|---|---|---|---|---|---|"]
     for r in results:
         name = {"balanced": "the balanced default", "v3": "format 3's behaviour (`v3`)"}.get(r["behaviour"],
                                                                                               r["behaviour"])
-        n = f"{r['mix'].get('n_rows')} / {r['mix'].get('n_layouts')}"
-        for k in KEYS:
-            if k not in r["mix"]:
+        seeds = ",".join(str(s) for s in r["seeds"])
+        for part, frames, keys in (("all", "all", KEYS), ("changed", "not idle in the mix", ("dist_3d",))):
+            p = r.get(part)
+            if not p:
                 continue
-            c = r["change"][k]
-            text = _pct(c["change"]) + (f" [{_pct(c['ci'][0])}, {_pct(c['ci'][1])}]" if c.get("ci") else "")
-            if k == "dist_3d":
-                text = f"**{text}**"
-            seeds = ",".join(str(s) for s in r["seeds"])
-            lines.append(f"| {name} | {seeds} | {n} | {LABELS[k][0]} | {r['mix'][f'{k}_cell']} | "
-                         f"{r['idle'][f'{k}_cell']} | {text} |")
-    goal = [f"{r['behaviour']}: {_pct(r['change']['dist_3d']['change'])} "
-            f"({'met' if r['change']['dist_3d']['change'] <= GOAL else 'NOT met'})" for r in results]
+            n = f"{p['mix'].get('n_rows')} / {p['mix'].get('n_layouts')}"
+            for k in keys:
+                if k not in p["mix"]:
+                    continue
+                c = p["change"][k]
+                text = _pct(c["change"]) + (f" [{_pct(c['ci'][0])}, {_pct(c['ci'][1])}]" if c.get("ci") else "")
+                if k == "dist_3d" and part == "all":
+                    text = f"**{text}**"
+                lines.append(f"| {name} | {seeds} | {frames} | {n} | {LABELS[k][0]} | {p['mix'][f'{k}_cell']} | "
+                             f"{p['idle'][f'{k}_cell']} | {text} |")
+    goal = [f"{r['behaviour']}: {_pct(r['all']['change']['dist_3d']['change'])} "
+            f"({'met' if r['all']['change']['dist_3d']['change'] <= GOAL else 'NOT met'})" for r in results]
     return ("\n".join(lines) + "\n\nEach cell: the mean (± the sd across seeds with several seeds) and in brackets "
             "its 95 % interval of a cluster bootstrap over the layouts (1000 resamples, seed 0; averaged over "
             "the seeds bound by bound). The change: mean(idle) / mean(mix) - 1 (averaged over the seeds), in "
-            "brackets its paired interval (both sets' means over the same layout resamples). Goal: at most "
-            f"{_pct(GOAL)} in 3D distance; {'; '.join(goal)}.")
+            "brackets its paired interval (both sets' means over the same layout resamples). Frames: all, or "
+            "only those whose person is not idle in the mix (where the idle set changes the activity). Goal: at most "
+            f"{_pct(GOAL)} in 3D distance on all frames; {'; '.join(goal)}.")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -233,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
         checks[beh] = check
         if not (check["frames_mix"] == check["frames_idle"] == check["frames_in_both"] == check["same_layout"]):
             sys.exit(f"idle_test.py: the {beh} evaluation sets do not hold the same layouts: {check}")
-        print(f"{beh}: the mix and idle sets: {json.dumps(check)}", flush=True)
+        print(f"{beh}: the mix and idle sets: "
+              f"{json.dumps({k: v for k, v in check.items() if k != 'changed_frames'})}", flush=True)
         train = str(sets["train"][0])
         common = ["--root", train, "--preset", "cpu", "--threads", str(a.threads), "--num-workers", "1",
                   "--variant", "posedepth"]
@@ -242,30 +274,26 @@ def main(argv: list[str] | None = None) -> int:
             gaze = r.train(f"gaze_{beh}_seed{s}", [*common, "--stage", "gaze", "--seed", str(s)])
             ckpt = r.train(f"full_{beh}_seed{s}", [*common, "--stage", "full", "--seed", str(s),
                                                    "--init-from", str(gaze)])
-            scored = {}
+            rows = {}
             for which in ("mix", "idle"):
                 csvs = {}
                 for split in SPLITS:
                     ann = sets[which][0] / f"{split}_annotation.txt"
-                    if not ann.exists() or not ann.stat().st_size:
-                        continue  # an empty split
+                    if not ann.exists() or len(ann.read_text().splitlines()) < 2:
+                        continue  # an empty split (its header only)
                     name = f"eval_{beh}_seed{s}_{which}_{split}"
                     csvs[split] = out / f"{name}.csv"
                     r.evaluate(name, str(sets[which][0]), str(ckpt), split,
                                ["--threads", str(a.threads), "--per-sample", str(csvs[split]), "--overwrite"])
-                rows = read_rows(csvs)
-                scored[which] = (rows, summarize([{k: v for k, v in x.items() if k != "key"} for x in rows],
-                                                 intervals=True))
-            change = {k: paired_change(scored["mix"][0], scored["idle"][0], k) for k in KEYS}
-            per_seed.append({"seed": s, "mix": scored["mix"][1], "idle": scored["idle"][1], "change": change})
-        results.append({
-            "behaviour": beh, "seeds": a.seed_list,
-            "mix": aggregate([x["mix"] for x in per_seed], KEYS), "idle": aggregate([x["idle"] for x in per_seed], KEYS),
-            "change": {k: {"change": float(np.mean([x["change"][k]["change"] for x in per_seed])),
-                           "ci": (None if any(x["change"][k]["ci"] is None for x in per_seed) else
-                                  [float(np.mean([x["change"][k]["ci"][j] for x in per_seed])) for j in (0, 1)])}
-                       for k in KEYS},
-            "per_seed": per_seed})
+                rows[which] = read_rows(csvs)
+            changed = {tuple(k) for k in check["changed_frames"]}
+            sub = [[x for x in rows[w] if x["key"][:3] in changed] for w in ("mix", "idle")]
+            per_seed.append({"seed": s, "all": score(rows["mix"], rows["idle"]),
+                             "changed": score(*sub) if sub[0] and sub[1] else None})
+        results.append({"behaviour": beh, "seeds": a.seed_list, "all": over_seeds([x["all"] for x in per_seed]),
+                        "changed": (None if any(x["changed"] is None for x in per_seed) else
+                                    over_seeds([x["changed"] for x in per_seed])),
+                        "per_seed": per_seed})
     md = table(results)
     print(md)
     (out / "idle_test.md").write_text(md + "\n")

@@ -43,10 +43,11 @@ def test_data_sets_differ_only_by_the_activity():
     assert s["mix"][0] != s["idle"][0]
 
 
-def _frame(root: Path, scene: int, frame: int, activity: str, camera_height: float = 1.5) -> None:
+def _frame(root: Path, scene: int, frame: int, activity: str, camera_height: float = 1.5,
+           target: tuple = (1.0, 2.0, 3.0)) -> None:
     d = {"split": "train", "scene_id": scene, "frame_id": frame, "scene_family": "office", "intrinsics": [1, 1, 0, 0],
-         "factors": {"camera_height": camera_height, "n_persons": 1, "person_ids": [3], "items": []},
-         "persons": [{"person_id": 3, "activity": activity, "target_object": "desk_0", "target_xyz": [1.0, 2.0, 3.0],
+         "factors": {"camera_height": camera_height, "n_persons": 1, "items": []},
+         "persons": [{"person_id": 3, "activity": activity, "target_object": "desk_0", "target_xyz": list(target),
                       "factors": {"body": {"height": 1.7}, "position": [0.5, 0.5]}}]}
     p = root / "extras" / "train" / f"scene{scene}" / f"{frame:04d}.json"
     p.parent.mkdir(parents=True, exist_ok=True)
@@ -60,9 +61,13 @@ def test_layout_check_counts_what_agrees(tmp_path):
     _frame(idle, 0, 0, "idle")
     _frame(mix, 0, 1, "idle")
     _frame(idle, 0, 1, "idle", camera_height=1.6)  # another camera: not the same layout
+    _frame(mix, 1, 0, "typing")
+    _frame(idle, 1, 0, "idle", target=(1.0, 2.0, 2.5))  # another target
     c = it.layout_check(mix, idle)
-    assert c["frames_in_both"] == 2 and c["same_layout"] == 1 and c["same_persons_and_targets"] == 2
-    assert c["activity_differs"] == 1 and c["idle_set_all_idle"] and c["mix_activities"] == {"idle": 1, "reading": 1}
+    assert c["frames_in_both"] == 3 and c["same_layout"] == 2 and c["same_persons_and_targets"] == 2
+    assert c["changed_frames"] == [["train", 0, 0], ["train", 1, 0]]
+    assert c["activity_differs"] == 2 and c["same_persons_activity_differs"] == 1 and c["idle_set_all_idle"]
+    assert c["mix_activities"] == {"idle": 1, "reading": 1, "typing": 1}
 
 
 def _rows(values: list[float], layouts: list[int]) -> list[dict]:
@@ -93,14 +98,32 @@ def test_table_gives_the_change_and_the_goal():
         return {"dist_3d": d3, "dist_3d_ci": [d3 - 0.1, d3 + 0.1], "angle_deg": 30.0, "angle_deg_ci": None,
                 "n_rows": 400, "n_layouts": 20}
 
-    res = [{"behaviour": b, "seeds": [0], "mix": aggregate([run(1.0)], it.KEYS), "idle": aggregate([run(d)], it.KEYS),
-            "change": {"dist_3d": {"change": d - 1.0, "ci": [d - 1.05, d - 0.95]},
-                       "angle_deg": {"change": 0.0, "ci": None}}}
-           for b, d in (("balanced", 1.05), ("v3", 1.38))]
+    def part(d):
+        return {"mix": aggregate([run(1.0)], it.KEYS), "idle": aggregate([run(d)], it.KEYS),
+                "change": {"dist_3d": {"change": d - 1.0, "ci": [d - 1.05, d - 0.95]},
+                           "angle_deg": {"change": 0.0, "ci": None}}}
+
+    res = [{"behaviour": b, "seeds": [0], "all": part(d), "changed": part(1.0)} for b, d in (("balanced", 1.05), ("v3", 1.38))]
     md = it.table(res)
     lines = md.splitlines()
     assert "idle vs mix [paired 95 %]" in lines[0] and "Rows / layouts" in lines[0]
-    assert lines[2] == ("| the balanced default | 0 | 400 / 20 | 3D distance (m) | 1.000 [0.900, 1.100] | "
+    assert lines[2] == ("| the balanced default | 0 | all | 400 / 20 | 3D distance (m) | 1.000 [0.900, 1.100] | "
                         "1.050 [0.950, 1.150] | **+5.0 % [+0.0 %, +10.0 %]** |")
-    assert lines[3] == "| the balanced default | 0 | 400 / 20 | angle (deg) | 30.0 | 30.0 | +0.0 % |"
+    assert lines[3] == "| the balanced default | 0 | all | 400 / 20 | angle (deg) | 30.0 | 30.0 | +0.0 % |"
+    assert lines[4] == ("| the balanced default | 0 | not idle in the mix | 400 / 20 | 3D distance (m) | "
+                        "1.000 [0.900, 1.100] | 1.000 [0.900, 1.100] | +0.0 % [-5.0 %, +5.0 %] |")
+    assert lines[5].startswith("| format 3's behaviour (`v3`) | 0 | all |")
     assert "balanced: +5.0 % (met); v3: +38.0 % (NOT met)" in md
+
+
+def test_over_seeds_averages_the_change_and_its_interval():
+    it = _it()
+    runs = [{"mix": {"dist_3d": 1.0, "dist_3d_ci": [0.9, 1.1], "n_rows": 10, "n_layouts": 2},
+             "idle": {"dist_3d": d, "dist_3d_ci": [d - 0.1, d + 0.1], "n_rows": 10, "n_layouts": 2},
+             "change": {k: {"change": d - 1.0, "ci": ci} for k in it.KEYS}}
+            for d, ci in ((1.1, [0.0, 0.2]), (1.3, [0.2, 0.4]))]
+    o = it.over_seeds(runs)
+    assert o["change"]["dist_3d"]["change"] == pytest.approx(0.2) and o["change"]["dist_3d"]["ci"] == pytest.approx([0.1, 0.3])
+    assert o["idle"]["dist_3d"] == pytest.approx(1.2) and o["idle"]["seeds"] == 2
+    runs[1]["change"]["dist_3d"]["ci"] = None
+    assert it.over_seeds(runs)["change"]["dist_3d"]["ci"] is None
