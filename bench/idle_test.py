@@ -207,7 +207,7 @@ def over_seeds(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "change": {k: {"change": float(np.mean([x["change"][k]["change"] for x in runs])),
                            "ci": (None if any(x["change"][k]["ci"] is None for x in runs) else
                                   [float(np.mean([x["change"][k]["ci"][j] for x in runs])) for j in (0, 1)])}
-                       for k in KEYS}}
+                       for k in KEYS if all(k in x["change"] for x in runs)}}
 
 
 def _pct(x: float) -> str:
