@@ -20,7 +20,10 @@ resample. Printed in Markdown and written to OUT/idle_test.md, with every figure
 check and every command with its wall/CPU time, to OUT/idle_test.json.
 
 Rerunning resumes: generation continues or skips, training resumes or skips a finished run,
-a set scored after its checkpoint was written is read back.
+a set scored after its checkpoint was written is read back. ``--gaze-epochs`` / ``--full-epochs``
+shorten the recipe's two stages (the preset's 10 and 5 by default: about 25-30 CPU minutes per
+model on 2000 frames, several times that on a loaded machine); give a shortened run its own
+``--out`` and share the generated sets with ``--data``.
 """
 
 from __future__ import annotations
@@ -71,6 +74,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--eval-seed", type=int, default=11, help="generator seed of the evaluation sets (default 11)")
     ap.add_argument("--workers", type=int, default=2, help="generator worker processes (default 2)")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    ap.add_argument("--gaze-epochs", type=int, default=0, help="epochs of the gaze stage (0 = the preset's, 10)")
+    ap.add_argument("--full-epochs", type=int, default=0, help="epochs of the full stage (0 = the preset's, 5)")
+    ap.add_argument("--data", default="", help="folder of the generated sets (default OUT/data; several --out can share it)")
     a = ap.parse_args(argv)
     try:
         a.seed_list = list(dict.fromkeys(int(x) for x in a.seeds.split(",") if x.strip()))
@@ -86,7 +92,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     a.behaviour_list = list(dict.fromkeys(names))
     # 2 layouts (25 frames each) at least: the training needs a valid split, the intervals two layouts.
     for flag, v, lo in (("--frames", a.frames, 100), ("--eval-frames", a.eval_frames, 50),
-                        ("--eval-seed", a.eval_seed, 0), ("--workers", a.workers, 1), ("--threads", a.threads, 0)):
+                        ("--eval-seed", a.eval_seed, 0), ("--workers", a.workers, 1), ("--threads", a.threads, 0),
+                        ("--gaze-epochs", a.gaze_epochs, 0), ("--full-epochs", a.full_epochs, 0)):
         if v < lo:
             ap.error(f"{flag} must be >= {lo}, got {v}")
     return a
@@ -253,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     out = Path(a.out)
     r = Runner(out)
-    data = out / "data"
+    data = Path(a.data) if a.data else out / "data"
     results, checks = [], {}
     for beh in a.behaviour_list:
         sets = data_sets(beh, a.frames, a.eval_frames, a.eval_seed, data)
@@ -271,9 +278,10 @@ def main(argv: list[str] | None = None) -> int:
                   "--variant", "posedepth"]
         per_seed = []
         for s in a.seed_list:
-            gaze = r.train(f"gaze_{beh}_seed{s}", [*common, "--stage", "gaze", "--seed", str(s)])
-            ckpt = r.train(f"full_{beh}_seed{s}", [*common, "--stage", "full", "--seed", str(s),
-                                                   "--init-from", str(gaze)])
+            gaze = r.train(f"gaze_{beh}_seed{s}", [*common, "--stage", "gaze", "--seed", str(s),
+                                                   *(["--epochs", str(a.gaze_epochs)] if a.gaze_epochs else [])])
+            ckpt = r.train(f"full_{beh}_seed{s}", [*common, "--stage", "full", "--seed", str(s), "--init-from",
+                                                   str(gaze), *(["--epochs", str(a.full_epochs)] if a.full_epochs else [])])
             rows = {}
             for which in ("mix", "idle"):
                 csvs = {}
