@@ -21,9 +21,9 @@ check and every command with its wall/CPU time, to OUT/idle_test.json.
 
 Rerunning resumes: generation continues or skips, training resumes or skips a finished run,
 a set scored after its checkpoint was written is read back. ``--gaze-epochs`` / ``--full-epochs``
-shorten the recipe's two stages (the preset's 10 and 5 by default: about 25-30 CPU minutes per
-model on 2000 frames, several times that on a loaded machine); give a shortened run its own
-``--out`` and share the generated sets with ``--data``.
+shorten the recipe's two stages (the preset's 10 and 5 by default; on a 2-core machine shared
+with other jobs the gaze stage trained 2.1 rows/s, 13 minutes per epoch of the 1650 training
+rows); give a shortened run its own ``--out`` and share the generated sets with ``--data``.
 """
 
 from __future__ import annotations
