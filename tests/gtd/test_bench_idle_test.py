@@ -23,10 +23,12 @@ def test_idle_test_checks_its_arguments(capsys):
     a = it.parse_args(["--out", "x", "--behaviours", "v3,balanced,v3", "--seeds", "1,0,1"])
     assert a.behaviour_list == ["v3", "balanced"] and a.seed_list == [1, 0]
     assert a.frames == 2000 and a.eval_frames == 500 and a.threads == 0
+    assert a.gaze_epochs == a.full_epochs == 0 and a.data == ""  # the preset's schedule, OUT/data
     for bad, msg in ((["--behaviours", "v4"], "unknown behaviour v4"), (["--behaviours", ","], "(none given)"),
                      (["--seeds", "a"], "--seeds"), (["--seeds", ","], "at least one seed"),
                      (["--frames", "10"], "--frames must be >= 100"), (["--eval-frames", "0"], "--eval-frames"),
-                     (["--threads", "-1"], "--threads must be >= 0")):
+                     (["--threads", "-1"], "--threads must be >= 0"),
+                     (["--gaze-epochs", "-1"], "--gaze-epochs must be >= 0")):
         with pytest.raises(SystemExit) as e:
             it.parse_args(["--out", "x", *bad])
         err = capsys.readouterr().err
