@@ -29,7 +29,6 @@ rows); give a shortened run its own ``--out`` and share the generated sets with 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from pathlib import Path
@@ -40,6 +39,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _runs import Runner, aggregate, write_json
+from _runs import read_rows as _read_rows
 
 from gtd.evaluate import summarize
 from gtd.metrics import CI_LEVEL, CI_RESAMPLES, CI_SEED, cluster_bootstrap_means
@@ -162,17 +162,16 @@ def _count(xs) -> dict[str, int]:
 
 
 def read_rows(paths: dict[str, Path]) -> list[dict[str, Any]]:
-    """The per-sample rows of ``gtd evaluate --per-sample`` of each split, pooled; ``scene_id``
-    becomes ``split/scene`` (layouts are numbered per split) and ``key`` names the person."""
+    """The per-sample rows of ``gtd evaluate --per-sample`` of each split (:func:`_runs.read_rows`),
+    pooled; ``scene_id`` becomes ``split/scene`` (layouts are numbered per split) and ``key`` names
+    the person."""
     rows = []
     for split, path in paths.items():
-        with open(path, newline="") as f:
-            for r in csv.DictReader(f):
-                row = {k: float(r[k]) for k in ("dist_3d", "angle_deg", "auc", "dist_2d", "gaze_angle_deg")
-                       if r.get(k) not in (None, "")}
-                row["scene_id"] = f"{split}/{r['scene_id']}"
-                row["key"] = (split, int(r["scene_id"]), int(r["frame_id"]), int(r["person_index"]))
-                rows.append(row)
+        for r in _read_rows(path):
+            row = {k: r[k] for k in ("dist_3d", "angle_deg", "auc", "dist_2d", "gaze_angle_deg") if k in r}
+            row["scene_id"] = f"{split}/{r['scene_id']}"
+            row["key"] = (split, r["scene_id"], r["frame_id"], r["person_index"])
+            rows.append(row)
     return rows
 
 
