@@ -9,12 +9,12 @@
    per scene layout (many layouts, so the layout bootstrap has something to resample), and the
    key points of a real estimator (``gtd pose --estimator blazepose``). The study trains on it
    only in its fine-tune rows (its train split, ``--finetune-rows`` rows).
-2. **One source per factor**, each generated with ONE switch changed from the format 4 defaults
+2. **One source per factor**, each generated with ONE switch changed from the generator's defaults
    (``--scene office``, ``--frames`` frames, seed ``--source-seed``; every source has the same
    frames, people and targets, only the switch differs):
 
    ========== ===========================================================================
-   baseline    the format 4 defaults (skinned bodies, balanced behaviour, measured key-point
+   baseline    the defaults (skinned bodies, balanced behaviour, measured key-point
                confidence model, Kinect depth noise, 640x360)
    capsule     ``--bodies capsule`` (format 3's rigid bodies)
    v3          ``--behaviour v3`` (format 3's behaviour)
@@ -76,7 +76,7 @@ TARGET_ACTIVITY = "idle=0.8,pointing=0.05,touching=0.05,reaching=0.05,holding=0.
 SOURCE_SCENE = "office"
 # factor -> (the generator's one switch, whether BlazePose replaces the key points)
 FACTORS: dict[str, tuple[list[str], str]] = {
-    "baseline": ([], "format 4 defaults"),
+    "baseline": ([], "the defaults"),
     "capsule": (["--bodies", "capsule"], "--bodies capsule"),
     "v3": (["--behaviour", "v3"], "--behaviour v3"),
     "oracle": (["--keypoints-model", "oracle"], "--keypoints-model oracle"),

@@ -3,7 +3,7 @@
     python bench/idle_test.py --out runs/idle_test [--behaviours balanced,v3] [--seeds 0] [--threads 2]
 
 For each behaviour (``balanced``, the default; ``v3``, format 3's), it generates the training
-set (``generate.py --n FRAMES``, format 4's defaults apart from ``--behaviour``) and two office
+set (``generate.py --n FRAMES``, the defaults apart from ``--behaviour``) and two office
 evaluation sets of the same spec, seed and layouts (``--scene office --seed EVAL_SEED``): the
 spec's activity mix and everyone idle (``--activity idle=1``), and checks that the two sets
 hold the same layouts, cameras, persons and targets frame by frame (only the activity and the

@@ -66,7 +66,7 @@ def test_factor_study_table_gives_differences_to_the_baseline():
     md = fs.table(rows, [0])
     lines = md.splitlines()
     assert "Δ 3D / gaze angle / AUC" in lines[0] and "Rows / layouts" in lines[0]
-    assert lines[2].startswith("| baseline | format 4 defaults | zero-shot | (ref.) / (ref.) / (ref.) | 40 / 5 | "
+    assert lines[2].startswith("| baseline | the defaults | zero-shot | (ref.) / (ref.) / (ref.) | 40 / 5 | "
                                "1.000 [0.900, 1.100]")
     assert "| capsule | --bodies capsule | zero-shot | +0.250 / +0.0 / +0.000 | 40 / 5 | 1.250 [1.150, 1.350]" in md
     assert "| capsule | --bodies capsule | fine-tuned | +0.250 / +0.0 / +0.000 | 40 / 5 | 0.750 [0.650, 0.850]" in md
