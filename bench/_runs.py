@@ -176,3 +176,58 @@ def markdown_table(rows: list[dict[str, Any]], first: list[tuple[str, str]]) -> 
         cells += [metric_cell(r, k) for k in METRIC_KEYS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def paired_to(runs: dict[str, list[list[dict[str, Any]]]], ref: str, keys: tuple[str, ...] = METRIC_KEYS,
+              n_boot: int = 1000, seed: int = 0, tile_single: bool = False,
+              ref_name: str = "") -> dict[str, dict[str, dict[str, Any]]]:
+    """Each entry's paired difference to ``runs[ref]`` on the same test rows, per metric.
+
+    ``runs``: name -> one list of per-row metric dicts per seed (``gtd evaluate --per-sample`` rows:
+    ``index``, ``scene_id`` and the metrics), the seeds in the same order for every name (seed ``s``
+    of an entry is paired with seed ``s`` of ``ref``). With ``tile_single`` a deterministic entry
+    (one run) is paired with every seed of the other side; otherwise the seed counts must agree.
+    Rows are matched by ``index``; every run must hold the same rows of the same layouts (ValueError
+    otherwise; ``ref_name`` names the reference there, "the REF's" by default). Returns name -> metric -> :func:`gtd.metrics.paired_cluster_bootstrap` of the
+    entry minus ``ref`` (``ref`` itself, and the metrics that some row lacks, left out)."""
+    from gtd.metrics import paired_cluster_bootstrap
+
+    if ref not in runs or not runs[ref]:
+        raise ValueError(f"pairing needs the runs of {ref!r}")
+
+    def ordered(rows: list[dict[str, Any]], what: str) -> list[dict[str, Any]]:
+        by = {int(r["index"]): r for r in rows}
+        if len(by) != len(rows):
+            raise ValueError(f"{what}: a test row is scored twice")
+        return [by[i] for i in sorted(by)]
+
+    whose = ref_name or f"the {ref}'s"
+    first = ordered(runs[ref][0], f"{ref} (seed #1)")
+    index = [int(r["index"]) for r in first]
+    groups = [r["scene_id"] for r in first]
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for name, seeds in runs.items():
+        if name == ref:
+            continue
+        base = runs[ref]
+        if tile_single and len(seeds) == 1 and len(base) > 1:
+            seeds = seeds * len(base)
+        elif tile_single and len(base) == 1 and len(seeds) > 1:
+            base = base * len(seeds)
+        if len(seeds) != len(base):
+            raise ValueError(f"{name}: {len(seeds)} seeds, {ref} {len(base)}")
+        pairs = []
+        for k, (mine, theirs) in enumerate(zip(seeds, base, strict=True)):
+            mine, theirs = ordered(mine, f"{name} (seed #{k + 1})"), ordered(theirs, f"{ref} (seed #{k + 1})")
+            for rows in (mine, theirs):
+                if [int(r["index"]) for r in rows] != index or [r["scene_id"] for r in rows] != groups:
+                    raise ValueError(f"{name} (seed #{k + 1}): not {whose} test rows; pairing needs the same rows")
+            pairs.append((mine, theirs))
+        out[name] = {}
+        for key in keys:
+            if not all(key in r for mine, theirs in pairs for r in (*mine, *theirs)):
+                continue
+            a = np.array([[float(r[key]) for r in mine] for mine, _ in pairs])
+            b = np.array([[float(r[key]) for r in theirs] for _, theirs in pairs])
+            out[name][key] = paired_cluster_bootstrap(a, b, np.array(groups), n_boot=n_boot, seed=seed)
+    return out

@@ -63,12 +63,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _runs import GTD, Runner, aggregate, cell, markdown_table, read_rows, write_json
-
-from gtd.metrics import paired_cluster_bootstrap
+from _runs import GTD, Runner, aggregate, cell, markdown_table, paired_to, read_rows, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_SCENE = ROOT / "bench" / "scenes" / "living_room_high_camera.yaml"
@@ -143,48 +139,13 @@ def diff_cells(row: dict[str, Any], base: dict[str, Any] | None) -> dict[str, st
 def paired_to_baseline(runs: dict[str, list[list[dict[str, Any]]]],
                        keys: tuple[str, ...] = tuple(k for k, _ in PAIRED_KEYS),
                        n_boot: int = 1000, seed: int = 0) -> dict[str, dict[str, dict[str, Any]]]:
-    """Each factor's paired difference to the baseline on the same test rows, per metric.
-
-    ``runs``: factor -> one list of per-row metric dicts per seed (``gtd evaluate --per-sample``
-    rows: ``index``, ``scene_id`` and the metrics), the seeds in the same order for every factor
-    (seed ``s`` of a factor is paired with seed ``s`` of the baseline). Rows are matched by
-    ``index``; every run must hold the same rows of the same layouts (ValueError otherwise).
-    Returns factor -> metric -> :func:`gtd.metrics.paired_cluster_bootstrap` (the baseline and the
-    metrics that some row lacks are left out)."""
+    """Each factor's paired difference to the baseline on the same test rows, per metric
+    (:func:`_runs.paired_to` with ``"baseline"`` as the reference: seed ``s`` of a factor is paired
+    with seed ``s`` of the baseline, rows matched by ``index``; ValueError when a factor's rows or
+    seed count differ from the baseline's)."""
     if "baseline" not in runs:
         raise ValueError("paired_to_baseline needs the baseline's runs")
-    base = runs["baseline"]
-
-    def ordered(rows: list[dict[str, Any]], what: str) -> list[dict[str, Any]]:
-        by = {int(r["index"]): r for r in rows}
-        if len(by) != len(rows):
-            raise ValueError(f"{what}: a test row is scored twice")
-        return [by[i] for i in sorted(by)]
-
-    ref = ordered(base[0], "baseline (seed #1)")
-    index = [int(r["index"]) for r in ref]
-    groups = [r["scene_id"] for r in ref]
-    out: dict[str, dict[str, dict[str, Any]]] = {}
-    for f, seeds in runs.items():
-        if f == "baseline":
-            continue
-        if len(seeds) != len(base):
-            raise ValueError(f"{f}: {len(seeds)} seeds, the baseline {len(base)}")
-        pairs = []
-        for k, (mine, theirs) in enumerate(zip(seeds, base)):
-            mine, theirs = ordered(mine, f"{f} (seed #{k + 1})"), ordered(theirs, f"baseline (seed #{k + 1})")
-            for rows in (mine, theirs):
-                if [int(r["index"]) for r in rows] != index or [r["scene_id"] for r in rows] != groups:
-                    raise ValueError(f"{f} (seed #{k + 1}): not the baseline's test rows; pairing needs the same rows")
-            pairs.append((mine, theirs))
-        out[f] = {}
-        for key in keys:
-            if not all(key in r for mine, theirs in pairs for r in (*mine, *theirs)):
-                continue
-            a = np.array([[float(r[key]) for r in mine] for mine, _ in pairs])
-            b = np.array([[float(r[key]) for r in theirs] for _, theirs in pairs])
-            out[f][key] = paired_cluster_bootstrap(a, b, np.array(groups), n_boot=n_boot, seed=seed)
-    return out
+    return paired_to(runs, "baseline", keys, n_boot=n_boot, seed=seed)
 
 
 def paired_cells(p: dict[str, Any] | None, fmt: str) -> tuple[str, str]:

@@ -41,7 +41,18 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _runs import LEGEND, Runner, aggregate, markdown_table, write_json
+from _runs import (
+    HEADERS,
+    LEGEND,
+    METRIC_FMT,
+    METRIC_KEYS,
+    Runner,
+    aggregate,
+    markdown_table,
+    paired_to,
+    read_rows,
+    write_json,
+)
 
 # (id for --rows, label, modalities, privacy, how): how is a reference predictor name, or a dict with the
 # gaze stage to start from (None = end to end) and the full stage's extra options.
@@ -72,6 +83,40 @@ GAZE_RUNS = {"upper": ["--variant", "posedepth"], "full": ["--variant", "posedep
              "headcrop": ["--variant", "headcrop", "--no-blur"]}
 
 
+PAIRED_REF = "ours"
+PAIRED_LEGEND = (
+    "Paired differences to ours, multi-stage (the row minus ours; lower is better but for the AUC): both "
+    "are scored on the same test rows, so a bootstrap resample draws the test layouts once and takes both "
+    "means on it (gtd.metrics.paired_cluster_bootstrap, 1000 resamples: the layout draws of evaluate's "
+    "intervals); with several seeds each resample also draws the seeds with replacement, and a "
+    "reference (one deterministic run) is paired with every seed of ours. * marks an interval that "
+    "excludes 0: the two differ beyond the layouts' and the seeds' spread.")
+
+
+def paired_table(results: list[dict]) -> str:
+    """The rows' paired differences to ours (``row["paired_to_ours"]``: metric -> a
+    :func:`gtd.metrics.paired_cluster_bootstrap`) as a Markdown table with its legend."""
+    head = ["Method", *(f"Δ {h} [paired 95 %]" for h in HEADERS)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for x in results:
+        p = x.get("paired_to_ours")
+        if not p:
+            continue
+        cells = [x["method"]]
+        for k in METRIC_KEYS:
+            d = p.get(k)
+            if d is None:
+                cells.append("-")
+                continue
+            f = "+" + METRIC_FMT[k]
+            c = format(d["diff"], f)
+            if d["ci"] is not None:
+                c += f" [{format(d['ci'][0], f)}, {format(d['ci'][1], f)}]" + ("*" if d["excludes_0"] else "")
+            cells.append(c)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\n" + PAIRED_LEGEND
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--root", required=True, help="synthgaze dataset (GFIE layout)")
@@ -96,7 +141,7 @@ def main() -> int:
     common = ["--root", a.root, "--preset", a.preset, "--threads", str(a.threads), "--num-workers",
               str(a.num_workers), *a.extra.split()]
 
-    results, ckpts = [], {}
+    results, ckpts, per_row = [], {}, {}
     for row_id, label, modalities, private, how in ROWS:
         needed = row_id in wanted or any(  # a cone row needs its pipeline's runs
             isinstance(h, dict) and h.get("cone_of") == row_id for rid, *_, h in ROWS if rid in wanted)
@@ -104,11 +149,14 @@ def main() -> int:
             continue
         runs = []
         if isinstance(how, str):
-            runs.append(r.evaluate(f"eval_{row_id}", a.root, how, a.split, ["--threads", str(a.threads)]))
+            runs.append(r.evaluate(f"eval_{row_id}", a.root, how, a.split, ["--threads", str(a.threads)],
+                                   per_sample=True))
+            names = [f"eval_{row_id}"]
         elif "cone_of" in how:
             for s in seeds:
                 ckpt = ckpts[(how["cone_of"], s)]
-                runs.append(r.evaluate(f"eval_{row_id}_seed{s}", a.root, f"cone:{ckpt}", a.split))
+                runs.append(r.evaluate(f"eval_{row_id}_seed{s}", a.root, f"cone:{ckpt}", a.split, per_sample=True))
+            names = [f"eval_{row_id}_seed{s}" for s in seeds]
         else:
             for s in seeds:
                 extra = ["--stage", "full", "--seed", str(s), *how["full"]]
@@ -118,7 +166,9 @@ def main() -> int:
                     extra += ["--init-from", str(gaze)]
                 ckpt = r.train(f"full_{row_id}_seed{s}", [*common, *extra])
                 ckpts[(row_id, s)] = ckpt
-                runs.append(r.evaluate(f"eval_{row_id}_seed{s}", a.root, str(ckpt), a.split))
+                runs.append(r.evaluate(f"eval_{row_id}_seed{s}", a.root, str(ckpt), a.split, per_sample=True))
+            names = [f"eval_{row_id}_seed{s}" for s in seeds]
+        per_row[row_id] = [read_rows(Path(a.runs) / f"{n}.csv") for n in names]
         if row_id not in wanted:
             continue
         row = {"row": row_id, "method": label, "modalities": modalities, "privacy": private,
@@ -132,6 +182,13 @@ def main() -> int:
                 for s, run in zip(x["seed_ids"], x["runs"], strict=True)]
     table = (markdown_table(results, first) + "\n\n" + LEGEND + "\n\nPer seed (the interval is that seed's):\n\n"
              + markdown_table(per_seed, [("method", "Method"), ("seed", "Seed")]))
+    if PAIRED_REF in per_row and len(results) > 1:
+        paired = paired_to({x["row"]: per_row[x["row"]] for x in results} | {PAIRED_REF: per_row[PAIRED_REF]},
+                           PAIRED_REF, tile_single=True, ref_name="ours (multi-stage)'s")
+        for x in results:
+            if x["row"] in paired:
+                x["paired_to_ours"] = paired[x["row"]]
+        table += "\n\n" + paired_table(results)
     print(table)
     runs_dir = Path(a.runs)
     write_json(runs_dir / "results.json", {"root": a.root, "split": a.split, "args": vars(a), "results": results,

@@ -175,3 +175,42 @@ def test_factor_study_excludes_cell_counts_the_seeds_that_agree():
     assert fs.excludes_cell("dist_3d", {"diff": -0.1, "per_seed": seeds}) == "3D better (1/3)"
     assert fs.excludes_cell("auc", {"diff": -0.1, "per_seed": seeds}) == "AUC worse (1/3)"
     assert fs.excludes_cell("gaze_angle_deg", {"diff": 0.2, "per_seed": seeds}) == "gaze angle worse (1/3)"
+
+
+def test_paired_to_pairs_a_deterministic_reference_with_every_seed():
+    from _runs import paired_to
+
+    v = [float(x) for x in np.random.default_rng(1).normal(size=12) + np.repeat([0.0, 3.0, 6.0, 9.0], 3)]
+    runs = {"ours": [_rows(v), _rows(v, 0.2)], "center": [_rows(v, 0.5, order=list(range(12))[::-1])]}
+    p = paired_to(runs, "ours", keys=("dist_3d", "auc"), n_boot=200, tile_single=True)
+    d = p["center"]["dist_3d"]  # +0.5 against seed 0, +0.3 against seed 1
+    assert set(p) == {"center"} and set(p["center"]) == {"dist_3d", "auc"}
+    assert d["diff"] == pytest.approx(0.4) and [s["diff"] for s in d["per_seed"]] == pytest.approx([0.5, 0.3])
+    assert d["n_seeds"] == 2 and d["n_rows"] == 12 and d["n_layouts"] == 4 and d["excludes_0"]
+    assert 0.3 - 1e-9 <= d["ci"][0] <= d["ci"][1] <= 0.5 + 1e-9
+    with pytest.raises(ValueError, match="1 seeds, ours 2"):
+        paired_to(runs, "ours", n_boot=10)  # without tile_single the seed counts must agree
+    with pytest.raises(ValueError, match="not ours \\(multi-stage\\)'s test rows"):
+        paired_to({"ours": [_rows(v)], "center": [_rows(v)[1:]]}, "ours", n_boot=10, ref_name="ours (multi-stage)'s")
+    with pytest.raises(ValueError, match="pairing needs the runs of 'ours'"):
+        paired_to({"center": [_rows(v)]}, "ours")
+
+
+def test_results_table_shows_every_row_paired_to_ours():
+    import importlib
+
+    from _runs import paired_to
+
+    rt = importlib.import_module("results_table")
+    v = [float(x) for x in np.repeat([0.0, 3.0, 6.0, 9.0], 3)]
+    rows = {"ours": [_rows(v), _rows(v)], "kp-mlp": [_rows(v, 0.25)], "center": [_rows(v, -0.0)]}
+    for r in rows["center"][0]:  # a reference without a gaze module
+        del r["gaze_angle_deg"]
+    paired = paired_to(rows, "ours", tile_single=True, n_boot=100)
+    results = [{"row": k, "method": k.upper(), **({"paired_to_ours": paired[k]} if k in paired else {})} for k in rows]
+    md = rt.paired_table(results)
+    head = md.splitlines()[0]
+    assert head.startswith("| Method | Δ 3D dist. (m) [paired 95 %] | Δ Angle (deg) [paired 95 %] |")
+    assert "| KP-MLP | +0.250 [+0.250, +0.250]* | +0.2 [+0.2, +0.2]* | +0.250 [+0.250, +0.250]* | - | +0.2 [+0.2, +0.2]* |" in md
+    assert "| CENTER | +0.000 [+0.000, +0.000] | +0.0 [+0.0, +0.0] | +0.000 [+0.000, +0.000] | - | - |" in md
+    assert "| OURS |" not in md and "paired_cluster_bootstrap" in md
