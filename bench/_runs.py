@@ -4,6 +4,7 @@ a table can be reproduced by hand from its JSON."""
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
@@ -19,6 +20,18 @@ from typing import Any
 import numpy as np
 
 GTD = [sys.executable, "-m", "gtd", "-q"]
+
+
+def parse_seeds(ap: argparse.ArgumentParser, text: str) -> list[int]:
+    """``--seeds``: comma-separated integers >= 0, duplicates dropped in order; anything else is
+    ``ap.error`` (one line, exit 2)."""
+    try:
+        seeds = list(dict.fromkeys(int(x) for x in text.split(",") if x.strip()))
+    except ValueError:
+        ap.error(f"--seeds: {text!r} is not a comma-separated list of integers")
+    if not seeds or min(seeds) < 0:
+        ap.error("--seeds: give at least one seed, each >= 0")
+    return seeds
 
 
 class Runner:

@@ -64,7 +64,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _runs import GTD, Runner, aggregate, cell, markdown_table, paired_to, read_rows, write_json
+from _runs import GTD, Runner, aggregate, cell, markdown_table, paired_to, parse_seeds, read_rows, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_SCENE = ROOT / "bench" / "scenes" / "living_room_high_camera.yaml"
@@ -254,12 +254,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                          "the first one missing)")
     ap.add_argument("--json", default="", metavar="FILE", help="also write every figure here (default: OUT/factor_study.json)")
     a = ap.parse_args(argv)
-    try:
-        a.seed_list = list(dict.fromkeys(int(x) for x in a.seeds.split(",") if x.strip()))
-    except ValueError:
-        ap.error(f"--seeds: {a.seeds!r} is not a comma-separated list of integers")
-    if not a.seed_list or min(a.seed_list) < 0:
-        ap.error("--seeds: give at least one seed, each >= 0")
+    a.seed_list = parse_seeds(ap, a.seeds)
     names = [x.strip() for x in a.factors.split(",") if x.strip()]
     bad = [x for x in names if x not in FACTORS]
     if bad:

@@ -38,7 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from _runs import Runner, aggregate, write_json
+from _runs import Runner, aggregate, parse_seeds, write_json
 from _runs import read_rows as _read_rows
 
 from gtd.evaluate import summarize
@@ -78,12 +78,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--full-epochs", type=int, default=0, help="epochs of the full stage (0 = the preset's, 5)")
     ap.add_argument("--data", default="", help="folder of the generated sets (default OUT/data; several --out can share it)")
     a = ap.parse_args(argv)
-    try:
-        a.seed_list = list(dict.fromkeys(int(x) for x in a.seeds.split(",") if x.strip()))
-    except ValueError:
-        ap.error(f"--seeds: {a.seeds!r} is not a comma-separated list of integers")
-    if not a.seed_list or min(a.seed_list) < 0:
-        ap.error("--seeds: give at least one seed, each >= 0")
+    a.seed_list = parse_seeds(ap, a.seeds)
     names = [x.strip() for x in a.behaviours.split(",") if x.strip()]
     bad = [x for x in names if x not in BEHAVIOURS]
     if bad or not names:

@@ -50,6 +50,7 @@ from _runs import (
     aggregate,
     markdown_table,
     paired_to,
+    parse_seeds,
     read_rows,
     write_json,
 )
@@ -130,9 +131,7 @@ def main() -> int:
                     help=f"comma-separated rows to run and print (default all): {', '.join(ROW_IDS)}")
     ap.add_argument("--extra", default="", help="more train options for every run, e.g. '--max-train 800'")
     a = ap.parse_args()
-    seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
-    if not seeds:
-        ap.error("--seeds: give at least one seed")
+    seeds = parse_seeds(ap, a.seeds)
     wanted = ROW_IDS if a.rows == "all" else [x.strip() for x in a.rows.split(",") if x.strip()]
     unknown = [x for x in wanted if x not in ROW_IDS]
     if unknown or not wanted:

@@ -214,3 +214,27 @@ def test_results_table_shows_every_row_paired_to_ours():
     assert "| KP-MLP | +0.250 [+0.250, +0.250]* | +0.2 [+0.2, +0.2]* | +0.250 [+0.250, +0.250]* | - | +0.2 [+0.2, +0.2]* |" in md
     assert "| CENTER | +0.000 [+0.000, +0.000] | +0.0 [+0.0, +0.0] | +0.000 [+0.000, +0.000] | - | - |" in md
     assert "| OURS |" not in md and "paired_cluster_bootstrap" in md
+
+
+def test_parse_seeds_gives_one_line_errors(capsys):
+    import argparse
+
+    from _runs import parse_seeds
+
+    ap = argparse.ArgumentParser(prog="bench")
+    assert parse_seeds(ap, "2, 0,2,1") == [2, 0, 1]
+    for bad, msg in (("a", "is not a comma-separated list of integers"), (",", "at least one seed"),
+                     ("0,-1", "each >= 0")):
+        with pytest.raises(SystemExit) as e:
+            parse_seeds(ap, bad)
+        assert e.value.code == 2 and msg in capsys.readouterr().err
+
+
+def test_results_table_rejects_bad_seeds_in_one_line(tmp_path):
+    import subprocess
+
+    bench = Path(__file__).resolve().parents[2] / "bench" / "results_table.py"
+    r = subprocess.run([sys.executable, str(bench), "--root", str(tmp_path), "--runs", str(tmp_path / "runs"),
+                        "--seeds", "0,x"], capture_output=True, text=True, check=False)
+    assert r.returncode == 2 and "--seeds: '0,x' is not a comma-separated list of integers" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "runs").exists()
