@@ -238,3 +238,50 @@ def test_results_table_rejects_bad_seeds_in_one_line(tmp_path):
                         "--seeds", "0,x"], capture_output=True, text=True, check=False)
     assert r.returncode == 2 and "--seeds: '0,x' is not a comma-separated list of integers" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "runs").exists()
+
+
+def _summary(rows: list[dict]) -> dict:
+    keys = ("dist_3d", "gaze_angle_deg", "angle_deg", "auc")
+    return {**{k: float(np.mean([r[k] for r in rows])) for k in keys}, "n_rows": len(rows), "n_layouts": 4}
+
+
+def test_keypoint_transfer_gives_each_model_relative_to_the_synthgaze_trained_one():
+    import importlib
+
+    kt = importlib.import_module("keypoint_transfer")
+    v = [float(x) for x in np.repeat([1.0, 2.0, 3.0, 4.0], 3)]  # mean 2.5 m
+    scores = {}
+    for (train, test), shift in {("detected", "detected"): 0.0, ("detected", "blazepose"): 0.5,
+                                 ("blazepose", "detected"): 1.0, ("blazepose", "blazepose"): -0.25}.items():
+        scores[("gaze", train, test)] = [(_summary(_rows(v, shift)), _rows(v, shift)) for _ in (0, 1)]
+    rows = kt.build_rows(scores, [0, 1], [])
+    by = {(x["train"], x["test"]): x for x in rows}
+    assert len(rows) == 4 and all(x["stage"] == "gaze" and x["seed_ids"] == [0, 1] for x in rows)
+    assert "relative" not in by[("detected", "detected")]
+    # +0.5 m on a 2.5 m mean: +20 %; the gaze angle (mean 25 deg) +0.5 deg: +2 %; no spread, a point interval
+    assert by[("detected", "blazepose")]["relative"] == {"dist_3d": "+20.0 % [+20.0, +20.0]",
+                                                         "gaze_angle_deg": "+2.0 % [+2.0, +2.0]"}
+    assert by[("blazepose", "blazepose")]["relative"]["dist_3d"] == "-10.0 % [-10.0, -10.0]"
+    md = kt.table(rows)
+    assert "| full pipeline" not in md and md.count("| gaze stage, as its cone |") == 4 + 3
+    assert "| gaze stage, as its cone | BlazePose's key points | synthgaze's detector-like key points | 0, 1 |" in md
+
+
+def test_keypoint_transfer_checks_its_arguments(tmp_path):
+    import subprocess
+
+    bench = Path(__file__).resolve().parents[2] / "bench" / "keypoint_transfer.py"
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "train_annotation.txt").write_text("")
+    (tmp_path / "other").mkdir()
+    for args, msg in (
+        (["--root", str(tmp_path / "nope"), "--bp-root", str(tmp_path / "bp")], "is not a synthgaze dataset"),
+        (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "d")], "give a folder other than --root"),
+        (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "other")], "is not a copy of a synthgaze"),
+        (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "bp"), "--seeds", "0", "--full-seeds", "1"],
+         "--full-seeds: '1' has a seed that --seeds '0' lacks"),
+    ):
+        r = subprocess.run([sys.executable, str(bench), *args, "--runs", str(tmp_path / "runs")],
+                           capture_output=True, text=True, check=False)
+        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+        assert not (tmp_path / "runs").exists() and not (tmp_path / "bp").exists()
