@@ -40,6 +40,7 @@ from gfie.errors import ConfigError
 from synthgaze.run.settings import (
     BACKENDS,
     BEHAVIOUR_CHOICES,
+    BODY_CHOICES,
     DEFAULT_KEYPOINT_MODEL,
     DEFAULT_OUT,
     DEPTH_FORMATS,
@@ -142,10 +143,13 @@ def build_generate_parser(prog: str | None = None) -> argparse.ArgumentParser:
                    help="npy: float32 metres, NaN invalid, as GFIE (default); png16: uint16 millimetres "
                         "PNG, 0 invalid, about 6x smaller with Kinect noise (readers must convert, see "
                         "docs/format.md)")
-    p.add_argument("--bodies", choices=("skinned", "capsule"), default=None,
+    p.add_argument("--bodies", choices=BODY_CHOICES, default=None,
                    help="the mannequins' bodies in every scene: skinned (smooth bodies deformed by the "
-                        "skeleton, with hands, faces and hair) or capsule (rigid capsule parts, format 3's) "
-                        "(default: as each scene spec's persons.bodies says; the built-in ones: skinned)")
+                        "skeleton, with hands, faces and hair, a front and a back; format 5's), capsule "
+                        "(rigid capsule parts, format 3's) or skinned_v4 (format 4's skinned bodies: no "
+                        "front/back clothing cue, 20 trunk segments, box shoes, format 4's face contrast; "
+                        "format 4's RGB, depth and mask files) (default: as each scene spec's "
+                        "persons.bodies says; the built-in ones: skinned)")
     p.add_argument("--frames-per-scene", type=_positive_int("--frames-per-scene"), default=25, metavar="F",
                    help="frames per scene layout (room, furniture, camera) (default: 25)")
     add_overwrite(p, "generate: delete an existing synthgaze dataset in --out first (needed when its settings "

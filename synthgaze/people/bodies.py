@@ -1,7 +1,7 @@
-"""A person's mannequin, drawn either way: an identity's body built as ``skinned`` or
-``capsule`` (:func:`mannequin_for`), and its world-space meshes in a pose (:func:`posed_parts`).
+"""A person's mannequin, drawn any way: an identity's body built as ``skinned``, ``skinned_v4``
+or ``capsule`` (:func:`mannequin_for`), and its world-space meshes in a pose (:func:`posed_parts`).
 
-The one place that knows both kinds of body: :mod:`synthgaze.people.mannequin` (identities'
+The one place that knows every kind of body: :mod:`synthgaze.people.mannequin` (identities'
 bodies, the rigid capsule parts), :mod:`synthgaze.people.body_mesh` (the skinned mesh) and
 :mod:`synthgaze.people.kinematics` (the skeleton) do not import each other in a circle.
 """
@@ -12,7 +12,7 @@ import functools
 
 import numpy as np
 
-from synthgaze.people.body_mesh import build_skinned_mannequin, posed_skin_parts
+from synthgaze.people.body_mesh import BODY_KINDS, SKIN_STYLES, build_skinned_mannequin, posed_skin_parts
 from synthgaze.people.mannequin import Mannequin, build_mannequin, sample_body
 from synthgaze.seeding import identity_rng
 
@@ -20,7 +20,8 @@ from synthgaze.seeding import identity_rng
 def mannequin_for(seed: int, person_id: int, bodies: str = "skinned") -> Mannequin:
     """The mannequin of identity ``person_id`` under master ``seed`` (cached; its body comes
     only from ``seeding.identity_rng(seed, person_id)``), drawn as ``bodies``: ``"skinned"``
-    (:mod:`synthgaze.people.body_mesh`) or ``"capsule"`` (rigid parts, :func:`build_mannequin`)."""
+    (:mod:`synthgaze.people.body_mesh`), ``"skinned_v4"`` (format 4's skinned bodies) or
+    ``"capsule"`` (rigid parts, :func:`build_mannequin`)."""
     return _mannequin_for(int(seed), int(person_id), str(bodies))  # one cache key however called
 
 
@@ -29,9 +30,9 @@ def _mannequin_for(seed: int, person_id: int, bodies: str) -> Mannequin:
     body = sample_body(identity_rng(seed, person_id))
     if bodies == "capsule":
         return build_mannequin(body)
-    if bodies == "skinned":
-        return build_skinned_mannequin(body)
-    raise ValueError(f"unknown bodies {bodies!r}; valid: skinned, capsule")
+    if bodies in SKIN_STYLES:
+        return build_skinned_mannequin(body, bodies)
+    raise ValueError(f"unknown bodies {bodies!r}; valid: {', '.join(BODY_KINDS)}")
 
 
 def posed_parts(

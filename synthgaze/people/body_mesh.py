@@ -1,10 +1,11 @@
 """Skinned mannequin bodies: one smooth rest-pose mesh per identity, deformed by the skeleton.
 
 ``bodies: skinned`` (the default of the scene specs' ``persons`` section; ``capsule`` keeps
-the rigid capsule parts of :mod:`synthgaze.people.mannequin`). A skinned identity has the same
-:class:`~synthgaze.people.mannequin.Body`, skeleton (bone offsets, root height) and landmarks as its
-capsule twin, so every label is the same point of the same person; what differs is the
-surface drawn around the skeleton:
+the rigid capsule parts of :mod:`synthgaze.people.mannequin`; ``skinned_v4`` draws format 4's
+skinned bodies, without format 5's front and back: :data:`SKIN_STYLES`). A skinned identity
+has the same :class:`~synthgaze.people.mannequin.Body`, skeleton (bone offsets, root height)
+and landmarks as its capsule twin, so every label is the same point of the same person; what
+differs is the surface drawn around the skeleton:
 
 - the trunk, each arm and each leg are one lofted tube each: elliptic cross-sections along
   the rest pose's bones (pelvis and buttocks, waist, ribcage, shoulders, trapezius and neck;
@@ -35,15 +36,38 @@ import numpy as np
 import trimesh
 from scipy.interpolate import PchipInterpolator
 
+from synthgaze.people.face import FORMAT4_TONES, STRONG_TONES, FaceTones, build_face_head
 from synthgaze.people.kinematics import JOINT_INDEX, N_JOINTS, PARTS, Pose, forward_kinematics
 from synthgaze.people.mannequin import Body, Mannequin, PartTemplate, _dimensions, _offsets, _pattern_colors
 from synthgaze.scenes.meshes import MeshParts, box, revolve_cells, rgba8, rot_x
 
-BODY_KINDS = ("skinned", "capsule")  # the values of synthgaze.scenes.spec.PersonsSpec.bodies
+BODY_KINDS = ("skinned", "capsule", "skinned_v4")  # the values of synthgaze.scenes.spec.PersonsSpec.bodies
 INFLUENCES = 3  # bone weights per vertex
 _J = JOINT_INDEX
 _PART_OF_JOINT = {JOINT_INDEX[joint]: name for name, joint in PARTS}
-_SEGMENTS = {"trunk": 22, "arm": 12, "leg": 14}  # 22: one trunk segment faces straight forward (the shirt's front)
+_SEGMENTS = {"arm": 12, "leg": 14}  # the trunk's: SkinStyle.trunk_segments
+
+
+@dataclass(frozen=True)
+class SkinStyle:
+    """What a skinned kind draws differently (its skeleton, landmarks and labels are the same):
+    trunk_segments: around the trunk (22: one segment faces straight forward, the shirt's front);
+    shirt_front: the top open down the front over a contrasting shirt, with a V-neck of skin
+    (:func:`_shirt_front`); toed_shoes: shoes with a lower, narrower toe (:func:`_shoe`), else
+    format 4's box shoes (:func:`_box_shoe`); face: how dark the face's features are
+    (:class:`synthgaze.people.face.FaceTones`)."""
+
+    trunk_segments: int
+    shirt_front: bool
+    toed_shoes: bool
+    face: FaceTones
+
+
+# bodies: skinned (format 5's, a front and a back) and skinned_v4 (format 4's bodies, byte for byte)
+SKIN_STYLES = {
+    "skinned": SkinStyle(22, True, True, STRONG_TONES),
+    "skinned_v4": SkinStyle(20, False, False, FORMAT4_TONES),
+}
 
 
 @dataclass(frozen=True)
@@ -203,7 +227,7 @@ class _Builder:
         self.add(v + offset, f, c, w)
 
 
-def _trunk(body: Body, L: dict, R: dict, P: np.ndarray, step: float, out: _Builder) -> None:
+def _trunk(body: Body, L: dict, R: dict, P: np.ndarray, step: float, style: SkinStyle, out: _Builder) -> None:
     sw, hw, dr = body.shoulder_width, body.hip_width, body.torso_depth
     hip_z = P[_J["hip_left"], 2]
     chest_z, neck_z, head_z = P[_J["chest"], 2], P[_J["neck"], 2], P[_J["head"], 2]
@@ -229,7 +253,7 @@ def _trunk(body: Body, L: dict, R: dict, P: np.ndarray, step: float, out: _Build
     ]
     keys = np.array(k)
     z = _heights(keys[0, 0], keys[-1, 0], step)
-    v, f, cells, fz = _loft(keys, z, _SEGMENTS["trunk"], 0.0)
+    v, f, cells, fz = _loft(keys, z, style.trunk_segments, 0.0)
     # weights: pelvis / spine / chest / neck / head along the trunk
     w = _chain_weights(
         v[:, 2],
@@ -250,7 +274,8 @@ def _trunk(body: Body, L: dict, R: dict, P: np.ndarray, step: float, out: _Build
     cols[fz < belt_z + 0.035] = rgba8(_belt(body))
     cols[fz < belt_z] = rgba8(body.bottom)
     cols[fz > neckline] = rgba8(body.skin)
-    _shirt_front(body, cells, fz, belt_z + 0.035, neckline, cols)
+    if style.shirt_front:
+        _shirt_front(body, cells, fz, belt_z + 0.035, neckline, style.trunk_segments, cols)
     out.add(v, f, cols, w)
 
 
@@ -260,14 +285,13 @@ def _inner_colour(top: tuple[float, ...]) -> tuple[float, float, float]:
     return (0.9, 0.9, 0.87) if lum < 0.45 else (0.13, 0.13, 0.15)
 
 
-def _shirt_front(body: Body, cells: np.ndarray, fz: np.ndarray, low: float, neckline: float,
+def _shirt_front(body: Body, cells: np.ndarray, fz: np.ndarray, low: float, neckline: float, n: int,
                  cols: np.ndarray) -> None:
     """Give the trunk's clothing a front that its back lacks (in place, ``cols`` (F, 4) of the
-    trunk's faces by ``cells`` and ring height ``fz``): the top is open down the front, from
-    the belt (``low``) to a V-neck of skin below the ``neckline``, showing a shirt of a
-    contrasting shade; seen from behind the top stays whole."""
+    trunk's faces by ``cells`` and ring height ``fz``, ``n`` segments around): the top is open
+    down the front, from the belt (``low``) to a V-neck of skin below the ``neckline``, showing
+    a shirt of a contrasting shade; seen from behind the top stays whole."""
     seg = cells[:, 1]
-    n = _SEGMENTS["trunk"]
     front = n // 4  # the segment centred on +y (needs n = 2 mod 4)
     d = np.abs(seg - front)
     s = body.height / 1.72
@@ -333,7 +357,7 @@ def _arm(body: Body, L: dict, R: dict, P: np.ndarray, step: float, side: str, ou
     out.rigid(hand, wj, P[wj])
 
 
-def _leg(body: Body, L: dict, R: dict, P: np.ndarray, side: str, out: _Builder) -> None:
+def _leg(body: Body, L: dict, R: dict, P: np.ndarray, side: str, style: SkinStyle, out: _Builder) -> None:
     hj, kj, aj = _J[f"hip_{side}"], _J[f"knee_{side}"], _J[f"ankle_{side}"]
     x0 = P[hj, 0]
     zh, zk, za = P[hj, 2], P[kj, 2], P[aj, 2]
@@ -359,7 +383,7 @@ def _leg(body: Body, L: dict, R: dict, P: np.ndarray, side: str, out: _Builder) 
     w *= (1.0 - top)[:, None]
     w[:, _J["pelvis"]] += top
     out.add(v, f, np.tile(rgba8(body.bottom), (len(f), 1)), w)
-    out.rigid(_shoe(body, L), aj, P[aj])
+    out.rigid(_shoe(body, L) if style.toed_shoes else _box_shoe(body, L), aj, P[aj])
 
 
 def _shoe(body: Body, L: dict) -> MeshParts:
@@ -392,6 +416,18 @@ def _shoe(body: Body, L: dict) -> MeshParts:
     return shoe
 
 
+def _box_shoe(body: Body, L: dict) -> MeshParts:
+    """Format 4's shoe in the ankle's frame (``bodies: skinned_v4``): the capsule bodies' foot,
+    a box as high as the ankle on a dark sole, the same seen from the front and from behind."""
+    s = body.height / 1.72
+    fl, ah = L["foot_length"], L["ankle_height"]
+    shoe = MeshParts()
+    shoe.add(*box((0.09 * s, fl, ah + 0.012), (0.0, 0.36 * fl - 0.05 * s, -0.5 * ah + 0.006)), body.shoes)
+    sole = tuple(0.5 * c for c in body.shoes)
+    shoe.add(*box((0.094 * s, fl + 0.004, 0.012), (0.0, 0.36 * fl - 0.05 * s, -ah + 0.006)), sole)
+    return shoe
+
+
 def _top_influences(w: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` largest weights of each row of ``w`` (V, J), renormalised: (bones (V, k)
     int64, weights (V, k) float64)."""
@@ -401,14 +437,16 @@ def _top_influences(w: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return order.astype(np.int64), vals
 
 
-def build_skinned_mannequin(body: Body) -> Mannequin:
+def build_skinned_mannequin(body: Body, kind: str = "skinned") -> Mannequin:
     """The skinned :class:`Mannequin` of ``body``: the capsule mannequin's skeleton and
     landmarks (:func:`synthgaze.people.mannequin.build_mannequin`) with a skinned body
     (:class:`SkinnedBody` in ``skin``) and, in ``parts``, its rest-pose parts in their joints'
     frames. A bald identity gets short hair (see :mod:`synthgaze.people.face`); its
-    ``body.hair_style`` says so."""
-    from synthgaze.people.face import build_face_head
-
+    ``body.hair_style`` says so. ``kind``: a key of :data:`SKIN_STYLES`, ``"skinned"``
+    (format 5's) or ``"skinned_v4"`` (format 4's)."""
+    if kind not in SKIN_STYLES:
+        raise ValueError(f"unknown skinned bodies {kind!r}; valid: {', '.join(SKIN_STYLES)}")
+    style = SKIN_STYLES[kind]
     if body.hair_style == "bald":
         body = dataclasses.replace(body, hair_style="short")
     L, R = _dimensions(body)
@@ -419,13 +457,13 @@ def build_skinned_mannequin(body: Body) -> Mannequin:
     step = 0.5 * body.pattern_period if body.top_pattern in ("stripes", "checks") else 0.03
     out = _Builder()
     head = MeshParts()
-    landmarks, head_points, face_points, eyeball, eye_centers = build_face_head(body, head)
+    landmarks, head_points, face_points, eyeball, eye_centers = build_face_head(body, head, style.face)
     out.rigid(head, _J["head"], P[_J["head"]])
     n_head = sum(len(x) for x in out.f)  # the head's triangles come first
-    _trunk(body, L, R, P, step, out)
+    _trunk(body, L, R, P, step, style, out)
     for side in ("left", "right"):
         _arm(body, L, R, P, step, side, out)
-        _leg(body, L, R, P, side, out)
+        _leg(body, L, R, P, side, style, out)
     v = np.concatenate(out.v)
     f = np.concatenate(out.f).astype(np.int64)
     c = np.concatenate(out.c).astype(np.uint8)

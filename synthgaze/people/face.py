@@ -15,11 +15,38 @@ Nothing here draws or imports a renderer.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import trimesh
 
 from synthgaze.people.mannequin import Body, head_samples
 from synthgaze.scenes.meshes import MeshParts, box, ellipsoid, revolve, rgba8, rot_x
+
+
+@dataclass(frozen=True)
+class FaceTones:
+    """How dark the face's features are drawn (colours only; the surface and landmarks are the
+    same): the eye sockets' half-width and half-height in eyeball radii, the skin's shade at
+    the socket's centre and how far it lightens towards its rim (``centre + rise * d**2``, d
+    the distance from the centre over the socket's size), and the shades of the skin (of the
+    hair for the brows, of the lips for the upper lip) that draw the lids, the nostrils' side,
+    the upper lip, the line between the lips and the brows (1: the colour itself)."""
+
+    socket_width: float
+    socket_height: float
+    socket_centre: float
+    socket_rise: float
+    lid: float
+    nostril: float
+    upper_lip: float
+    mouth_line: float
+    brow: float
+
+
+# the faces of format 5 (the default) and the lighter ones of format 4 (bodies: skinned_v4)
+STRONG_TONES = FaceTones(2.1, 1.5, 0.45, 0.45, 0.3, 0.4, 0.7, 0.2, 0.35)
+FORMAT4_TONES = FaceTones(1.9, 1.35, 0.62, 0.3, 0.45, 0.55, 0.85, 0.3, 0.55)
 
 
 def _centroids(v: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -57,13 +84,15 @@ def _hair(body: Body, c: np.ndarray, axes: tuple[float, float, float], ze: float
 
 
 def build_face_head(
-    body: Body, mp: MeshParts
+    body: Body, mp: MeshParts, tones: FaceTones = STRONG_TONES
 ) -> tuple[
     dict[str, np.ndarray], np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray
 ]:
     """Head meshes of ``body`` added to ``mp`` (head frame); returns (landmarks, head points
     (K, 3), face points (M, 3), eyeball (vertices, faces, colours), eye centres (2, 3)) as
-    :func:`synthgaze.people.mannequin._build_head` does, with the same landmark positions."""
+    :func:`synthgaze.people.mannequin._build_head` does, with the same landmark positions.
+    ``tones``: how dark its features are drawn (:data:`STRONG_TONES`, format 5's, or
+    :data:`FORMAT4_TONES`)."""
     hs = body.head_scale
     az = 0.065 * body.height * hs
     ay, ax = 0.86 * az, 0.68 * az
@@ -85,9 +114,10 @@ def build_face_head(
     cen = _centroids(head_v, hf)
     k = np.ones(len(hf))
     for sx in (-1.0, 1.0):
-        d = np.hypot((cen[:, 0] - sx * ex) / (2.1 * re), (cen[:, 2] - ze) / (1.5 * re))
+        d = np.hypot((cen[:, 0] - sx * ex) / (tones.socket_width * re),
+                     (cen[:, 2] - ze) / (tones.socket_height * re))
         front = cen[:, 1] > c[1]
-        k = np.where(front & (d < 1.0), np.minimum(k, 0.45 + 0.45 * d**2), k)
+        k = np.where(front & (d < 1.0), np.minimum(k, tones.socket_centre + tones.socket_rise * d**2), k)
     chin = (cen[:, 2] < zm - 0.01) & (cen[:, 1] > c[1])
     k = np.where(chin, np.minimum(k, 0.9), k)
     under = cen[:, 2] < c[2] - 0.8 * az
@@ -107,7 +137,7 @@ def build_face_head(
     eyeball = (ev, ef, ecol)
     bridge = np.array([0.0, y_surface(0.0, ze), ze])
     # upper lids: thin dark arcs above each eyeball (behind its front, so the landmark stays clear)
-    lid = _shade(skin, 0.3)
+    lid = _shade(skin, tones.lid)
     for sx in (-1.0, 1.0):
         lv, lf = box((2.3 * re, 0.006, 0.0035 * hs), (sx * ex, eye_centers[0, 1] + 0.55 * re, ze + 1.05 * re))
         mp.add(lv, lf, lid)
@@ -129,20 +159,20 @@ def build_face_head(
     nf = np.asarray(hull.faces, dtype=np.int64)
     nn = np.asarray(hull.face_normals)
     ncol = np.tile(rgba8(_shade(skin, 0.95)), (len(nf), 1))
-    ncol[nn[:, 2] < -0.5] = rgba8(_shade(skin, 0.4))  # nostrils' side
+    ncol[nn[:, 2] < -0.5] = rgba8(_shade(skin, tones.nostril))  # nostrils' side
     mp.add(nose_v, nf, ncol)
     # lips: upper darker, lower lighter, with a dark line between
     lips = tuple(np.clip(np.array(skin) * np.array([0.78, 0.5, 0.5]), 0, 1))
     ym = y_surface(0.0, zm)
     mv, mf = box((0.05 * hs, 0.012, 0.008 * hs), (0.0, ym - 0.003, zm + 0.005 * hs))
-    mp.add(mv, mf, _shade(lips, 0.7))
+    mp.add(mv, mf, _shade(lips, tones.upper_lip))
     lv, lf = box((0.046 * hs, 0.012, 0.009 * hs), (0.0, ym - 0.004, zm - 0.0045 * hs))
     mp.add(lv, lf, lips)
     cv, cf = box((0.042 * hs, 0.012, 0.0018 * hs), (0.0, ym - 0.0015, zm + 0.0005 * hs))
-    mp.add(cv, cf, _shade(skin, 0.2))
+    mp.add(cv, cf, _shade(skin, tones.mouth_line))
     mouth_v = np.concatenate([mv, lv])
     # brows: heavier, following the skull's front, in a darker shade of the hair
-    brow = _shade(body.hair if body.hair_style != "bald" else (0.2, 0.15, 0.1), 0.35)
+    brow = _shade(body.hair if body.hair_style != "bald" else (0.2, 0.15, 0.1), tones.brow)
     zb = ze + 0.024 * hs
     for sx in (-1.0, 1.0):
         for dx, dz in ((-0.009, 0.0), (0.009, 0.002)):  # inner half, outer half a little higher

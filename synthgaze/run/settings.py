@@ -46,6 +46,7 @@ MAX_WORKERS = 256
 FOV_RANGE_DEG = (30.0, 140.0)
 BEHAVIOUR_CHOICES = ("v3", "balanced")  # synthgaze.people.behaviour.BEHAVIOURS
 KEYPOINT_MODELS = ("oracle", "measured")  # synthgaze.sensor.keypoint_noise
+BODY_CHOICES = ("skinned", "capsule", "skinned_v4")  # synthgaze.scenes.spec.BODIES
 DEFAULT_KEYPOINT_MODEL = "measured"  # fields of view --intrinsics / --hfov may give, each axis
 
 
@@ -132,8 +133,9 @@ class GeneratorConfig:
     keypoints_model: how ``keypoints_2d_detected`` is drawn: ``"measured"`` (default, from
         the table measured with BlazePose, :mod:`synthgaze.sensor.keypoint_noise`) or ``"oracle"``
         (format 3's, built from the exact occlusion flag, :func:`synthgaze.sensor.detect_keypoints`).
-    bodies: the mannequins' bodies in every scene spec, ``"skinned"`` or ``"capsule"``
-        (``synthgaze.scenes.spec.BODIES``); None (default): as each spec's ``persons.bodies`` says.
+    bodies: the mannequins' bodies in every scene spec, ``"skinned"``, ``"capsule"`` or
+        ``"skinned_v4"`` (format 4's skinned bodies) (``synthgaze.scenes.spec.BODIES``); None
+        (default): as each spec's ``persons.bodies`` says.
     """
 
     n: int
@@ -245,8 +247,8 @@ class GeneratorConfig:
                               f"{', '.join(KEYPOINT_MODELS)}")
         if self.activity is not None:
             _validate_activity(self.activity)
-        if self.bodies is not None and self.bodies not in ("skinned", "capsule"):
-            raise ConfigError(f"bodies must be skinned or capsule, got {self.bodies!r}")
+        if self.bodies is not None and self.bodies not in BODY_CHOICES:
+            raise ConfigError(f"unknown bodies {self.bodies!r}; choose one of {', '.join(BODY_CHOICES)}")
 
     def _validate_intrinsics(self) -> None:
         k = tuple(self.intrinsics or ())

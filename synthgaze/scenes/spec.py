@@ -40,7 +40,7 @@ Weights = tuple[tuple[str, float], ...]
 
 WALLS = ("back", "left", "right")
 POSTURES = ("standing", "sitting")
-BODIES = ("skinned", "capsule")  # PersonsSpec.bodies: synthgaze.people.body_mesh.BODY_KINDS
+BODIES = ("skinned", "capsule", "skinned_v4")  # PersonsSpec.bodies: synthgaze.people.body_mesh.BODY_KINDS
 SPLIT_NAMES = ("train", "valid", "test")
 
 
@@ -193,8 +193,10 @@ class PersonsSpec:
     head's anatomical range requires, so their body's heading is drawn independently of
     the target.
     bodies: how the mannequins are drawn, one of :data:`BODIES`: ``"skinned"`` (smooth bodies
-    deformed by the skeleton, with hands, faces and hair; :mod:`synthgaze.people.body_mesh`) or
-    ``"capsule"`` (the rigid capsule parts of format 3; same skeletons and labels).
+    deformed by the skeleton, with hands, faces and hair, and a front and a back since format 5;
+    :mod:`synthgaze.people.body_mesh`), ``"capsule"`` (the rigid capsule parts of format 3) or
+    ``"skinned_v4"`` (format 4's skinned bodies: no front/back clothing cue, 20 trunk segments,
+    box shoes, format 4's face contrast); same skeletons and labels.
     """
 
     area_width: Range = (1.5, 3.0)

@@ -182,3 +182,160 @@ def test_the_face_features_stand_out_from_the_skin(person_id: int) -> None:
         brow = (np.abs(rel[:, 0] - eye[0]) < 1.5 * re) & (rel[:, 2] > eye[2] + 1.2 * re) & (rel[:, 2] < eye[2] + 3.5 * re)
         brow &= rel[:, 1] > eye[1] - 2 * re
         assert brow.any() and lum[brow].min() < 0.5 * skin_lum
+
+
+# format 4's skinned bodies (bodies: skinned_v4)
+
+
+def test_skinned_v4_is_a_kind_everywhere_the_kinds_are_listed(tmp_path, capsys) -> None:
+    from synthgaze import cli
+    from synthgaze.people.body_mesh import BODY_KINDS, SKIN_STYLES
+    from synthgaze.run.settings import BODY_CHOICES, ConfigError, GeneratorConfig
+    from synthgaze.scenes.spec import BODIES, load_scene_spec, resolve_specs
+
+    assert set(BODY_KINDS) == set(BODIES) == set(BODY_CHOICES) == {"skinned", "capsule", "skinned_v4"}
+    assert set(SKIN_STYLES) == {"skinned", "skinned_v4"}
+    text = (load_scene_spec.__globals__["scenes_dir"]() / "office.yaml").read_text()
+    spec = tmp_path / "v4.yaml"
+    spec.write_text(text.replace("persons:\n", "persons:\n  bodies: skinned_v4\n", 1))
+    assert load_scene_spec(str(spec)).persons.bodies == "skinned_v4"
+    config = GeneratorConfig(n=4, bodies="skinned_v4")
+    config.validate()
+    specs = config.apply_to_specs(resolve_specs("office"))
+    assert specs["office"].persons.bodies == "skinned_v4"
+    ident = config.identity(specs)
+    assert ident["bodies"] == {"office": "skinned_v4"}
+    for other in ("skinned", "capsule"):  # another configuration: never resumed into the same folder
+        assert ident != GeneratorConfig(n=4, bodies=other).identity(
+            GeneratorConfig(n=4, bodies=other).apply_to_specs(resolve_specs("office")))
+    with pytest.raises(ConfigError, match="unknown bodies 'skinned_v3'; choose one of skinned, capsule, "
+                                          "skinned_v4"):
+        GeneratorConfig(n=4, bodies="skinned_v3").validate()
+    with pytest.raises(ValueError, match="unknown bodies 'skinned_v3'; valid: skinned, capsule, skinned_v4"):
+        mannequin_for(0, 0, "skinned_v3")
+    # the CLI: one line and exit 2 for a bad value, the kind in --help
+    out = tmp_path / "out"
+    code = cli.main(["--n", "2", "--bodies", "skinned_v3", "--out", str(out)], prog="generate.py",
+                    default_command="generate")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "invalid choice: 'skinned_v3'" in err[0] and "skinned_v4" in err[0], err
+    assert not out.exists()
+    assert cli.main(["--help"], prog="generate.py", default_command="generate") == 0
+    assert "skinned_v4 (format 4's skinned bodies" in " ".join(capsys.readouterr().out.split())
+
+
+@pytest.mark.parametrize("person_id", [1, 4, 8])
+def test_skinned_v4_differs_only_in_trunk_shirt_front_shoes_and_face_colours(person_id: int) -> None:
+    from synthgaze.people.body_mesh import _inner_colour
+
+    new, old = mannequin_for(0, person_id, "skinned"), mannequin_for(0, person_id, "skinned_v4")
+    # the same identity, skeleton, landmarks and labels
+    assert new.body == old.body and new.lengths == old.lengths and new.radii == old.radii
+    assert np.array_equal(new.offsets, old.offsets) and new.root_height == old.root_height
+    assert new.landmarks.keys() == old.landmarks.keys()
+    for key in new.landmarks:
+        assert np.array_equal(new.landmarks[key], old.landmarks[key]), key
+    for a, b in ((new.eye_centers, old.eye_centers), (new.head_points, old.head_points),
+                 (new.face_points, old.face_points), (new.skin.rest_joints, old.skin.rest_joints)):
+        assert np.array_equal(a, b)
+    assert all(np.array_equal(a, b) for a, b in zip(new.eyeball, old.eyeball))
+    pose = _bent_pose(new)
+    Tn, To = forward_kinematics(new, pose), forward_kinematics(old, pose)
+    assert np.array_equal(Tn, To) and np.array_equal(coco17(new, Tn), coco17(old, To))
+    # part by part: arms, hands, thighs and shins are the same; the head has the same surface in
+    # other colours; the trunk has 20 segments around, not 22; the shoes are format 4's boxes
+    trunk, feet = {"neck", "torso", "abdomen", "pelvis"}, {"foot_left", "foot_right"}
+    for pn, po in zip(new.skin.parts, old.skin.parts):
+        vn, vo = new.skin.vertices[pn.vertex_ids], old.skin.vertices[po.vertex_ids]
+        if pn.name in trunk:
+            assert len(pn.faces) * 20 == len(po.faces) * 22, pn.name
+        elif pn.name in feet:
+            # the upper: a hull of 48 triangles, not a box of 12
+            assert len(pn.faces) - len(po.faces) == 36, pn.name
+        else:
+            assert np.array_equal(vn, vo) and np.array_equal(pn.faces, po.faces), pn.name
+            same = np.array_equal(pn.face_colors, po.face_colors)
+            assert same == (pn.name != "head"), pn.name
+    # no open front: the trunk's front shows the top, as its back does; no face has the inner shirt's colour
+    body = old.body
+    J = JOINT_INDEX
+    P = old.skin.rest_joints
+    cen, cols = _rest_faces(old, {"torso", "abdomen"})
+    chest = P[J["chest"], 2]
+    mid = (cen[:, 2] > 0.5 * chest) & (cen[:, 2] < chest + 0.1) & (np.abs(cen[:, 0]) < 0.05)
+    front = mid & (cen[:, 1] > 0.05)
+    assert front.sum() >= 2
+    if body.top_pattern == "plain":
+        assert (cols[front] == rgba8(body.top)).all()
+    assert not np.all(cols == rgba8(_inner_colour(body.top)), axis=1).any()
+    _, cols_new = _rest_faces(new, {"torso", "abdomen"})
+    assert np.all(cols_new == rgba8(_inner_colour(body.top)), axis=1).any()
+    # box shoes: above the sole, the upper is as high and as wide at the toe as at the heel (format 5's toe
+    # is lower and narrower)
+    def toe_and_heel(model):
+        part = next(p for p in model.skin.parts if p.name == "foot_left")
+        v = model.skin.vertices[part.vertex_ids] - P[J["ankle_left"]]
+        upper = v[(v[:, 2] < 0.03) & (v[:, 2] > 0.013 - model.lengths["ankle_height"])]
+        y = upper[:, 1]
+        return upper[y > y.max() - 0.01], upper[y < y.min() + 0.01]
+
+    toe, heel = toe_and_heel(old)
+    assert toe[:, 2].max() == pytest.approx(heel[:, 2].max())
+    assert np.ptp(toe[:, 0]) == pytest.approx(np.ptp(heel[:, 0]))
+    toe, heel = toe_and_heel(new)
+    assert toe[:, 2].max() < heel[:, 2].max() - 0.02 and np.ptp(toe[:, 0]) < 0.9 * np.ptp(heel[:, 0])
+    # the face's features are lighter than format 5's: eye sockets, lids, brows (colours only)
+    lum = np.array([0.3, 0.59, 0.11])
+    cn, co = (next(p for p in m.skin.parts if p.name == "head").face_colors[:, :3].astype(float) @ lum
+              for m in (new, old))
+    assert (co >= cn - 1e-9).all() and (co > cn).sum() > 20
+    assert co.min() > cn.min()
+
+
+# Rest-pose meshes of format 4's generator (the commit before format 5's bodies, kind "skinned") for
+# identities 0 and 5 of seed 0: vertex count; the first 16 hex digits of the SHA-256 of every part's
+# name, vertex ids, faces and face colours (int64 little-endian, uint8) and the bones; sums of the
+# vertices, of their absolute values and of weight times bone index.
+FORMAT4_MESHES = {
+    0: (2360, "bfd94ab90e236112", 199.2197258319273, 1243.6459883497228, 16851.431917290865),
+    5: (2444, "daa70882246aa2ab", 154.68200411647638, 1388.1408948549206, 17929.374036102065),
+}
+
+
+@pytest.mark.parametrize("person_id", sorted(FORMAT4_MESHES))
+def test_skinned_v4_is_format_4s_mesh(person_id: int) -> None:
+    """The values pinned here were computed by format 4's generator (the commit before format 5's
+    bodies) and checked to equal this kind's: a 12-frame run (``--n 12 --seed 3``) of each gave the
+    same RGB, depth and mask files byte for byte. Floats to a relative 1e-9 (other CPUs' last bits)."""
+    import hashlib
+
+    skin = mannequin_for(0, person_id, "skinned_v4").skin
+    h = hashlib.sha256()
+    for p in skin.parts:
+        h.update(p.name.encode())
+        h.update(p.vertex_ids.astype("<i8").tobytes())
+        h.update(p.faces.astype("<i8").tobytes())
+        h.update(p.face_colors.astype(np.uint8).tobytes())
+    h.update(skin.bones.astype("<i8").tobytes())
+    n, digest, *sums = FORMAT4_MESHES[person_id]
+    assert (len(skin.vertices), h.hexdigest()[:16]) == (n, digest)
+    got = (skin.vertices.sum(), np.abs(skin.vertices).sum(), (skin.weights * skin.bones).sum())
+    assert got == pytest.approx(sums, rel=1e-9)
+
+
+def test_a_skinned_v4_run_passes_the_checks_and_is_recorded(tmp_path, capsys) -> None:
+    from gfie import manifest
+    from synthgaze import cli
+
+    out = tmp_path / "v4"
+    args = ["--n", "3", "--resolution", "160x90", "--workers", "1", "--out", str(out)]
+    assert cli.main([*args, "--bodies", "skinned_v4"], prog="generate.py", default_command="generate") == 0
+    assert set(manifest.read_manifest(out)["config"]["bodies"].values()) == {"skinned_v4"}
+    capsys.readouterr()
+    assert cli.main(["check", str(out), "-q"], prog="synthgaze") == 0, capsys.readouterr().out
+    capsys.readouterr()
+    # the default bodies are another configuration: refused, not resumed into the folder
+    code = cli.main(args, prog="generate.py", default_command="generate")
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "bodies" in err and "skinned_v4" in err, err
