@@ -14,9 +14,11 @@
    frames, people and targets, only the switch differs):
 
    ========== ===========================================================================
-   baseline    the defaults (skinned bodies, balanced behaviour, measured key-point
+   baseline    the defaults (format 5's skinned bodies, balanced behaviour, measured key-point
                confidence model, Kinect depth noise, 640x360)
    capsule     ``--bodies capsule`` (format 3's rigid bodies)
+   skinned_v4  ``--bodies skinned_v4`` (format 4's skinned bodies: no front/back clothing cue,
+               box shoes, format 4's face contrast)
    v3          ``--behaviour v3`` (format 3's behaviour)
    oracle      ``--keypoints-model oracle`` (format 3's key-point noise model)
    nonoise     ``--depth-noise none`` (the exact depth render)
@@ -45,11 +47,12 @@ are kept.
 
 **Budget and its weakness.** The defaults (350 source frames, 300 training rows, 4 epochs at
 batch 16: about 75 optimiser steps; 150 target rows, 2 fine-tune epochs: about 20 steps; one
-seed) run the whole study in about 14 minutes on 2 CPU cores (generation and BlazePose about
-3.5 minutes, each factor about 1.5 minutes). The models are weak at that budget (the gaze module is far from
-converged): read the contrasts between rows, with their intervals, not the absolute figures, and
-a difference inside the intervals as no finding. One seed measures neither the training noise
-nor a factor's effect across seeds; ``--seeds 0,1,2`` and larger ``--frames``/``--max-train``/
+seed) ran the study in about 14 minutes on 2 CPU cores when it had the seven factors before
+``skinned_v4`` (generation and BlazePose about 3.5 minutes, each factor about 1.5 minutes).
+The models are weak at that budget (the gaze module is far from converged): read the contrasts
+between rows, with their intervals, not the absolute figures, and a difference inside the
+intervals as no finding. One seed measures neither the training noise nor a factor's effect
+across seeds; ``--seeds 0,1,2`` and larger ``--frames``/``--max-train``/
 ``--epochs`` give a firmer study at several times the cost. The full pipeline (heatmap stage) is
 not trained here; the cone turns the gaze into a heatmap.
 """
@@ -74,6 +77,7 @@ SOURCE_SCENE = "office"
 FACTORS: dict[str, tuple[list[str], str]] = {
     "baseline": ([], "the defaults"),
     "capsule": (["--bodies", "capsule"], "--bodies capsule"),
+    "skinned_v4": (["--bodies", "skinned_v4"], "--bodies skinned_v4 (format 4's bodies)"),
     "v3": (["--behaviour", "v3"], "--behaviour v3"),
     "oracle": (["--keypoints-model", "oracle"], "--keypoints-model oracle"),
     "nonoise": (["--depth-noise", "none"], "--depth-noise none"),

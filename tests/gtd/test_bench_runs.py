@@ -55,6 +55,20 @@ def test_factor_study_checks_its_arguments(capsys):
         assert msg in capsys.readouterr().err
 
 
+def test_factor_study_switches_are_the_generators():
+    from synthgaze.cli import build_generate_parser, config_from_args
+
+    fs = _factor_study()
+    names = list(fs.FACTORS)
+    assert names[names.index("capsule") + 1] == "skinned_v4"  # format 4's bodies beside format 3's
+    assert fs.parse_args(["--out", "x", "--factors", "skinned_v4"]).factor_list == ["baseline", "skinned_v4"]
+    parser = build_generate_parser("generate.py")
+    for switch, _ in fs.FACTORS.values():  # each one the generator takes, and validates
+        config_from_args(parser.parse_args(["--n", "2", "--scene", fs.SOURCE_SCENE, *switch])).validate()
+    args = parser.parse_args(["--n", "2", *fs.FACTORS["skinned_v4"][0]])
+    assert config_from_args(args).bodies == "skinned_v4"
+
+
 def test_factor_study_table_gives_differences_to_the_baseline():
     fs = _factor_study()
     planted = {"baseline": 1.0, "capsule": 1.25}
