@@ -22,7 +22,8 @@ Rows:
 - references: Random and Center (the paper's baselines), the field-of-view cone of the true
   gaze used as the heatmap (what the FoV maps hold at best), and two kp-MLPs with their cones:
   ``kp-mlp`` on the 2D key points alone, ``kp-mlp-3d`` on our gaze module's pose inputs (2D key
-  points, scores, depth-derived 3D joints, the eye's viewing ray); every learned row must beat them;
+  points, scores, depth-derived 3D joints, the eye's viewing ray), each fitted once per seed
+  (``gtd evaluate --seed``) and paired seed with seed; every learned row must beat them;
 - GFIE's head-crop baseline on the unblurred scene, with the same schedule and budget as ours:
   its gaze module (the head crop) trained in a gaze stage, then the full pipeline from it;
 - ours, multi-stage (gaze module, then the pipeline from it), and the cone of its own gaze
@@ -80,6 +81,8 @@ ROWS = [
     ("oracle", "Oracle (true gaze and heatmap)", "-", "-", "oracle"),
 ]
 ROW_IDS = [r[0] for r in ROWS]
+# References that learn (an MLP fitted on the training split): one fit per seed, like the learned rows.
+SEEDED_REFERENCES = ("kp-mlp", "kp-mlp-3d")
 GAZE_RUNS = {"upper": ["--variant", "posedepth"], "full": ["--variant", "posedepth_full"],
              "headcrop": ["--variant", "headcrop", "--no-blur"]}
 
@@ -89,8 +92,9 @@ PAIRED_LEGEND = (
     "Paired differences to ours, multi-stage (the row minus ours; lower is better but for the AUC): both "
     "are scored on the same test rows, so a bootstrap resample draws the test layouts once and takes both "
     "means on it (gtd.metrics.paired_cluster_bootstrap, 1000 resamples: the layout draws of evaluate's "
-    "intervals); with several seeds each resample also draws the seeds with replacement, and a "
-    "reference (one deterministic run) is paired with every seed of ours. * marks an interval that "
+    "intervals); with several seeds each resample also draws the seeds with replacement (a seeded "
+    "row's seed s paired with ours' seed s), and a deterministic reference (one run) is paired with "
+    "every seed of ours. * marks an interval that "
     "excludes 0: the two differ beyond the layouts' and the seeds' spread.")
 
 
@@ -147,7 +151,12 @@ def main() -> int:
         if not needed:
             continue
         runs = []
-        if isinstance(how, str):
+        if how in SEEDED_REFERENCES:  # learned references: fitted once per seed (evaluate --seed)
+            for s in seeds:
+                runs.append(r.evaluate(f"eval_{row_id}_seed{s}", a.root, how, a.split,
+                                       ["--threads", str(a.threads), "--seed", str(s)], per_sample=True))
+            names = [f"eval_{row_id}_seed{s}" for s in seeds]
+        elif isinstance(how, str):
             runs.append(r.evaluate(f"eval_{row_id}", a.root, how, a.split, ["--threads", str(a.threads)],
                                    per_sample=True))
             names = [f"eval_{row_id}"]
@@ -170,9 +179,10 @@ def main() -> int:
         per_row[row_id] = [read_rows(Path(a.runs) / f"{n}.csv") for n in names]
         if row_id not in wanted:
             continue
+        seeded = not isinstance(how, str) or how in SEEDED_REFERENCES
         row = {"row": row_id, "method": label, "modalities": modalities, "privacy": private,
-               **aggregate(runs), "seed_ids": seeds if not isinstance(how, str) else [], "runs": runs}
-        if isinstance(how, str):
+               **aggregate(runs), "seed_ids": seeds if seeded else [], "runs": runs}
+        if not seeded:
             row["seeds"] = "-"  # a reference: one deterministic run
         results.append(row)
 
