@@ -22,15 +22,15 @@ import numpy as np
 GTD = [sys.executable, "-m", "gtd", "-q"]
 
 
-def parse_seeds(ap: argparse.ArgumentParser, text: str) -> list[int]:
-    """``--seeds``: comma-separated integers >= 0, duplicates dropped in order; anything else is
-    ``ap.error`` (one line, exit 2)."""
+def parse_seeds(ap: argparse.ArgumentParser, text: str, flag: str = "--seeds") -> list[int]:
+    """``--seeds`` (or ``flag``): comma-separated integers >= 0, duplicates dropped in order;
+    anything else is ``ap.error`` (one line naming ``flag``, exit 2)."""
     try:
         seeds = list(dict.fromkeys(int(x) for x in text.split(",") if x.strip()))
     except ValueError:
-        ap.error(f"--seeds: {text!r} is not a comma-separated list of integers")
+        ap.error(f"{flag}: {text!r} is not a comma-separated list of integers")
     if not seeds or min(seeds) < 0:
-        ap.error("--seeds: give at least one seed, each >= 0")
+        ap.error(f"{flag}: give at least one seed, each >= 0")
     return seeds
 
 

@@ -10,7 +10,8 @@ a real estimator's (BlazePose), each tested on both (the real-estimator 2x2).
    atomically, so that the copy's key points are its own and ``--root`` is untouched. Only the
    detected key points differ between the two folders: same frames, rows and layouts.
 2. **Training**, for each key-point source and seed (``--seeds``): the ``cpu`` recipe's gaze
-   stage, and for ``--full-seeds`` the full pipeline from it; on ``--root`` these are the
+   stage, and for ``--full-seeds`` (on ``--full-sources``) the full pipeline from the gaze stage
+   of its seed; on ``--root`` these are the
    results table's runs of ours (the same names and commands: ``--runs`` of
    ``bench/results_table.py`` reuses them), on ``--bp-root`` the same commands there.
 3. **Scoring**: every model on both test splits, the gaze stage as its field-of-view cone
@@ -140,14 +141,19 @@ def main() -> int:
                                                    "its runs of ours)")
     ap.add_argument("--seeds", default="0,1", help="seeds of the gaze stage (comma-separated)")
     ap.add_argument("--full-seeds", default="0",
-                    help="seeds of the full pipeline (each one of --seeds; 'none' for the gaze stage only)")
+                    help="seeds of the full pipeline (comma-separated; 'none' for the gaze stage only); "
+                         "each trains from the gaze stage of its seed")
+    ap.add_argument("--full-sources", default="detected,blazepose",
+                    help="key-point sources the full pipeline is trained on (comma-separated: detected, "
+                         "blazepose); every one is tested on both")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
     ap.add_argument("--num-workers", type=int, default=1)
     a = ap.parse_args()
     seeds = parse_seeds(ap, a.seeds)
-    full_seeds = [] if a.full_seeds.strip().lower() == "none" else parse_seeds(ap, a.full_seeds)
-    if set(full_seeds) - set(seeds):
-        ap.error(f"--full-seeds: {a.full_seeds!r} has a seed that --seeds {a.seeds!r} lacks")
+    full_seeds = [] if a.full_seeds.strip().lower() == "none" else parse_seeds(ap, a.full_seeds, "--full-seeds")
+    full_sources = [x.strip() for x in a.full_sources.split(",") if x.strip()]
+    if not full_sources or set(full_sources) - set(SOURCES):
+        ap.error(f"--full-sources: {a.full_sources!r}; give some of {', '.join(SOURCES)}")
     root, bp_root = Path(a.root), Path(a.bp_root)
     if not (root / "train_annotation.txt").is_file():
         ap.error(f"--root: {root} is not a synthgaze dataset (no train_annotation.txt)")
@@ -168,18 +174,20 @@ def main() -> int:
 
     scores: dict[tuple[str, str, str], list[tuple[dict, list[dict]]]] = {}
     for train in SOURCES:
-        for s in seeds:
+        fulls = full_seeds if train in full_sources else []
+        for s in sorted(set(seeds) | set(fulls)):
             gaze = r.train(f"gaze_upper{tag[train]}_seed{s}",
                            ["--root", data[train], *io, "--stage", "gaze", "--seed", str(s), "--variant", "posedepth"])
             full = None
-            if s in full_seeds:
+            if s in fulls:
                 full = r.train(f"full_ours{tag[train]}_seed{s}",
                                ["--root", data[train], *io, "--stage", "full", "--seed", str(s), "--variant",
                                 "posedepth", "--init-from", str(gaze)])
             for test in SOURCES:
                 on = "" if test == train else f"_on_{test}"
-                scores.setdefault(("gaze", train, test), []).append(
-                    evaluate(f"eval_cone_gaze_upper{tag[train]}_seed{s}{on}", test, f"cone:{gaze}"))
+                if s in seeds:
+                    scores.setdefault(("gaze", train, test), []).append(
+                        evaluate(f"eval_cone_gaze_upper{tag[train]}_seed{s}{on}", test, f"cone:{gaze}"))
                 if full is not None:
                     scores.setdefault(("full", train, test), []).append(
                         evaluate(f"eval_ours{tag[train]}_seed{s}{on}", test, str(full)))

@@ -292,8 +292,10 @@ def test_keypoint_transfer_checks_its_arguments(tmp_path):
         (["--root", str(tmp_path / "nope"), "--bp-root", str(tmp_path / "bp")], "is not a synthgaze dataset"),
         (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "d")], "give a folder other than --root"),
         (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "other")], "is not a copy of a synthgaze"),
-        (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "bp"), "--seeds", "0", "--full-seeds", "1"],
-         "--full-seeds: '1' has a seed that --seeds '0' lacks"),
+        (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "bp"), "--full-sources", "detected,rtm"],
+         "--full-sources: 'detected,rtm'; give some of detected, blazepose"),
+        (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "bp"), "--full-seeds", "x"],
+         "--full-seeds: 'x' is not a comma-separated list of integers"),
     ):
         r = subprocess.run([sys.executable, str(bench), *args, "--runs", str(tmp_path / "runs")],
                            capture_output=True, text=True, check=False)
