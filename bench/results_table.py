@@ -182,8 +182,7 @@ def main() -> int:
         seeded = not isinstance(how, str) or how in SEEDED_REFERENCES
         row = {"row": row_id, "method": label, "modalities": modalities, "privacy": private,
                **aggregate(runs), "seed_ids": seeds if seeded else [], "runs": runs}
-        if not seeded:
-            row["seeds"] = "-"  # a reference: one deterministic run
+        row["seeds"] = ", ".join(map(str, seeds)) if seeded else "-"  # "-": a reference, one deterministic run
         results.append(row)
 
     first = [("method", "Method"), ("modalities", "Modalities"), ("privacy", "Privacy"), ("seeds", "Seeds")]

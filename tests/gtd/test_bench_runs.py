@@ -316,10 +316,9 @@ def test_results_table_fits_the_kp_mlp_once_per_seed(tiny_dataset, tmp_path):
     assert r.returncode == 0, r.stderr
     row = json.loads((runs / "results.json").read_text())["results"][0]
     assert row["row"] == "kp-mlp" and row["seed_ids"] == [0, 1] and len(row["runs"]) == 2
-    assert "seeds" not in row or row["seeds"] != "-"
     log = (runs / "log.txt").read_text()
     assert "--seed 0" in log and "--seed 1" in log
     per_seed = [{x["index"]: x["gaze_angle_deg"] for x in read_rows(runs / f"eval_kp-mlp_seed{s}.csv")}
                 for s in (0, 1)]
     assert per_seed[0].keys() == per_seed[1].keys() and per_seed[0] != per_seed[1]  # two fits, two models
-    assert "| kp-MLP, 2D key points only, + its cone (reference) | UP | yes | 2 |" in r.stdout
+    assert "| kp-MLP, 2D key points only, + its cone (reference) | UP | yes | 0, 1 |" in r.stdout
