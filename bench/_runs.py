@@ -11,6 +11,7 @@ import os
 import platform
 import resource
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -91,6 +92,39 @@ class Runner:
     def info(self) -> dict[str, Any]:
         return {"hardware": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
                 "python": platform.python_version(), "commands": self.commands}
+
+
+POSE_DONE = ".pose_done"  # marks a folder whose detected key points BlazePose wrote (every split)
+
+
+def blazepose_keypoints(r: Runner, root: Path, name: str, threads: int = 0) -> None:
+    """``gtd pose --estimator blazepose --overwrite`` over every split of ``root``, once (a folder
+    marked done is kept; an unfinished one resumes)."""
+    if (root / POSE_DONE).exists():
+        r.commands.append({"name": name, "cached": str(root)})
+        return
+    r.run([*GTD, "pose", "--root", str(root), "--estimator", "blazepose", "--overwrite",
+           *(["--threads", str(threads)] if threads else [])], name)
+    (root / POSE_DONE).write_text("")
+
+
+def _link_or_copy(src: str, dst: str) -> None:
+    try:
+        os.link(src, dst)
+    except OSError:  # another file system
+        shutil.copy2(src, dst)
+
+
+def blazepose_copy(r: Runner, src: Path, dst: Path, name: str, threads: int = 0) -> None:
+    """``dst``: a copy of the dataset ``src`` whose detected key points are BlazePose's. Every file
+    is hard-linked (copied across file systems), whole or not at all; then
+    :func:`blazepose_keypoints` rewrites each extras file atomically, so ``src`` is untouched."""
+    if not dst.exists():
+        tmp = dst.with_name(f".{dst.name}.partial")
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(src, tmp, copy_function=_link_or_copy)
+        os.replace(tmp, dst)
+    blazepose_keypoints(r, dst, name, threads)
 
 
 def read_rows(path: Path) -> list[dict[str, Any]]:

@@ -60,14 +60,24 @@ not trained here; the cone turns the gaze into a heatmap.
 from __future__ import annotations
 
 import argparse
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _runs import GTD, Runner, aggregate, cell, markdown_table, paired_to, parse_seeds, read_rows, write_json
+from _runs import (
+    Runner,
+    aggregate,
+    blazepose_copy,
+    blazepose_keypoints,
+    cell,
+    markdown_table,
+    paired_to,
+    parse_seeds,
+    read_rows,
+    write_json,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_SCENE = ROOT / "bench" / "scenes" / "living_room_high_camera.yaml"
@@ -117,15 +127,6 @@ def generate(r: Runner, out: Path, n: int, seed: int, args: list[str], name: str
     r.run([*synthgaze_cmd(), "generate", "-q", "--n", str(n), "--out", str(out), "--seed", str(seed),
            "--overwrite", *args], name)
     (out / ".done").write_text("")
-
-
-def pose(r: Runner, root: Path, name: str, threads: int) -> None:
-    if (root / ".pose_done").exists():
-        r.commands.append({"name": name, "cached": str(root)})
-        return
-    r.run([*GTD, "pose", "--root", str(root), "--estimator", "blazepose", "--overwrite",
-           *(["--threads", str(threads)] if threads else [])], name)
-    (root / ".pose_done").write_text("")
 
 
 def diff_cells(row: dict[str, Any], base: dict[str, Any] | None) -> dict[str, str]:
@@ -291,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
         generate(r, target, a.target_frames, a.target_seed,
                  ["--scene", str(TARGET_SCENE), "--activity", TARGET_ACTIVITY, "--frames-per-scene", "5", *gen_common],
                  "generate_target")
-        pose(r, target, "pose_target", a.threads)
+        blazepose_keypoints(r, target, "pose_target", a.threads)
 
         # 2. the sources
         for f in a.factor_list:
@@ -299,12 +300,7 @@ def main(argv: list[str] | None = None) -> int:
                 generate(r, sources[f], a.frames, a.source_seed,
                          ["--scene", SOURCE_SCENE, *FACTORS[f][0], *gen_common], f"generate_{f}")
         if "blazepose" in a.factor_list:
-            bp = sources["blazepose"]
-            if not (bp / ".pose_done").exists():
-                if bp.exists():
-                    shutil.rmtree(bp)
-                shutil.copytree(sources["baseline"], bp)
-            pose(r, bp, "pose_blazepose", a.threads)
+            blazepose_copy(r, sources["baseline"], sources["blazepose"], "pose_blazepose", a.threads)
 
     # 3. pretrain, zero-shot, fine-tune, score
     per_seed: dict[str, dict[str, list[dict[str, Any]]]] = {}

@@ -31,18 +31,17 @@ RUNS/keypoint_transfer.md. Rerunning skips finished runs and scores.
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _runs import (
-    GTD,
     LEGEND,
+    POSE_DONE,
     Runner,
     aggregate,
+    blazepose_copy,
     markdown_table,
     paired_to,
     parse_seeds,
@@ -53,22 +52,6 @@ from _runs import (
 SOURCES = {"detected": "synthgaze's detector-like key points", "blazepose": "BlazePose's key points"}
 STAGES = {"gaze": "gaze stage, as its cone", "full": "full pipeline"}
 REL_KEYS = (("dist_3d", "3D"), ("gaze_angle_deg", "gaze"))
-POSE_DONE = ".blazepose_done"  # marks a --bp-root whose key points BlazePose wrote (every split)
-
-
-def make_bp_copy(r: Runner, root: Path, bp_root: Path, threads: int) -> None:
-    """``bp_root``: ``root`` hard-linked file by file, then BlazePose's key points written into it."""
-    if (bp_root / POSE_DONE).exists():
-        r.commands.append({"name": "blazepose", "cached": str(bp_root)})
-        return
-    if not bp_root.exists():
-        tmp = bp_root.with_name(f".{bp_root.name}.partial")
-        shutil.rmtree(tmp, ignore_errors=True)
-        shutil.copytree(root, tmp, copy_function=os.link)
-        os.replace(tmp, bp_root)
-    r.run([*GTD, "pose", "--root", str(bp_root), "--estimator", "blazepose", "--overwrite",
-           *(["--threads", str(threads)] if threads else [])], "blazepose")
-    (bp_root / POSE_DONE).write_text("")
 
 
 def relative(paired: dict[str, Any], ref_mean: float, fmt: str = "+.1f") -> str:
@@ -163,7 +146,7 @@ def main() -> int:
         ap.error(f"--bp-root: {bp_root} exists and is not a copy of a synthgaze dataset")
 
     r = Runner(Path(a.runs))
-    make_bp_copy(r, root, bp_root, a.threads)
+    blazepose_copy(r, root, bp_root, "blazepose", a.threads)
     data = {"detected": a.root, "blazepose": a.bp_root}
     io = ["--preset", "cpu", "--threads", str(a.threads), "--num-workers", str(a.num_workers)]
     tag = {"detected": "", "blazepose": "_bp"}  # run names: the results table's for --root
