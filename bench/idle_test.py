@@ -77,6 +77,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--gaze-epochs", type=int, default=0, help="epochs of the gaze stage (0 = the preset's, 10)")
     ap.add_argument("--full-epochs", type=int, default=0, help="epochs of the full stage (0 = the preset's, 5)")
     ap.add_argument("--data", default="", help="folder of the generated sets (default OUT/data; several --out can share it)")
+    ap.add_argument("--runs", default="",
+                    help="score the results table's models instead of training (bench/results_table.py --runs: "
+                         "RUNS/full_ours_seedS/model.pt, trained on the default dataset with the preset's whole "
+                         "schedule); only with --behaviours balanced")
     a = ap.parse_args(argv)
     a.seed_list = parse_seeds(ap, a.seeds)
     names = [x.strip() for x in a.behaviours.split(",") if x.strip()]
@@ -85,6 +89,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error(f"--behaviours: unknown behaviour {', '.join(bad) or '(none given)'}; "
                  f"choose from {', '.join(BEHAVIOURS)}")
     a.behaviour_list = list(dict.fromkeys(names))
+    if a.runs:
+        if a.behaviour_list != ["balanced"]:
+            ap.error("--runs scores the default dataset's models: give --behaviours balanced with it")
+        if a.gaze_epochs or a.full_epochs:
+            ap.error("--runs scores models already trained: --gaze-epochs and --full-epochs do not apply")
+        missing = [str(Path(a.runs) / f"full_ours_seed{s}" / "model.pt") for s in a.seed_list
+                   if not (Path(a.runs) / f"full_ours_seed{s}" / "model.pt").is_file()]
+        if missing:
+            ap.error(f"--runs: no trained model {missing[0]} (train it with bench/results_table.py --rows ours "
+                     f"--runs {a.runs})")
     # 2 layouts (25 frames each) at least: the training needs a valid split, the intervals two layouts.
     for flag, v, lo in (("--frames", a.frames, 100), ("--eval-frames", a.eval_frames, 50),
                         ("--eval-seed", a.eval_seed, 0), ("--workers", a.workers, 1), ("--threads", a.threads, 0),
@@ -223,8 +237,9 @@ def table(results: list[dict[str, Any]]) -> str:
             "| idle vs mix [paired 95 %] |")
     lines = [head, "|---|---|---|---|---|---|---|---|"]
     for r in results:
-        name = {"balanced": "the balanced default", "v3": "format 3's behaviour (`v3`)"}.get(r["behaviour"],
-                                                                                              r["behaviour"])
+        name = {"balanced": "the balanced default", "v3": "format 3's behaviour (`v3`)",
+                "table": "the default dataset, the preset's schedule (results table)"}.get(r["behaviour"],
+                                                                                          r["behaviour"])
         seeds = ",".join(str(s) for s in r["seeds"])
         for part, frames, keys in (("all", "all", KEYS), ("changed", "not idle in the mix", ("dist_3d",))):
             p = r.get(part)
@@ -250,6 +265,14 @@ def table(results: list[dict[str, Any]]) -> str:
             f"{_pct(GOAL)} in 3D distance on all frames; {'; '.join(goal)}.")
 
 
+def _train(r: Runner, beh: str, s: int, common: list[str], a: argparse.Namespace) -> Path:
+    """The ``cpu`` multi-stage recipe on the behaviour's training set: the full stage's checkpoint."""
+    gaze = r.train(f"gaze_{beh}_seed{s}", [*common, "--stage", "gaze", "--seed", str(s),
+                                           *(["--epochs", str(a.gaze_epochs)] if a.gaze_epochs else [])])
+    return r.train(f"full_{beh}_seed{s}", [*common, "--stage", "full", "--seed", str(s), "--init-from",
+                                           str(gaze), *(["--epochs", str(a.full_epochs)] if a.full_epochs else [])])
+
+
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     out = Path(a.out)
@@ -259,6 +282,8 @@ def main(argv: list[str] | None = None) -> int:
     for beh in a.behaviour_list:
         sets = data_sets(beh, a.frames, a.eval_frames, a.eval_seed, data)
         for name, (folder, opts) in sets.items():
+            if name == "train" and a.runs:
+                continue  # the results table's models were trained on the default dataset
             r.run([sys.executable, GENERATE, *opts, "--out", str(folder), "--workers", str(a.workers), "-q"],
                   f"generate_{beh}_{name}")
         check = layout_check(sets["mix"][0], sets["idle"][0])
@@ -272,10 +297,10 @@ def main(argv: list[str] | None = None) -> int:
                   "--variant", "posedepth"]
         per_seed = []
         for s in a.seed_list:
-            gaze = r.train(f"gaze_{beh}_seed{s}", [*common, "--stage", "gaze", "--seed", str(s),
-                                                   *(["--epochs", str(a.gaze_epochs)] if a.gaze_epochs else [])])
-            ckpt = r.train(f"full_{beh}_seed{s}", [*common, "--stage", "full", "--seed", str(s), "--init-from",
-                                                   str(gaze), *(["--epochs", str(a.full_epochs)] if a.full_epochs else [])])
+            if a.runs:
+                ckpt = Path(a.runs) / f"full_ours_seed{s}" / "model.pt"
+            else:
+                ckpt = _train(r, beh, s, common, a)
             rows = {}
             for which in ("mix", "idle"):
                 csvs = {}
@@ -283,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
                     ann = sets[which][0] / f"{split}_annotation.txt"
                     if not ann.exists() or len(ann.read_text().splitlines()) < 2:
                         continue  # an empty split (its header only)
-                    name = f"eval_{beh}_seed{s}_{which}_{split}"
+                    name = f"eval_{'table' if a.runs else beh}_seed{s}_{which}_{split}"
                     csvs[split] = out / f"{name}.csv"
                     r.evaluate(name, str(sets[which][0]), str(ckpt), split,
                                ["--threads", str(a.threads), "--per-sample", str(csvs[split]), "--overwrite"])
@@ -292,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
             sub = [[x for x in rows[w] if x["key"][:3] in changed] for w in ("mix", "idle")]
             per_seed.append({"seed": s, "all": score(rows["mix"], rows["idle"]),
                              "changed": score(*sub) if sub[0] and sub[1] else None})
-        results.append({"behaviour": beh, "seeds": a.seed_list, "all": over_seeds([x["all"] for x in per_seed]),
+        results.append({"behaviour": "table" if a.runs else beh, "seeds": a.seed_list, "all": over_seeds([x["all"] for x in per_seed]),
                         "changed": (None if any(x["changed"] is None for x in per_seed) else
                                     over_seeds([x["changed"] for x in per_seed])),
                         "per_seed": per_seed})

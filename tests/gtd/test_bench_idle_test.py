@@ -35,6 +35,30 @@ def test_idle_test_checks_its_arguments(capsys):
         assert e.value.code == 2 and msg in err and err.count("\n") == 1  # one line
 
 
+def test_runs_scores_the_results_tables_models(tmp_path, capsys):
+    """--runs: the default dataset's models of bench/results_table.py, no training and no training set."""
+    it = _it()
+    runs = tmp_path / "table"
+    (runs / "full_ours_seed0").mkdir(parents=True)
+    (runs / "full_ours_seed0" / "model.pt").write_bytes(b"x")
+    a = it.parse_args(["--out", "x", "--behaviours", "balanced", "--runs", str(runs)])
+    assert a.runs == str(runs) and a.seed_list == [0]
+    for bad, msg in ((["--behaviours", "v3"], "give --behaviours balanced"),
+                     (["--behaviours", "balanced", "--gaze-epochs", "2"], "do not apply"),
+                     (["--behaviours", "balanced", "--seeds", "0,1"], "full_ours_seed1"),
+                     (["--behaviours", "balanced", "--runs", str(tmp_path / "none")], "no trained model")):
+        extra = [] if "--runs" in bad else ["--runs", str(runs)]
+        with pytest.raises(SystemExit) as e:
+            it.parse_args(["--out", "x", *extra, *bad])
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and msg in err and err.count("\n") == 1, err
+    text = it.table([{"behaviour": "table", "seeds": [0], "all": {
+        "mix": {"n_rows": 10, "n_layouts": 2, "dist_3d_cell": "1.000", "dist_3d": 1.0},
+        "idle": {"dist_3d_cell": "1.050", "dist_3d": 1.05},
+        "change": {"dist_3d": {"change": 0.05, "ci": [0.01, 0.09]}}}}])
+    assert "the default dataset, the preset's schedule (results table)" in text and "table: +5.0 % (met)" in text
+
+
 def test_data_sets_differ_only_by_the_activity():
     it = _it()
     s = it.data_sets("balanced", 2000, 500, 11, Path("d"))
