@@ -23,6 +23,13 @@ a real estimator's (BlazePose), each tested on both (the real-estimator 2x2).
    same test rows (``gtd.metrics.paired_cluster_bootstrap``, seed ``s`` with seed ``s``), as a
    percentage of that reference's mean.
 
+5. **Against the face** (``--headcrop``): GFIE's head-crop baseline (a crop of the unblurred face,
+   no key points) for each of ``--full-seeds``, the results table's runs of it (the same names
+   and commands; trained here when missing), scored on ``--root``'s test split (the same frames
+   and rows as ``--bp-root``'s), and every full pipeline's paired difference to it, seed ``s``
+   with seed ``s``: does the privacy-preserving pipeline reach the face-based one when its key
+   points are a real estimator's?
+
 Choices are the preset's and ``gtd train``'s (the epoch best on the valid split); the test split
 is only scored. Writes RUNS/keypoint_transfer.json (every figure per seed, every command) and
 RUNS/keypoint_transfer.md. Rerunning skips finished runs and scores.
@@ -37,7 +44,10 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _runs import (
+    HEADERS,
     LEGEND,
+    METRIC_FMT,
+    METRIC_KEYS,
     POSE_DONE,
     Runner,
     aggregate,
@@ -88,6 +98,40 @@ def table(rows: list[dict[str, Any]]) -> str:
             "with seed s, the seeds drawn too). 3D: 3D distance; gaze: the gaze module's angle.")
 
 
+HEADCROP = "head crop (GFIE's baseline, the unblurred face; no key points)"
+
+
+def headcrop_table(rows: list[dict[str, Any]], headcrop: list[list[dict]], ref_agg: dict[str, Any]) -> str:
+    """Every full-pipeline row's paired difference to the head crop (``headcrop``: its per-row scores,
+    one list per seed, in the rows' seed order), as a Markdown table with its legend; ``ref_agg`` is
+    the head crop's :func:`aggregate`, shown first."""
+    fulls = [x for x in rows if x["stage"] == "full"]
+    per = {"headcrop": headcrop, **{f"{x['train']}/{x['test']}": x["rows"] for x in fulls}}
+    paired = paired_to(per, "headcrop", ref_name="the head crop's")
+    head = ["Full pipeline trained on", "Tested on", *(f"Δ {h} [paired 95 %]" for h in HEADERS)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for x in fulls:
+        p = paired[f"{x['train']}/{x['test']}"]
+        cells = [SOURCES[x["train"]], SOURCES[x["test"]]]
+        for k in METRIC_KEYS:
+            d = p.get(k)
+            if d is None:
+                cells.append("-")
+                continue
+            f = "+" + METRIC_FMT[k]
+            c = format(d["diff"], f)
+            if d["ci"] is not None:
+                c += f" [{format(d['ci'][0], f)}, {format(d['ci'][1], f)}]" + ("*" if d["excludes_0"] else "")
+            cells.append(c)
+        lines.append("| " + " | ".join(cells) + " |")
+        x["paired_to_headcrop"] = p
+    ref = markdown_table([{**ref_agg, "label": HEADCROP, "seed_text": ", ".join(map(str, ref_agg["seed_ids"]))}],
+                         [("label", "Model"), ("seed_text", "Seeds")])
+    return (ref + "\n\n" + "\n".join(lines) + "\n\nThe full pipeline minus the head crop on the same test rows (lower "
+            "is better but for the AUC), seed s with seed s; a paired cluster bootstrap over the test layouts and "
+            "the seeds; * where the interval excludes 0.")
+
+
 def build_rows(scores: dict[tuple[str, str, str], list[tuple[dict, list[dict]]]], seeds: list[int],
                full_seeds: list[int]) -> list[dict[str, Any]]:
     """The table's rows from ``scores``: (stage, trained on, tested on) -> per seed, evaluate's
@@ -106,7 +150,8 @@ def build_rows(scores: dict[tuple[str, str, str], list[tuple[dict, list[dict]]]]
             if st != stage:
                 continue
             row = {"stage": stage, "train": tr, "test": te, **aggregate([summary for summary, _ in runs]),
-                   "seed_ids": full_seeds if stage == "full" else seeds, "runs": [summary for summary, _ in runs]}
+                   "seed_ids": full_seeds if stage == "full" else seeds, "runs": [summary for summary, _ in runs],
+                   "rows": [r for _, r in runs]}
             p = paired.get(f"{tr}/{te}")
             if p:
                 row["paired_to_reference"] = p
@@ -129,11 +174,16 @@ def main() -> int:
     ap.add_argument("--full-sources", default="detected,blazepose",
                     help="key-point sources the full pipeline is trained on (comma-separated: detected, "
                          "blazepose); every one is tested on both")
+    ap.add_argument("--headcrop", action="store_true",
+                    help="also GFIE's head-crop baseline (the results table's runs, full_headcrop_seedS, one per "
+                         "--full-seeds; trained when missing) and every full pipeline's paired difference to it")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
     ap.add_argument("--num-workers", type=int, default=1)
     a = ap.parse_args()
     seeds = parse_seeds(ap, a.seeds)
     full_seeds = [] if a.full_seeds.strip().lower() == "none" else parse_seeds(ap, a.full_seeds, "--full-seeds")
+    if a.headcrop and not full_seeds:
+        ap.error("--headcrop pairs the full pipelines with the head crop: give --full-seeds")
     full_sources = [x.strip() for x in a.full_sources.split(",") if x.strip()]
     if not full_sources or set(full_sources) - set(SOURCES):
         ap.error(f"--full-sources: {a.full_sources!r}; give some of {', '.join(SOURCES)}")
@@ -177,8 +227,24 @@ def main() -> int:
 
     rows = build_rows(scores, seeds, full_seeds)
     text = table(rows)
+    headcrop = None
+    if a.headcrop:
+        hc_runs = []
+        for s in full_seeds:
+            common = ["--root", a.root, *io]
+            gaze = r.train(f"gaze_headcrop_seed{s}", [*common, "--stage", "gaze", "--seed", str(s), "--variant",
+                                                      "headcrop", "--no-blur"])
+            full = r.train(f"full_headcrop_seed{s}", [*common, "--stage", "full", "--seed", str(s), "--variant",
+                                                      "headcrop", "--no-blur", "--init-from", str(gaze)])
+            hc_runs.append(evaluate(f"eval_headcrop_seed{s}", "detected", str(full)))
+        headcrop = {**aggregate([summary for summary, _ in hc_runs]), "seed_ids": full_seeds,
+                    "runs": [summary for summary, _ in hc_runs]}
+        text += "\n\n" + headcrop_table(rows, [r for _, r in hc_runs], headcrop)
+    for x in rows:
+        x.pop("rows", None)  # (the per-row scores stay in RUNS/*.csv)
     print(text)
-    write_json(Path(a.runs) / "keypoint_transfer.json", {"args": vars(a), "rows": rows, **r.info()})
+    write_json(Path(a.runs) / "keypoint_transfer.json", {"args": vars(a), "rows": rows, "headcrop": headcrop,
+                                                         **r.info()})
     (Path(a.runs) / "keypoint_transfer.md").write_text(text + "\n")
     return 0
 

@@ -281,6 +281,26 @@ def test_keypoint_transfer_gives_each_model_relative_to_the_synthgaze_trained_on
     assert "| gaze stage, as its cone | BlazePose's key points | synthgaze's detector-like key points | 0, 1 |" in md
 
 
+def test_keypoint_transfer_pairs_every_full_pipeline_with_the_head_crop():
+    import importlib
+
+    kt = importlib.import_module("keypoint_transfer")
+    v = [float(x) for x in np.repeat([1.0, 2.0, 3.0, 4.0], 3)]
+    scores = {("full", train, test): [(_summary(_rows(v, shift)), _rows(v, shift))]
+              for (train, test), shift in {("detected", "detected"): 0.3, ("detected", "blazepose"): 0.4,
+                                           ("blazepose", "detected"): 1.0, ("blazepose", "blazepose"): -0.1}.items()}
+    rows = kt.build_rows(scores, [], [0])
+    hc = _rows(v)
+    md = kt.headcrop_table(rows, [hc], {**_summary(hc), "seed_ids": [0]})
+    by = {(x["train"], x["test"]): x["paired_to_headcrop"] for x in rows}
+    # a constant shift is the paired difference, with a point interval, on every resample
+    assert by[("blazepose", "blazepose")]["dist_3d"]["diff"] == pytest.approx(-0.1)
+    assert by[("blazepose", "blazepose")]["dist_3d"]["ci"] == pytest.approx([-0.1, -0.1])
+    assert by[("detected", "detected")]["dist_3d"]["diff"] == pytest.approx(0.3)
+    assert "| BlazePose's key points | BlazePose's key points | -0.100 [-0.100, -0.100]* |" in md
+    assert md.startswith("| Model | Seeds |") and kt.HEADCROP in md and md.count("\n| synthgaze's") == 2
+
+
 def test_keypoint_transfer_checks_its_arguments(tmp_path):
     import subprocess
 
@@ -296,6 +316,8 @@ def test_keypoint_transfer_checks_its_arguments(tmp_path):
          "--full-sources: 'detected,rtm'; give some of detected, blazepose"),
         (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "bp"), "--full-seeds", "x"],
          "--full-seeds: 'x' is not a comma-separated list of integers"),
+        (["--root", str(tmp_path / "d"), "--bp-root", str(tmp_path / "bp"), "--full-seeds", "none", "--headcrop"],
+         "--headcrop pairs the full pipelines with the head crop: give --full-seeds"),
     ):
         r = subprocess.run([sys.executable, str(bench), *args, "--runs", str(tmp_path / "runs")],
                            capture_output=True, text=True, check=False)
