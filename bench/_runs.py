@@ -225,6 +225,23 @@ def markdown_table(rows: list[dict[str, Any]], first: list[tuple[str, str]]) -> 
     return "\n".join(lines)
 
 
+def paired_cells(paired: dict[str, dict[str, Any]]) -> list[str]:
+    """One Markdown cell per metric of :data:`METRIC_KEYS` for a :func:`paired_to` entry: the
+    difference, its interval and * where it excludes 0; "-" for a metric it lacks."""
+    cells = []
+    for k in METRIC_KEYS:
+        d = paired.get(k)
+        if d is None:
+            cells.append("-")
+            continue
+        f = "+" + METRIC_FMT[k]
+        c = format(d["diff"], f)
+        if d["ci"] is not None:
+            c += f" [{format(d['ci'][0], f)}, {format(d['ci'][1], f)}]" + ("*" if d["excludes_0"] else "")
+        cells.append(c)
+    return cells
+
+
 def paired_to(runs: dict[str, list[list[dict[str, Any]]]], ref: str, keys: tuple[str, ...] = METRIC_KEYS,
               n_boot: int = 1000, seed: int = 0, tile_single: bool = False,
               ref_name: str = "") -> dict[str, dict[str, dict[str, Any]]]:

@@ -46,13 +46,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _runs import (
     HEADERS,
     LEGEND,
-    METRIC_FMT,
-    METRIC_KEYS,
     POSE_DONE,
     Runner,
     aggregate,
     blazepose_copy,
     markdown_table,
+    paired_cells,
     paired_to,
     parse_seeds,
     read_rows,
@@ -112,17 +111,7 @@ def headcrop_table(rows: list[dict[str, Any]], headcrop: list[list[dict]], ref_a
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for x in fulls:
         p = paired[f"{x['train']}/{x['test']}"]
-        cells = [SOURCES[x["train"]], SOURCES[x["test"]]]
-        for k in METRIC_KEYS:
-            d = p.get(k)
-            if d is None:
-                cells.append("-")
-                continue
-            f = "+" + METRIC_FMT[k]
-            c = format(d["diff"], f)
-            if d["ci"] is not None:
-                c += f" [{format(d['ci'][0], f)}, {format(d['ci'][1], f)}]" + ("*" if d["excludes_0"] else "")
-            cells.append(c)
+        cells = [SOURCES[x["train"]], SOURCES[x["test"]], *paired_cells(p)]
         lines.append("| " + " | ".join(cells) + " |")
         x["paired_to_headcrop"] = p
     ref = markdown_table([{**ref_agg, "label": HEADCROP, "seed_text": ", ".join(map(str, ref_agg["seed_ids"]))}],

@@ -45,11 +45,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _runs import (
     HEADERS,
     LEGEND,
-    METRIC_FMT,
-    METRIC_KEYS,
     Runner,
     aggregate,
     markdown_table,
+    paired_cells,
     paired_to,
     parse_seeds,
     read_rows,
@@ -107,17 +106,7 @@ def paired_table(results: list[dict]) -> str:
         p = x.get("paired_to_ours")
         if not p:
             continue
-        cells = [x["method"]]
-        for k in METRIC_KEYS:
-            d = p.get(k)
-            if d is None:
-                cells.append("-")
-                continue
-            f = "+" + METRIC_FMT[k]
-            c = format(d["diff"], f)
-            if d["ci"] is not None:
-                c += f" [{format(d['ci'][0], f)}, {format(d['ci'][1], f)}]" + ("*" if d["excludes_0"] else "")
-            cells.append(c)
+        cells = [x["method"], *paired_cells(p)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n\n" + PAIRED_LEGEND
 
